@@ -8,6 +8,9 @@ use faer::linalg::matmul::matmul;
 use faer::reborrow::ReborrowMut;
 use faer::{Accum, MatMut, MatRef, Par};
 
+#[cfg(target_arch = "x86_64")]
+use crate::kernels;
+
 /// Below this many rows (or output rows) a product runs on one thread.
 const SPLIT_MIN: usize = 4096;
 
@@ -20,6 +23,10 @@ const ROW_CHUNK: usize = 4096;
 pub(crate) fn qt_z(c: MatMut<'_, f64>, q: MatRef<'_, f64>, z: MatRef<'_, f64>, parallel: bool) {
     let m = q.ncols();
     let chunked = |mut c: MatMut<'_, f64>, q: MatRef<'_, f64>| {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = kernels::V4::try_new() {
+            return kernels::qt_z(simd, c, q, z);
+        }
         let n = q.nrows();
         if n == 0 {
             c.fill(0.0);
@@ -59,6 +66,10 @@ pub(crate) fn z_add_qc(
     alpha: f64,
     parallel: bool,
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(simd) = kernels::V4::try_new() {
+        return rows_halves(z, q, parallel, |zc, qc| kernels::z_add_qc(simd, zc, qc, c, alpha));
+    }
     rows_split(z, q, parallel, |zc, qc| matmul(zc, Accum::Add, qc, c, alpha, Par::Seq));
 }
 
@@ -95,6 +106,25 @@ fn rows_split(
     }
 }
 
+/// Runs `f` on the two halves of the rows of `dst` and `q` on two threads when `parallel`
+/// (whole halves: the kernel blocks for the cache itself).
+fn rows_halves(
+    dst: MatMut<'_, f64>,
+    q: MatRef<'_, f64>,
+    parallel: bool,
+    f: impl Fn(MatMut<'_, f64>, MatRef<'_, f64>) + Sync,
+) {
+    let n = dst.nrows();
+    if parallel && n >= SPLIT_MIN {
+        let h = n / 2;
+        let (d0, d1) = dst.split_at_row_mut(h);
+        let (q0, q1) = q.split_at_row(h);
+        rayon::join(|| f(d0, q0), || f(d1, q1));
+    } else {
+        f(dst, q);
+    }
+}
+
 /// `c = a^T b` for small outputs, sequential.
 pub(crate) fn at_b(c: MatMut<'_, f64>, a: MatRef<'_, f64>, b: MatRef<'_, f64>) {
     matmul(c, Accum::Replace, a.transpose(), b, 1.0, Par::Seq);
@@ -107,5 +137,24 @@ pub(crate) fn a_b(c: MatMut<'_, f64>, a: MatRef<'_, f64>, b: MatRef<'_, f64>) {
 
 /// Euclidean norm of a slice.
 pub(crate) fn norm2(x: &[f64]) -> f64 {
-    x.iter().map(|v| v * v).sum::<f64>().sqrt()
+    dot(x, x).sqrt()
+}
+
+/// `x . y` over the common length with eight independent partial sums (a fixed order, so
+/// deterministic; a single running sum is bound by the latency of one addition per entry).
+pub(crate) fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len().min(y.len());
+    let (x, y) = (&x[..n], &y[..n]);
+    let mut acc = [0.0f64; 8];
+    let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (a, b) in xc.zip(yc) {
+        for l in 0..8 {
+            acc[l] += a[l] * b[l];
+        }
+    }
+    for (l, (a, b)) in xr.iter().zip(yr).enumerate() {
+        acc[l] += a * b;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }

@@ -9,9 +9,8 @@
 
 use std::time::Instant;
 
-use faer::sparse::linalg::matmul::sparse_dense_matmul;
 use faer::sparse::SparseColMat;
-use faer::{Accum, Mat, MatRef, Par};
+use faer::{Mat, MatMut, MatRef};
 use tdsearch_mesh::TriMesh;
 
 use crate::blas;
@@ -318,6 +317,8 @@ pub fn generalized_eigen(
         y
     };
     let mut y_all;
+    // The residual checks of the returned nonzero modes, when already computed.
+    let mut known: Option<Vec<PairCheck>> = None;
     if nev > 0 && dense {
         if n > DENSE_MAX_VERTICES {
             return Err(SpectralError::TooManyEigenpairs {
@@ -398,7 +399,9 @@ pub fn generalized_eigen(
         let mut tol_op = aim;
         let mut verify_s = 0.0;
         // The best verified Ritz vectors so far, copied only when the iteration continues.
-        let mut best: Option<(f64, Mat<f64>)> = None;
+        let mut best: Option<(f64, Mat<f64>, Vec<PairCheck>)> = None;
+        let mut last_checks: Option<Vec<PairCheck>> = None;
+        let inv_sqrt: Vec<f64> = mass.iter().map(|m| 1.0 / m.sqrt()).collect();
         let mut last_worst = f64::INFINITY;
         let mut final_worst = f64::INFINITY;
         let mut from_solver = false;
@@ -411,7 +414,8 @@ pub fn generalized_eigen(
                     }
                     // Report the pencil residual actually reached (the solver leaves its
                     // current Ritz vectors in place), never a placeholder.
-                    let reached = max_pencil_residual(w, mass, solver.ritz_vectors(), cfg.parallel);
+                    let reached =
+                        check_y(w, mass, &inv_sqrt, solver.ritz_vectors(), cfg.parallel).1;
                     let best_seen = best.map_or(f64::INFINITY, |b| b.0);
                     return Err(SpectralError::NotConverged {
                         converged,
@@ -423,7 +427,7 @@ pub fn generalized_eigen(
                 Err(e) => return Err(e),
             }
             let tv = Instant::now();
-            let worst = max_pencil_residual(w, mass, solver.ritz_vectors(), cfg.parallel);
+            let (checks, worst) = check_y(w, mass, &inv_sqrt, solver.ritz_vectors(), cfg.parallel);
             verify_s += tv.elapsed().as_secs_f64();
             stats.verify_history.push((tol_op, worst));
             let stagnated = worst > 0.5 * last_worst;
@@ -436,10 +440,11 @@ pub fn generalized_eigen(
                 if done {
                     final_worst = worst;
                     from_solver = true;
+                    last_checks = Some(checks);
                     break;
                 }
                 if worst <= cfg.tol {
-                    best = Some((worst, solver.ritz_vectors().to_owned()));
+                    best = Some((worst, solver.ritz_vectors().to_owned(), checks));
                 }
             } else if done {
                 break;
@@ -451,7 +456,7 @@ pub fn generalized_eigen(
         if !from_solver {
             solver.release();
             match &best {
-                Some((w, _)) => final_worst = *w,
+                Some((w, _, _)) => final_worst = *w,
                 None => final_worst = last_worst,
             }
         }
@@ -466,14 +471,17 @@ pub fn generalized_eigen(
         y_all = zero_block(k);
         {
             let src = match &best {
-                Some((_, yb)) => yb.as_ref(),
+                Some((_, yb, _)) => yb.as_ref(),
                 None => solver.ritz_vectors(),
             };
             for i in 0..nev {
                 y_all.as_mut().col_mut(c + i).copy_from(src.col(i));
             }
         }
-        drop(best);
+        known = match best {
+            Some((_, _, checks)) => Some(checks),
+            None => last_checks,
+        };
         solver.release();
         stats.iterate_s = t1.elapsed().as_secs_f64() - verify_s;
         stats.verify_s = verify_s;
@@ -488,7 +496,7 @@ pub fn generalized_eigen(
         y_all = zero_block(k);
     }
     let tv = Instant::now();
-    let spectrum = finish(w, mass, y_all, c.min(k), stats, cfg.parallel)?;
+    let spectrum = finish(w, mass, y_all, c.min(k), known, stats, cfg.parallel)?;
     let mut spectrum = spectrum;
     spectrum.stats.verify_s += tv.elapsed().as_secs_f64();
     spectrum.stats.total_s = t_total.elapsed().as_secs_f64();
@@ -623,103 +631,135 @@ fn col_slice(m: MatRef<'_, f64>, c: usize) -> &[f64] {
 /// Columns per chunk when residuals are computed (bounds the temporary memory).
 const CHUNK_COLS: usize = 32;
 
-/// Rayleigh quotient and relative residual `|W phi - lambda M phi| / |W phi|` of every
-/// column of `phi` (`M`-normalised or not), in chunks of columns.
+/// Per column of `phi` (`M`-normalised or not): the Rayleigh quotient, the relative residual
+/// `|W phi - lambda M phi| / |W phi|` and `|W phi|`.
+type PairCheck = (f64, f64, f64);
+
+/// [`PairCheck`] of every column of `x`, read as `phi = scale .* x` (`scale` = `M^{-1/2}`
+/// for y-space vectors, all ones for `phi` itself). Chunks of columns; the two halves of the
+/// chunks run on two threads when `parallel` (each column is computed the same way either
+/// way, so the result does not depend on it).
 fn pencil_residuals(
     w: &SparseColMat<usize, f64>,
     mass: &[f64],
-    phi: MatRef<'_, f64>,
+    x: MatRef<'_, f64>,
+    scale: Option<&[f64]>,
     parallel: bool,
-) -> Vec<(f64, f64, f64)> {
-    let (n, k) = (phi.nrows(), phi.ncols());
-    let mut out = Vec::with_capacity(k);
-    let mut c0 = 0;
-    while c0 < k {
-        let cols = CHUNK_COLS.min(k - c0);
-        let chunk = phi.submatrix(0, c0, n, cols);
-        let wphi = spmm(w, chunk, parallel);
-        for c in 0..cols {
-            let p = chunk.col(c);
-            let wp = col_slice(wphi.as_ref(), c);
-            let mut num = 0.0;
-            let mut den = 0.0;
-            for v in 0..n {
-                num += p[v] * wp[v];
-                den += p[v] * p[v] * mass[v];
+) -> Vec<PairCheck> {
+    let k = x.ncols();
+    let n_chunks = k.div_ceil(CHUNK_COLS);
+    let n = x.nrows();
+    let run = |chunks: std::ops::Range<usize>| -> Vec<PairCheck> {
+        let mut out = Vec::new();
+        // Row-major copies of the chunk (`phi`) and of `W phi`: every stored entry of `W`
+        // then updates a whole row of the chunk at once (vectorised), not one column.
+        let mut xt = vec![0.0f64; n * CHUNK_COLS];
+        let mut wt = vec![0.0f64; n * CHUNK_COLS];
+        let (cp, ri, val) = (w.symbolic().col_ptr(), w.symbolic().row_idx(), w.val());
+        pulp::Arch::new().dispatch(|| {
+            for ch in chunks {
+                let c0 = ch * CHUNK_COLS;
+                let cols = CHUNK_COLS.min(k - c0);
+                let (xt, wt) = (&mut xt[..n * cols], &mut wt[..n * cols]);
+                for c in 0..cols {
+                    let src = col_slice(x, c0 + c);
+                    match scale {
+                        Some(sc) => {
+                            for v in 0..n {
+                                xt[v * cols + c] = src[v] * sc[v];
+                            }
+                        }
+                        None => {
+                            for v in 0..n {
+                                xt[v * cols + c] = src[v];
+                            }
+                        }
+                    }
+                }
+                wt.fill(0.0);
+                for j in 0..n {
+                    let xj = &xt[j * cols..(j + 1) * cols];
+                    for idx in cp[j]..cp[j + 1] {
+                        let (r, a) = (ri[idx], val[idx]);
+                        for (o, &xv) in wt[r * cols..(r + 1) * cols].iter_mut().zip(xj) {
+                            *o += a * xv;
+                        }
+                    }
+                }
+                let (mut num, mut den) = ([0.0f64; CHUNK_COLS], [0.0f64; CHUNK_COLS]);
+                for v in 0..n {
+                    let (xr, wr, m) =
+                        (&xt[v * cols..(v + 1) * cols], &wt[v * cols..(v + 1) * cols], mass[v]);
+                    for c in 0..cols {
+                        num[c] += xr[c] * wr[c];
+                        den[c] += xr[c] * xr[c] * m;
+                    }
+                }
+                let lam: [f64; CHUNK_COLS] = std::array::from_fn(|c| num[c] / den[c]);
+                let (mut r2, mut w2) = ([0.0f64; CHUNK_COLS], [0.0f64; CHUNK_COLS]);
+                for v in 0..n {
+                    let (xr, wr, m) =
+                        (&xt[v * cols..(v + 1) * cols], &wt[v * cols..(v + 1) * cols], mass[v]);
+                    for c in 0..cols {
+                        let r = wr[c] - lam[c] * m * xr[c];
+                        r2[c] += r * r;
+                        w2[c] += wr[c] * wr[c];
+                    }
+                }
+                for c in 0..cols {
+                    let wn = w2[c].sqrt();
+                    out.push((lam[c], r2[c].sqrt() / wn.max(f64::MIN_POSITIVE), wn));
+                }
             }
-            let lam = num / den;
-            let mut r2 = 0.0;
-            for v in 0..n {
-                let r = wp[v] - lam * mass[v] * p[v];
-                r2 += r * r;
-            }
-            let wn = blas::norm2(wp);
-            out.push((lam, r2.sqrt() / wn.max(f64::MIN_POSITIVE), wn));
-        }
-        c0 += cols;
+        });
+        out
+    };
+    if parallel && n_chunks >= 2 {
+        let h = n_chunks / 2;
+        let (mut a, b) = rayon::join(|| run(0..h), || run(h..n_chunks));
+        a.extend(b);
+        a
+    } else {
+        run(0..n_chunks)
     }
-    out
 }
 
-/// Largest relative pencil residual of the y-space vectors `y` (phi = M^{-1/2} y).
-fn max_pencil_residual(
+/// The checks of the y-space vectors `y` (`phi = M^{-1/2} y`) and the largest residual.
+fn check_y(
     w: &SparseColMat<usize, f64>,
     mass: &[f64],
+    inv_sqrt_m: &[f64],
     y: MatRef<'_, f64>,
     parallel: bool,
-) -> f64 {
-    let (n, k) = (y.nrows(), y.ncols());
-    let mut worst = 0.0f64;
-    let mut c0 = 0;
-    while c0 < k {
-        let cols = CHUNK_COLS.min(k - c0);
-        let mut phi = Mat::<f64>::zeros(n, cols);
-        for c in 0..cols {
-            for v in 0..n {
-                phi[(v, c)] = y[(v, c0 + c)] / mass[v].sqrt();
-            }
-        }
-        for (_, r, _) in pencil_residuals(w, mass, phi.as_ref(), parallel) {
-            worst = worst.max(r);
-        }
-        c0 += cols;
-    }
-    worst
+) -> (Vec<PairCheck>, f64) {
+    let checks = pencil_residuals(w, mass, y, Some(inv_sqrt_m), parallel);
+    let worst = checks.iter().fold(0.0f64, |a, c| a.max(c.1));
+    (checks, worst)
 }
 
-/// `W X`, the columns split into two fixed halves when `parallel`.
-fn spmm(w: &SparseColMat<usize, f64>, x: MatRef<'_, f64>, parallel: bool) -> Mat<f64> {
-    let (n, k) = (x.nrows(), x.ncols());
-    let mut out = Mat::<f64>::zeros(n, k);
-    if parallel && k >= 4 {
-        let h = k / 2;
-        let (o0, o1) = out.as_mut().split_at_col_mut(h);
-        let (x0, x1) = x.split_at_col(h);
-        rayon::join(
-            || sparse_dense_matmul(o0, Accum::Replace, w.as_ref(), x0, 1.0, Par::Seq),
-            || sparse_dense_matmul(o1, Accum::Replace, w.as_ref(), x1, 1.0, Par::Seq),
-        );
-    } else {
-        sparse_dense_matmul(out.as_mut(), Accum::Replace, w.as_ref(), x, 1.0, Par::Seq);
-    }
-    out
+fn col_slice_mut(m: MatMut<'_, f64>, c: usize) -> &mut [f64] {
+    m.col_mut(c).try_as_col_major_mut().expect("contiguous column").as_slice_mut()
 }
 
 /// From y-space vectors (zero modes first) to the final spectrum: phi = M^{-1/2} y, Rayleigh
-/// quotients, residuals, a sign convention, ascending order.
+/// quotients, residuals, a sign convention, ascending order. `known` holds the checks of the
+/// nonzero modes (columns `n_zero..`) when the caller already computed them on these very
+/// vectors (they are then not recomputed: the scaling to `phi` is the same operation).
 fn finish(
     w: &SparseColMat<usize, f64>,
     mass: &[f64],
     y: Mat<f64>,
     n_zero: usize,
+    known: Option<Vec<PairCheck>>,
     mut stats: SolveStats,
     parallel: bool,
 ) -> Result<Spectrum, SpectralError> {
     let (n, k) = (y.nrows(), y.ncols());
+    let inv_sqrt: Vec<f64> = mass.iter().map(|m| 1.0 / m.sqrt()).collect();
     let mut phi = y;
     for c in 0..k {
-        for v in 0..n {
-            phi[(v, c)] /= mass[v].sqrt();
+        for (x, f) in col_slice_mut(phi.as_mut(), c).iter_mut().zip(&inv_sqrt) {
+            *x *= f;
         }
     }
     let diag_max = {
@@ -734,7 +774,14 @@ fn finish(
         }
         d.max(f64::MIN_POSITIVE)
     };
-    let res = pencil_residuals(w, mass, phi.as_ref(), parallel);
+    let res = match known {
+        Some(nonzero) if nonzero.len() == k - n_zero => {
+            let mut r = pencil_residuals(w, mass, phi.as_ref().subcols(0, n_zero), None, parallel);
+            r.extend(nonzero);
+            r
+        }
+        _ => pencil_residuals(w, mass, phi.as_ref(), None, parallel),
+    };
     let mut pairs: Vec<(f64, usize, f64)> = Vec::with_capacity(k);
     for (c, &(lam, rel, wn)) in res.iter().enumerate() {
         if c < n_zero {
@@ -751,7 +798,7 @@ fn finish(
     let mut vectors = vec![0.0f64; n * k];
     let mut max_rel: f64 = 0.0;
     let mut max_zero: f64 = 0.0;
-    for (i, &(lam, src, res)) in pairs.iter().enumerate() {
+    for (dst, &(lam, src, res)) in vectors.chunks_exact_mut(n.max(1)).zip(&pairs) {
         let p = col_slice(phi.as_ref(), src);
         // Sign convention: the entry of largest magnitude (first such) is positive.
         let mut best = 0;
@@ -761,8 +808,8 @@ fn finish(
             }
         }
         let sgn = if p[best] < 0.0 { -1.0 } else { 1.0 };
-        for v in 0..n {
-            vectors[i * n + v] = sgn * p[v];
+        for (d, &x) in dst.iter_mut().zip(p) {
+            *d = sgn * x;
         }
         values.push(lam);
         residuals.push(res);
@@ -778,11 +825,12 @@ fn finish(
     let mut orth: f64 = 0.0;
     let mut c0 = 0;
     while c0 < k {
-        let cols = CHUNK_COLS.min(k - c0);
+        let cols = (2 * CHUNK_COLS).min(k - c0);
         let mut mphi = Mat::<f64>::zeros(n, cols);
         for c in 0..cols {
-            for v in 0..n {
-                mphi[(v, c)] = all[(v, c0 + c)] * mass[v];
+            let src = &vectors[(c0 + c) * n..(c0 + c + 1) * n];
+            for ((d, &x), &m) in col_slice_mut(mphi.as_mut(), c).iter_mut().zip(src).zip(mass) {
+                *d = x * m;
             }
         }
         let mut g = Mat::<f64>::zeros(k, cols);

@@ -31,10 +31,19 @@ impl Deflation {
         if self.count == 0 {
             return;
         }
+        // One component covering every vertex (a connected mesh): a plain projection.
+        let single = self.count == 1 && self.label.iter().all(|&l| l == 0);
         let mut coef = vec![0.0f64; self.count];
         for j in 0..z.ncols() {
             let col = z.rb_mut().col_mut(j).try_as_col_major_mut().expect("contiguous column");
             let x = col.as_slice_mut();
+            if single {
+                let c = blas::dot(&self.value, x);
+                for (xv, &a) in x.iter_mut().zip(&self.value) {
+                    *xv -= a * c;
+                }
+                continue;
+            }
             coef.iter_mut().for_each(|c| *c = 0.0);
             for (v, &l) in self.label.iter().enumerate() {
                 if l != usize::MAX {
@@ -566,22 +575,16 @@ fn all_finite(z: MatRef<'_, f64>) -> bool {
     (0..z.ncols()).all(|c| (0..z.nrows()).all(|i| z[(i, c)].is_finite()))
 }
 
+fn col_of(z: MatRef<'_, f64>, c: usize) -> &[f64] {
+    z.col(c).try_as_col_major().expect("contiguous column").as_slice()
+}
+
 fn col_norm(z: MatRef<'_, f64>, c: usize) -> f64 {
-    let col = z.col(c);
-    let mut s = 0.0;
-    for i in 0..col.nrows() {
-        s += col[i] * col[i];
-    }
-    s.sqrt()
+    blas::norm2(col_of(z, c))
 }
 
 fn dot_cols(z: MatRef<'_, f64>, a: usize, b: usize) -> f64 {
-    let (x, y) = (z.col(a), z.col(b));
-    let mut s = 0.0;
-    for i in 0..x.nrows() {
-        s += x[i] * y[i];
-    }
-    s
+    blas::dot(col_of(z, a), col_of(z, b))
 }
 
 fn axpy_col(mut z: MatMut<'_, f64>, alpha: f64, src: usize, dst: usize) {

@@ -35,6 +35,9 @@ mod dense;
 mod eigen;
 mod error;
 mod heat;
+// Public (hidden) only for `examples/blas_shapes.rs`, which times it against faer.
+#[doc(hidden)]
+pub mod kernels;
 mod krylov;
 mod laplacian;
 mod shift_invert;
