@@ -49,6 +49,7 @@ def main():
     ks = [int(k) for k in os.environ.get("KS", "50 100 200").split()]
     tosca = os.environ.get("MESHES", " ".join(TOSCA)).split()
     spheres = os.environ.get("SPHERES", " ".join(SPHERES)).split()
+    repeat = max(1, int(os.environ.get("REPEAT", "1")))
     binary = os.environ.get("BIN") or os.path.join(a.root, "target", "release", "tdsearch")
     ref = os.path.join(a.shared, "reference", "ref_td.py")
     meshes = []
@@ -71,10 +72,19 @@ def main():
     log = open(os.path.join(a.out, "results.jsonl"), "a")
     for name, path, is_sphere in meshes:
         for k in ks:
-            out, rss, wall = timed([binary, "eigen", path, "--k", str(k), "--json"])
-            ours = json.loads(out)
-            out, rrss, rwall = timed([sys.executable, ref, path, "--k", str(k), "--no-hks", "--t", "0.1"])
-            theirs = json.loads(out)
+            # REPEAT runs of each, interleaved (ours, ref, ours, ref, ...); the fastest of each
+            # is kept, which removes most of the noise of a shared machine from the ratio.
+            ours = theirs = None
+            for _ in range(repeat):
+                out, rss_i, wall_i = timed([binary, "eigen", path, "--k", str(k), "--json"])
+                o = json.loads(out)
+                if ours is None or o["timings"]["eigensolve_s"] < ours["timings"]["eigensolve_s"]:
+                    ours, rss, wall = o, rss_i, wall_i
+                out, rrss_i, rwall_i = timed([sys.executable, ref, path, "--k", str(k), "--no-hks", "--t", "0.1"])
+                t = json.loads(out)
+                tt = lambda d: d["timings"]["factorize_s"] + d["timings"]["eigsolve_s"]
+                if theirs is None or tt(t) < tt(theirs):
+                    theirs, rrss, rwall = t, rrss_i, rwall_i
             row = {
                 "mesh": name, "sphere": is_sphere, "n": ours["n_vertices"], "k": k,
                 "ours_s": ours["timings"]["eigensolve_s"],
@@ -82,7 +92,7 @@ def main():
                 "ours_rss_mb": rss, "ref_rss_mb": rrss,
                 "ours_res": ours["max_rel_residual"], "ref_res": theirs["max_rel_residual"],
                 "ours_wall_s": wall, "ref_wall_s": rwall,
-                "ours_solver": ours["solver"],
+                "ours_solver": ours["solver"], "repeat": repeat,
                 "max_eig_rel_diff": max(abs(x - y) / abs(y) for x, y in
                                         zip(ours["eigenvalues"][1:], theirs["eigenvalues"][1:])),
             }

@@ -6,6 +6,7 @@
 #   scripts/bench_eigen.sh                 # TOSCA perf meshes + perf spheres, k = 50 100 200
 #   KS="200" MESHES="michael11 victoria21" scripts/bench_eigen.sh
 #   SPHERES="5k 25k 50k 100k 200k" ...     # which perf spheres (default: all five)
+#   REPEAT=3 ...                           # best of 3 interleaved runs of each side
 #
 # Meshes: ../shared/data/perf/*.off (academic-use TOSCA data, read in place, never copied;
 # skipped with a note when absent) and the perf spheres of make_meshes.py, generated into

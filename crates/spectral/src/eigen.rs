@@ -833,10 +833,12 @@ fn finish(
                 *d = x * m;
             }
         }
-        let mut g = Mat::<f64>::zeros(k, cols);
-        blas::qt_z(g.as_mut(), all, mphi.as_ref(), parallel);
+        // G is symmetric: the rows up to the end of this chunk cover the upper triangle.
+        let rows = c0 + cols;
+        let mut g = Mat::<f64>::zeros(rows, cols);
+        blas::qt_z(g.as_mut(), all.subcols(0, rows), mphi.as_ref(), parallel);
         for c in 0..cols {
-            for r in 0..k {
+            for r in 0..rows {
                 let target = if r == c0 + c { 1.0 } else { 0.0 };
                 orth = orth.max((g[(r, c)] - target).abs());
             }
