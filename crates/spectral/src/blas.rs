@@ -21,11 +21,22 @@ const ROW_CHUNK: usize = 4096;
 
 /// `c = q^T z` (`q`: n x m, `z`: n x b, `c`: m x b). Split over the rows of `c`.
 pub(crate) fn qt_z(c: MatMut<'_, f64>, q: MatRef<'_, f64>, z: MatRef<'_, f64>, parallel: bool) {
+    qt_z_with(c, q, z, parallel, true);
+}
+
+/// [`qt_z`], through the AVX-512 kernel when `simd` and the CPU has it, else faer's GEMM.
+fn qt_z_with(
+    c: MatMut<'_, f64>,
+    q: MatRef<'_, f64>,
+    z: MatRef<'_, f64>,
+    parallel: bool,
+    simd: bool,
+) {
     let m = q.ncols();
     let chunked = |mut c: MatMut<'_, f64>, q: MatRef<'_, f64>| {
         #[cfg(target_arch = "x86_64")]
-        if let Some(simd) = kernels::V4::try_new() {
-            return kernels::qt_z(simd, c, q, z);
+        if let Some(v4) = kernels::V4::try_new().filter(|_| simd) {
+            return kernels::qt_z(v4, c, q, z);
         }
         let n = q.nrows();
         if n == 0 {
@@ -66,9 +77,21 @@ pub(crate) fn z_add_qc(
     alpha: f64,
     parallel: bool,
 ) {
+    z_add_qc_with(z, q, c, alpha, parallel, true);
+}
+
+/// [`z_add_qc`], through the AVX-512 kernel when `simd` and the CPU has it.
+fn z_add_qc_with(
+    z: MatMut<'_, f64>,
+    q: MatRef<'_, f64>,
+    c: MatRef<'_, f64>,
+    alpha: f64,
+    parallel: bool,
+    simd: bool,
+) {
     #[cfg(target_arch = "x86_64")]
-    if let Some(simd) = kernels::V4::try_new() {
-        return rows_halves(z, q, parallel, |zc, qc| kernels::z_add_qc(simd, zc, qc, c, alpha));
+    if let Some(v4) = kernels::V4::try_new().filter(|_| simd) {
+        return rows_halves(z, q, parallel, |zc, qc| kernels::z_add_qc(v4, zc, qc, c, alpha));
     }
     rows_split(z, q, parallel, |zc, qc| matmul(zc, Accum::Add, qc, c, alpha, Par::Seq));
 }
@@ -157,4 +180,57 @@ pub(crate) fn dot(x: &[f64], y: &[f64]) -> f64 {
         acc[l] += a * b;
     }
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::Mat;
+
+    fn data(n: usize, m: usize, s: usize) -> Mat<f64> {
+        Mat::from_fn(n, m, |i, j| (((i * 131 + j * 71 + s * 17) % 193) as f64 - 96.0) / 13.0)
+    }
+
+    /// Both paths (the AVX-512 kernels where the CPU has them, faer's GEMM) agree to
+    /// rounding, and each gives bitwise the same result on one thread and on two.
+    #[test]
+    fn both_paths_agree_and_are_thread_count_independent() {
+        for &(n, m, b) in &[(9000, 37, 15), (5000, 16, 8), (4097, 130, 3), (100, 5, 2)] {
+            let q = data(n, m, 1);
+            let z = data(n, b, 2);
+            let mut out: Vec<(Mat<f64>, Mat<f64>)> = Vec::new();
+            for simd in [true, false] {
+                let mut per_thread: Vec<(Mat<f64>, Mat<f64>)> = Vec::new();
+                for parallel in [false, true] {
+                    let mut c = Mat::<f64>::zeros(m, b);
+                    qt_z_with(c.as_mut(), q.as_ref(), z.as_ref(), parallel, simd);
+                    let mut z2 = z.clone();
+                    z_add_qc_with(
+                        z2.as_mut(),
+                        q.as_ref(),
+                        c.as_ref(),
+                        -1.0 / n as f64,
+                        parallel,
+                        simd,
+                    );
+                    per_thread.push((c, z2));
+                }
+                assert!(per_thread[0] == per_thread[1], "{n}x{m}x{b} simd={simd}: threads differ");
+                out.push(per_thread.swap_remove(0));
+            }
+            let ec = (&out[0].0 - &out[1].0).norm_max() / out[1].0.norm_max();
+            let ez = (&out[0].1 - &out[1].1).norm_max() / out[1].1.norm_max();
+            assert!(ec < 1e-13 && ez < 1e-13, "{n}x{m}x{b}: paths differ by {ec:e} / {ez:e}");
+        }
+    }
+
+    #[test]
+    fn dot_matches_a_plain_sum() {
+        for n in [0, 1, 7, 8, 9, 1000] {
+            let x: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
+            let y: Vec<f64> = (0..n).map(|i| (i as f64 * 0.3).cos()).collect();
+            let plain: f64 = x.iter().zip(&y).map(|(a, b)| a * b).sum();
+            assert!((dot(&x, &y) - plain).abs() <= 1e-12 * (1.0 + plain.abs()), "n = {n}");
+        }
+    }
 }
