@@ -226,9 +226,9 @@ mod tests {
 
     #[test]
     fn dot_matches_a_plain_sum() {
-        for n in [0, 1, 7, 8, 9, 1000] {
-            let x: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
-            let y: Vec<f64> = (0..n).map(|i| (i as f64 * 0.3).cos()).collect();
+        for n in [0u32, 1, 7, 8, 9, 1000] {
+            let x: Vec<f64> = (0..n).map(|i| f64::from(i).sin()).collect();
+            let y: Vec<f64> = (0..n).map(|i| (f64::from(i) * 0.3).cos()).collect();
             let plain: f64 = x.iter().zip(&y).map(|(a, b)| a * b).sum();
             assert!((dot(&x, &y) - plain).abs() <= 1e-12 * (1.0 + plain.abs()), "n = {n}");
         }
