@@ -342,6 +342,9 @@ test('search with a file without storing it', async () => {
   await page.waitForFunction(() => Number(document.querySelector('#viewer').dataset.triangles) === 1280);
   const grey = await viewStats(page);
   assert.ok(grey.brightness < 230 && grey.mesh < grey.total * 0.01, `the preview is not a grey mesh: ${JSON.stringify(grey)}`);
+  // The server returns the computed descriptor: the histogram overlays the query on its neighbours.
+  await page.locator('#histogram path.query-line').waitFor();
+  assert.ok(await page.locator('#histogram path.nn-line').count() >= 1, 'neighbour series drawn');
   await page.screenshot({ path: path.join(ARTIFACTS, 'search.png'), fullPage: true });
   const list = await api('v1/shapes');
   assert.equal(list.json.items.length, 2, 'search stored nothing');

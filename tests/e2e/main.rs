@@ -142,6 +142,13 @@ fn formats_similar_bruteforce_and_restart() {
     assert_eq!(r.status(), 200);
     let v: Value = r.json().unwrap();
     assert_eq!(v["hits"][0]["id"].as_str(), Some(ids[2].as_str()), "{v}");
+    // The computed query descriptor comes back, equal to the stored one of the same mesh.
+    let got = v["descriptor"].as_array().expect("a mesh search returns its descriptor");
+    let want = &descriptors[&ids[2]];
+    assert_eq!(got.len(), want.len());
+    for (g, w) in got.iter().zip(want) {
+        assert!((g.as_f64().unwrap() - w).abs() < 1e-6, "{g} vs {w}");
+    }
     let (s, list) = get_json(&c, &server.url("/v1/shapes?limit=500"));
     assert_eq!(s, 200);
     assert_eq!(list["items"].as_array().unwrap().len(), ids.len(), "search must not store");

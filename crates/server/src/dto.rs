@@ -138,6 +138,10 @@ pub struct SimilarResponse {
     pub k: usize,
     /// Nearest first.
     pub hits: Vec<Hit>,
+    /// The query's descriptor when the server computed it (`POST /v1/search` with a mesh
+    /// body), so a client can compare it with the neighbours' without storing the mesh.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub descriptor: Option<Vec<f32>>,
 }
 
 /// `POST /v1/search` with a JSON body.

@@ -40,6 +40,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             descriptor_id,
             k: args.k,
             hits,
+            descriptor: None,
         };
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());

@@ -17,7 +17,8 @@ pub(crate) fn router() -> Router<AppState> {
 }
 
 /// The k nearest stored shapes of a query that is not stored: a mesh body (computed with the
-/// configured descriptor; nothing is stored) or JSON `{"descriptor": [128 numbers]}`.
+/// configured descriptor and returned as `descriptor`; nothing is stored) or JSON
+/// `{"descriptor": [128 numbers]}`.
 /// A read: no API key needed.
 #[utoipa::path(
     post, path = "/v1/search", tag = "search", params(KQuery),
@@ -37,7 +38,7 @@ pub(crate) async fn search(
         .and_then(|v| v.to_str().ok())
         .is_some_and(|ct| ct.trim().to_ascii_lowercase().starts_with("application/json"));
     let engine = state.engine().clone();
-    let (descriptor_id, values) = if is_json {
+    let (descriptor_id, values, computed) = if is_json {
         let ApiJson(body) = ApiJson::<DescriptorQuery>::from_request(req, &state).await?;
         let dim = tdsearch_descriptor::DIM;
         if body.descriptor.len() != dim {
@@ -50,7 +51,7 @@ pub(crate) async fn search(
             return Err(ApiError::InvalidParameter("`descriptor` values must be finite".into()));
         }
         let id = body.descriptor_id.unwrap_or_else(|| engine.spec_id().to_string());
-        (id, body.descriptor)
+        (id, body.descriptor, false)
     } else {
         let uq = UploadQuery { format: q.format.clone(), ..UploadQuery::default() };
         let MeshUpload { bytes, hint, .. } = read_mesh_body(&state, &uq, &headers, req).await?;
@@ -67,9 +68,10 @@ pub(crate) async fn search(
             Ok(d.values)
         })
         .await?;
-        (engine.spec_id().to_string(), values)
+        (engine.spec_id().to_string(), values, true)
     };
     let id = descriptor_id.clone();
+    let query = computed.then(|| values.clone());
     let hits = blocking(move || engine.search(&id, &values, k, None)).await?;
-    Ok(Json(SimilarResponse { query: None, descriptor_id, k, hits }))
+    Ok(Json(SimilarResponse { query: None, descriptor_id, k, hits, descriptor: query }))
 }

@@ -521,7 +521,13 @@ pub(crate) async fn similar(
     let engine = state.engine().clone();
     blocking(move || {
         let (descriptor_id, hits) = engine.similar(id, k)?;
-        Ok(Json(SimilarResponse { query: Some(id.to_string()), descriptor_id, k, hits }))
+        Ok(Json(SimilarResponse {
+            query: Some(id.to_string()),
+            descriptor_id,
+            k,
+            hits,
+            descriptor: None,
+        }))
     })
     .await
 }
