@@ -117,6 +117,9 @@ pub fn compute_many(
         let (unit, area) = source.normalized_to_unit_area();
         let mut cfg = EigenConfig::with_k(k.min(n));
         cfg.parallel = opts.parallel_eigen;
+        // Long thin triangles put the attainable residual above the strict 1e-8 for any
+        // solver; the descriptor is insensitive far below 1e-5 (see DESCRIPTOR_ACCEPT_TOL).
+        cfg.accept_tol = Some(tdsearch_spectral::DESCRIPTOR_ACCEPT_TOL);
         let spectrum = laplace_beltrami_spectrum(&unit, &cfg)
             .map_err(|e| DescriptorError::Spectral(e.to_string()))?;
         let mass = vertex_lumped_mass(&unit, MassKind::Voronoi);

@@ -23,6 +23,11 @@ use crate::shift_invert::ShiftInvert;
 /// The solver aims this factor below [`EigenConfig::tol`].
 pub const AIM_FACTOR: f64 = 1e-1;
 
+/// [`EigenConfig::accept_tol`] for descriptors: a residual of 1e-5 moves no vertex of a TD
+/// histogram by a measurable amount, and every mesh with long thin triangles stays
+/// describable (their floor is above the strict 1e-8 for any double-precision solver).
+pub const DESCRIPTOR_ACCEPT_TOL: f64 = 1e-5;
+
 /// The largest problem the dense fallback accepts (an `n` by `n` matrix is formed).
 pub const DENSE_MAX_VERTICES: usize = 6000;
 
@@ -36,6 +41,14 @@ pub struct EigenConfig {
     /// at the solver's attainable floor (about 4e-10 on a 50k-vertex TOSCA mesh, where ARPACK
     /// reaches 1e-11).
     pub tol: f64,
+    /// The largest residual accepted when the iteration stops improving above `tol` (its
+    /// attainable floor); `None` (the default) makes `tol` a hard bound. Meshes with long
+    /// thin triangles have floors above 1e-8 for any double-precision solver (a 1 x 1e-3
+    /// plane: 2e-6 here, 7e-7 for ARPACK; a cylinder of 500:1 triangles: 7e-8 here, 1.7e-8
+    /// for ARPACK), because the floor grows like `eps * lambda_max / lambda`. Descriptors,
+    /// insensitive at that level, set it (`tdsearch-descriptor` uses 1e-5); the reported
+    /// [`SolveStats::max_rel_residual`] is always the residual reached.
+    pub accept_tol: Option<f64>,
     /// Seed of the ChaCha start block (the output is a deterministic function of the input
     /// and this seed).
     pub seed: u64,
@@ -67,6 +80,7 @@ impl Default for EigenConfig {
         Self {
             k: 100,
             tol: 1e-8,
+            accept_tol: None,
             seed: 0x7d5e_a2c4,
             block_size: None,
             max_basis: None,
@@ -394,8 +408,9 @@ pub fn generalized_eigen(
         let apply = |x: faer::MatMut<'_, f64>| op.apply(x, cfg.parallel);
         // Operator tolerance: start near the aim and tighten until the pencil residuals
         // (checked exactly) reach it, or stop improving (the solver's attainable floor);
-        // then the hard bound cfg.tol must hold.
+        // then the hard bound (cfg.tol, or cfg.accept_tol at the floor) must hold.
         let aim = cfg.tol * AIM_FACTOR;
+        let bound = cfg.accept_tol.map_or(cfg.tol, |a| a.max(cfg.tol));
         let mut tol_op = aim;
         let mut verify_s = 0.0;
         // The best verified Ritz vectors so far, copied only when the iteration continues.
@@ -409,14 +424,21 @@ pub fn generalized_eigen(
             match solver.run(&apply, tol_op) {
                 Ok(_theta) => {}
                 Err(SpectralError::NotConverged { converged, wanted, restarts, .. }) => {
-                    if best.as_ref().is_some_and(|b| b.0 <= cfg.tol) {
+                    // The solver leaves its current Ritz vectors in place: check them exactly
+                    // (the residual reported is the one reached, never a placeholder).
+                    let (checks, reached) =
+                        check_y(w, mass, &inv_sqrt, solver.ritz_vectors(), cfg.parallel);
+                    let best_seen = best.as_ref().map_or(f64::INFINITY, |b| b.0);
+                    if reached <= bound && reached <= best_seen {
+                        best = None;
+                        final_worst = reached;
+                        from_solver = true;
+                        last_checks = Some(checks);
                         break;
                     }
-                    // Report the pencil residual actually reached (the solver leaves its
-                    // current Ritz vectors in place), never a placeholder.
-                    let reached =
-                        check_y(w, mass, &inv_sqrt, solver.ritz_vectors(), cfg.parallel).1;
-                    let best_seen = best.map_or(f64::INFINITY, |b| b.0);
+                    if best_seen <= bound {
+                        break;
+                    }
                     return Err(SpectralError::NotConverged {
                         converged,
                         wanted,
@@ -443,7 +465,7 @@ pub fn generalized_eigen(
                     last_checks = Some(checks);
                     break;
                 }
-                if worst <= cfg.tol {
+                if worst <= bound {
                     best = Some((worst, solver.ritz_vectors().to_owned(), checks));
                 }
             } else if done {
@@ -460,7 +482,7 @@ pub fn generalized_eigen(
                 None => final_worst = last_worst,
             }
         }
-        if final_worst > cfg.tol || !final_worst.is_finite() {
+        if final_worst > bound || !final_worst.is_finite() {
             return Err(SpectralError::NotConverged {
                 converged: 0,
                 wanted: nev,
@@ -562,6 +584,14 @@ fn validate(
             k: cfg.k,
             reason: format!("the problem has only {n} vertices"),
         });
+    }
+    if let Some(a) = cfg.accept_tol {
+        if !(a > 0.0) || !(a < 1.0) {
+            return Err(SpectralError::InvalidParameter {
+                name: "accept_tol",
+                reason: format!("must be in (0, 1), got {a}"),
+            });
+        }
     }
     if !(cfg.tol > 0.0) || !(cfg.tol < 1.0) {
         return Err(SpectralError::InvalidParameter {

@@ -170,7 +170,11 @@ pub fn temperature_distribution(mesh: &TriMesh, p: &TdParams) -> Result<Td, Spec
         Scaling::Original => mesh,
     };
     let k_used = p.k.min(m.n_vertices());
-    let spectrum = laplace_beltrami_spectrum(m, &EigenConfig::with_k(k_used))?;
+    let cfg = EigenConfig {
+        accept_tol: Some(crate::eigen::DESCRIPTOR_ACCEPT_TOL),
+        ..EigenConfig::with_k(k_used)
+    };
+    let spectrum = laplace_beltrami_spectrum(m, &cfg)?;
     let t0 = Instant::now();
     let avg = avg_temperature(&spectrum, p.t);
     let histogram = td_histogram(&avg, p.bins);

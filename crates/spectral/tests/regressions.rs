@@ -124,3 +124,31 @@ fn tolerance_below_the_floor_fails_promptly_with_a_finite_residual() {
         assert!(secs < 3.0, "tol {tol}: {secs:.1} s");
     }
 }
+
+/// A 1 x 1e-3 plane of 1000:1 triangles: the attainable residual (about 2e-6, ARPACK's 7e-7)
+/// is far above the strict 1e-8, so the strict solve must fail with the residual reached,
+/// and `accept_tol` must return the spectrum, the residual reported, the eigenvalues right
+/// (Neumann rectangle: lambda_1 = pi^2 / a^2 with a = 1), and the TD pipeline must work.
+#[test]
+fn long_thin_triangles_are_accepted_at_their_floor_when_asked() {
+    let mesh = tdsearch_mesh::primitives::grid_rect_sized(119, 119, 1.0, 1e-3);
+    let strict = EigenConfig::with_k(30);
+    match laplace_beltrami_spectrum(&mesh, &strict) {
+        Err(SpectralError::NotConverged { max_rel_residual, .. }) => {
+            assert!(max_rel_residual.is_finite() && max_rel_residual > 1e-8, "{max_rel_residual}");
+        }
+        other => {
+            panic!("expected NotConverged at 1e-8, got {:?}", other.map(|s| s.max_rel_residual()))
+        }
+    }
+    let relaxed = EigenConfig { accept_tol: Some(1e-5), ..EigenConfig::with_k(30) };
+    let s = laplace_beltrami_spectrum(&mesh, &relaxed).expect("accepted at the floor");
+    assert!(s.max_rel_residual() <= 1e-5 && s.max_rel_residual() > 1e-8);
+    assert!(s.residuals().iter().all(|&r| r <= 1e-5));
+    let l1 = s.eigenvalues()[1];
+    assert!((l1 - PI * PI).abs() < 5e-3 * PI * PI, "lambda_1 = {l1}");
+    let td =
+        tdsearch_spectral::temperature_distribution(&mesh, &tdsearch_spectral::TdParams::default())
+            .expect("the TD pipeline accepts the floor");
+    assert!((td.histogram.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+}

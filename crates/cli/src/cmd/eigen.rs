@@ -27,6 +27,10 @@ pub(crate) struct Args {
     /// Required relative residual of every pair.
     #[arg(long, default_value_t = 1e-8)]
     tol: f64,
+    /// Accept up to this residual when the iteration stops improving above `--tol` (meshes
+    /// with long thin triangles); by default `--tol` is a hard bound.
+    #[arg(long)]
+    accept_tol: Option<f64>,
     /// Seed of the random start block.
     #[arg(long)]
     seed: Option<u64>,
@@ -69,8 +73,18 @@ pub(crate) fn stats_json(s: &SolveStats) -> serde_json::Value {
 }
 
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    let Args { mesh: path, k, unit_area, json, tol, seed, block_size, max_basis, single_thread } =
-        args;
+    let Args {
+        mesh: path,
+        k,
+        unit_area,
+        json,
+        tol,
+        accept_tol,
+        seed,
+        block_size,
+        max_basis,
+        single_thread,
+    } = args;
     let t0 = Instant::now();
     let mesh = load_mesh(&path)?;
     let load_s = t0.elapsed().as_secs_f64();
@@ -82,6 +96,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut cfg = EigenConfig::with_k(k);
     cfg.tol = tol;
+    cfg.accept_tol = accept_tol;
     if let Some(s) = seed {
         cfg.seed = s;
     }
