@@ -17,7 +17,7 @@ pub struct TriMesh {
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 #[non_exhaustive]
 pub struct CleanupReport {
-    /// Vertices in the input (for STL: after welding).
+    /// Vertices in the input, after welding equal coordinates.
     pub input_vertices: usize,
     /// Triangles in the input (after triangulating polygons).
     pub input_faces: usize,
@@ -30,8 +30,8 @@ pub struct CleanupReport {
     /// Polygons with more than three corners that were fan-triangulated (corner 0 with each
     /// following pair), before validation.
     pub triangulated_polygons: usize,
-    /// Vertices merged because they had exactly equal coordinates (STL only: the format is a
-    /// triangle soup).
+    /// Vertices merged because they had exactly equal coordinates (any format: STL is a
+    /// triangle soup, and PLY/OBJ/OFF exporters write soups and seam-split meshes too).
     pub welded_vertices: usize,
 }
 

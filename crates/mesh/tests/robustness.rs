@@ -233,3 +233,41 @@ fn crlf_line_endings_and_a_utf8_bom_are_accepted() {
         assert_eq!((m.mesh.n_vertices(), m.mesh.n_faces()), (3, 1));
     }
 }
+
+/// A triangle soup (every face with its own three corners, as some exporters write PLY, OBJ
+/// and OFF) reads as the connected surface it describes, in every format.
+#[test]
+fn triangle_soups_are_welded_in_every_format() {
+    let p = [[1., 0., 0.], [-1., 0., 0.], [0., 1., 0.], [0., -1., 0.], [0., 0., 1.], [0., 0., -1.]];
+    let f =
+        [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
+    let mut off = String::from("OFF\n24 8 0\n");
+    let mut obj = String::new();
+    let mut ply = String::from(
+        "ply\nformat ascii 1.0\nelement vertex 24\nproperty float x\nproperty float y\n\
+         property float z\nelement face 8\nproperty list uchar int vertex_indices\nend_header\n",
+    );
+    for t in &f {
+        for &v in t {
+            let [x, y, z] = p[v as usize];
+            off.push_str(&format!("{x} {y} {z}\n"));
+            obj.push_str(&format!("v {x} {y} {z}\n"));
+            ply.push_str(&format!("{x} {y} {z}\n"));
+        }
+    }
+    for i in 0..8 {
+        let (a, b, c) = (3 * i, 3 * i + 1, 3 * i + 2);
+        off.push_str(&format!("3 {a} {b} {c}\n"));
+        obj.push_str(&format!("f {} {} {}\n", a + 1, b + 1, c + 1));
+        ply.push_str(&format!("3 {a} {b} {c}\n"));
+    }
+    for (name, text) in [("off", off), ("obj", obj), ("ply", ply)] {
+        let loaded =
+            tdsearch_mesh::read_mesh(text.as_bytes(), None, &tdsearch_mesh::Limits::default())
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(loaded.mesh.n_vertices(), 6, "{name}");
+        assert_eq!(loaded.mesh.n_faces(), 8, "{name}");
+        assert_eq!(loaded.report.welded_vertices, 18, "{name}");
+        assert_eq!(loaded.mesh.connected_components().count, 1, "{name}");
+    }
+}

@@ -80,9 +80,9 @@ pub struct LoadedMesh {
 ///
 /// The format is detected from the content ([`Format::detect`]); `hint` (for example from a
 /// file extension or a Content-Type) is used only when the content is not recognised. Polygons
-/// are fan-triangulated (corner 0 with each following pair of corners). STL vertices with
-/// exactly equal coordinates are welded. Then [`TriMesh::new`] validates and cleans the
-/// result.
+/// are fan-triangulated (corner 0 with each following pair of corners). Vertices with
+/// exactly equal coordinates are welded (every format: triangle soups and seam-split meshes
+/// are common). Then [`TriMesh::new`] validates and cleans the result.
 ///
 /// Never panics, and allocates no more than a small multiple of `bytes.len()` whatever the
 /// header declares.
@@ -129,16 +129,54 @@ pub fn read_mesh_as(
 }
 
 fn read_as(bytes: &[u8], format: Format, limits: &Limits) -> Result<LoadedMesh, MeshError> {
-    let raw = match format {
+    let mut raw = match format {
         Format::Ply => ply::read(bytes, limits)?,
         Format::Off => off::read(bytes, limits)?,
         Format::Obj => obj::read(bytes, limits)?,
         Format::Stl => stl::read(bytes, limits)?,
     };
+    if format != Format::Stl {
+        weld_exact(&mut raw);
+    }
     let (mesh, mut report) = TriMesh::new(raw.positions, raw.faces)?;
     report.triangulated_polygons = raw.triangulated_polygons;
     report.welded_vertices = raw.welded_vertices;
     Ok(LoadedMesh { mesh, format, report })
+}
+
+/// Merges vertices with exactly equal coordinates (`-0.0 == 0.0`), keeping the first of each
+/// and renumbering the faces. Triangle soups (every face with its own three corners, as some
+/// exporters write PLY and OBJ) and meshes split along texture seams are otherwise one
+/// connected component per face or per chart: their Laplacian has one zero eigenvalue per
+/// piece and the descriptor describes nothing. Distinct vertices at one position have no
+/// meaning for the intrinsic geometry this crate serves.
+fn weld_exact(raw: &mut RawMesh) {
+    use std::collections::HashMap;
+    let n = raw.positions.len();
+    // A non-finite coordinate is an error TriMesh::new reports by the file's vertex number.
+    if raw.positions.iter().flatten().any(|c| !c.is_finite()) {
+        return;
+    }
+    let mut index: HashMap<[u64; 3], u32> = HashMap::with_capacity(n);
+    let mut remap = Vec::with_capacity(n);
+    let mut kept = Vec::with_capacity(n);
+    for p in &raw.positions {
+        let key = p.map(|c| (c + 0.0).to_bits());
+        let next = kept.len() as u32;
+        let id = *index.entry(key).or_insert(next);
+        if id == next {
+            kept.push(*p);
+        }
+        remap.push(id);
+    }
+    if kept.len() == n {
+        return;
+    }
+    raw.welded_vertices += n - kept.len();
+    raw.positions = kept;
+    for f in &mut raw.faces {
+        *f = f.map(|v| remap[v as usize]);
+    }
 }
 
 /// What a reader produces: triangles with indices already checked against `positions`.
