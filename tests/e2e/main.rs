@@ -778,3 +778,36 @@ fn a_failed_job_records_why() {
     assert!(m.contains("tdsearch_jobs_failed_total"), "{m}");
     server.stop();
 }
+
+/// Below `store.min_free_bytes` free on the data directory's filesystem the server stops
+/// writing before the disk is full (sled can wedge after ENOSPC): uploads answer 507 with
+/// nothing stored, `/readyz` answers 503 saying why, reads keep working. A threshold above any
+/// real disk's free space makes every filesystem "nearly full".
+#[test]
+fn nearly_full_disk_refuses_uploads_before_writing() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let env = [("TDSEARCH__STORE__MIN_FREE_BYTES", "9223372036854775807")];
+    let server = ChildServer::spawn(dir.path(), &env);
+    let (s, r) = get_json(&c, &server.url("/readyz"));
+    assert_eq!(s, 503, "{r}");
+    assert_eq!(r["disk_ok"].as_bool(), Some(false), "{r}");
+    assert!(r["disk_free_bytes"].as_u64().is_some(), "{r}");
+    let mesh = &mesh_family(1)[0].1;
+    let (s, v) = upload(&c, &server.base, "", "application/octet-stream", to_off(mesh));
+    assert_eq!(s, 507, "{v}");
+    assert_error(&v, "insufficient_storage");
+    let (s, list) = get_json(&c, &server.url("/v1/shapes"));
+    assert_eq!(s, 200);
+    assert_eq!(list["items"].as_array().map(Vec::len), Some(0), "nothing stored: {list}");
+    server.terminate(Duration::from_secs(10));
+
+    // With the default threshold the same directory takes the upload.
+    let server = ChildServer::spawn(dir.path(), &[]);
+    let (s, r) = get_json(&c, &server.url("/readyz"));
+    assert_eq!(s, 200, "{r}");
+    assert_eq!(r["disk_ok"].as_bool(), Some(true), "{r}");
+    let (s, v) = upload(&c, &server.base, "", "application/octet-stream", to_off(mesh));
+    assert_eq!(s, 202, "{v}");
+    server.terminate(Duration::from_secs(10));
+}

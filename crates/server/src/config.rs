@@ -77,6 +77,10 @@ pub struct WorkersConfig {
 pub struct StoreConfig {
     /// Data directory (sled database and mesh files).
     pub data_dir: PathBuf,
+    /// Free bytes on the data directory's filesystem below which uploads answer 507 before
+    /// writing anything and `/readyz` answers 503 (sled 0.34 can wedge after hitting ENOSPC,
+    /// so the service stops writing before the disk is full). 0 disables the check.
+    pub min_free_bytes: u64,
 }
 
 /// `[descriptor]`.

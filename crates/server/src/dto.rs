@@ -210,4 +210,9 @@ pub struct Readiness {
     pub max_queue_depth: usize,
     /// Vectors in the index of the configured descriptor.
     pub indexed: usize,
+    /// The data directory has at least `store.min_free_bytes` free (true when unchecked).
+    pub disk_ok: bool,
+    /// Free bytes on the data directory's filesystem, when checked.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disk_free_bytes: Option<u64>,
 }

@@ -57,6 +57,20 @@ impl AppState {
         &self.inner.config
     }
 
+    /// Whether the data directory's filesystem has at least `store.min_free_bytes` free, and
+    /// the free bytes (`None` when the check is off or the filesystem cannot tell).
+    pub(crate) fn disk_ok(&self) -> (bool, Option<u64>) {
+        let min = self.config().store.min_free_bytes;
+        if min == 0 {
+            return (true, None);
+        }
+        match fs2::available_space(&self.config().store.data_dir) {
+            Ok(free) => (free >= min, Some(free)),
+            // Unknown: do not refuse work on a filesystem that cannot report its space.
+            Err(_) => (true, None),
+        }
+    }
+
     /// The engine.
     pub fn engine(&self) -> &Engine {
         &self.inner.engine

@@ -25,21 +25,33 @@ pub(crate) async fn healthz() -> Json<serde_json::Value> {
     Json(serde_json::json!({"status": "ok"}))
 }
 
-/// Readiness: the store answers, the index is loaded and the queue is below its bound.
+/// Readiness: the store answers, the index is loaded, the queue is below its bound and the
+/// data directory has `store.min_free_bytes` free.
 #[utoipa::path(get, path = "/readyz", tag = "health",
     responses((status = 200, body = Readiness), (status = 503, body = Readiness)))]
 pub(crate) async fn readyz(State(state): State<AppState>) -> impl IntoResponse {
     let engine = state.engine().clone();
     let max_queue_depth = state.config().workers.max_queue_depth;
     let stopping = state.shutdown().is_cancelled();
+    let s = state.clone();
     let r = blocking(move || {
+        let (disk_ok, disk_free_bytes) = s.disk_ok();
         let depth = engine.queue().depth();
         let store = engine.store().shape_count().is_ok() && depth.is_ok();
         let queue_depth = depth.unwrap_or(0);
         let index_loaded = engine.index_loaded();
         let indexed = engine.indexed(engine.spec_id());
-        let ready = store && index_loaded && queue_depth < max_queue_depth && !stopping;
-        Ok(Readiness { ready, store, index_loaded, queue_depth, max_queue_depth, indexed })
+        let ready = store && index_loaded && queue_depth < max_queue_depth && !stopping && disk_ok;
+        Ok(Readiness {
+            ready,
+            store,
+            index_loaded,
+            queue_depth,
+            max_queue_depth,
+            indexed,
+            disk_ok,
+            disk_free_bytes,
+        })
     })
     .await;
     match r {

@@ -332,6 +332,17 @@ pub(crate) async fn upload(
         }
     };
     let engine = state.engine().clone();
+    let disk = {
+        let s = state.clone();
+        blocking(move || Ok(s.disk_ok())).await?
+    };
+    if let (false, free) = disk {
+        return Err(ApiError::InsufficientStorage(format!(
+            "the server's disk is nearly full ({} bytes free, {} required); nothing was stored",
+            free.unwrap_or(0),
+            state.config().store.min_free_bytes
+        )));
+    }
     let depth = {
         let e = engine.clone();
         blocking(move || e.queue().depth().map_err(ApiError::internal)).await?
