@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::Context;
 use serde_json::json;
 use tdsearch_mesh::{read_mesh, Format, Limits, TriMesh};
-use tdsearch_spectral::{laplace_beltrami_spectrum, EigenConfig, SolveStats};
+use tdsearch_spectral::{laplace_beltrami_spectrum, EigenConfig, SolveStats, SpectralError};
 
 /// Arguments of `tdsearch eigen`.
 #[derive(Debug, clap::Args)]
@@ -103,8 +103,23 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     cfg.block_size = block_size;
     cfg.max_basis = max_basis;
     cfg.parallel = !single_thread;
-    let spectrum = laplace_beltrami_spectrum(&mesh, &cfg)
-        .with_context(|| format!("solving {}", path.display()))?;
+    let spectrum = match laplace_beltrami_spectrum(&mesh, &cfg) {
+        Ok(s) => s,
+        // Stopped at its attainable floor above --tol (long thin triangles): say how to
+        // accept it rather than only that it failed.
+        Err(SpectralError::NotConverged { max_rel_residual: r, .. })
+            if accept_tol.is_none() && r.is_finite() && r < 1e-3 =>
+        {
+            anyhow::bail!(
+                "solving {}: the residual stopped improving at {r:.3e}, above --tol {tol:e} \
+                 (meshes with long thin triangles have such a floor for any double-precision \
+                 solver); pass --accept-tol {:.0e} to accept it",
+                path.display(),
+                (r * 10.0).max(tol)
+            );
+        }
+        Err(e) => return Err(e).with_context(|| format!("solving {}", path.display())),
+    };
     let s = spectrum.stats();
     let stdout = std::io::stdout();
     let mut stdout = stdout.lock();
