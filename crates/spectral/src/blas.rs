@@ -109,7 +109,7 @@ fn rows_split(
     parallel: bool,
     f: impl Fn(MatMut<'_, f64>, MatRef<'_, f64>) + Sync,
 ) {
-    let chunked = |mut d: MatMut<'_, f64>, q: MatRef<'_, f64>| {
+    rows_halves(dst, q, parallel, |mut d, q| {
         let n = d.nrows();
         let mut r0 = 0;
         while r0 < n {
@@ -117,16 +117,7 @@ fn rows_split(
             f(d.rb_mut().subrows_mut(r0, r), q.subrows(r0, r));
             r0 += r;
         }
-    };
-    let n = dst.nrows();
-    if parallel && n >= SPLIT_MIN {
-        let h = n / 2;
-        let (d0, d1) = dst.split_at_row_mut(h);
-        let (q0, q1) = q.split_at_row(h);
-        rayon::join(|| chunked(d0, q0), || chunked(d1, q1));
-    } else {
-        chunked(dst, q);
-    }
+    });
 }
 
 /// Runs `f` on the two halves of the rows of `dst` and `q` on two threads when `parallel`

@@ -161,7 +161,7 @@ fn weld_exact(raw: &mut RawMesh) {
     let mut remap = Vec::with_capacity(n);
     let mut kept = Vec::with_capacity(n);
     for p in &raw.positions {
-        let key = p.map(|c| (c + 0.0).to_bits());
+        let key = weld_key(*p);
         let next = kept.len() as u32;
         let id = *index.entry(key).or_insert(next);
         if id == next {
@@ -177,6 +177,11 @@ fn weld_exact(raw: &mut RawMesh) {
     for f in &mut raw.faces {
         *f = f.map(|v| remap[v as usize]);
     }
+}
+
+/// The key under which positions weld: their exact bits, with `-0.0` normalised to `+0.0`.
+pub(crate) fn weld_key(p: [f64; 3]) -> [u64; 3] {
+    p.map(|c| (c + 0.0).to_bits())
 }
 
 /// What a reader produces: triangles with indices already checked against `positions`.

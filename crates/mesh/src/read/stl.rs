@@ -38,8 +38,7 @@ impl Welder {
 
     fn vertex(&mut self, p: [f64; 3], limits: &Limits) -> Result<u32, MeshError> {
         self.corners += 1;
-        // +0.0 normalises -0.0 so the two weld.
-        let key = p.map(|c| (c + 0.0).to_bits());
+        let key = super::weld_key(p);
         if let Some(&i) = self.index.get(&key) {
             return Ok(i);
         }
