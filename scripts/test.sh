@@ -1,12 +1,25 @@
 #!/usr/bin/env bash
-# The test command of README.md: every Rust test (unit, property, corpus, end-to-end against
-# the real server on port 0 with a real sled directory), then the headless-browser test of the
-# web page against the real `tdsearch serve`. Uses the `ci` profile (optimised, so tests that
-# solve real meshes take seconds) for tests and the binary alike, so nothing compiles twice.
+# The test command of README.md: the dependency-arrow check, every Rust test (unit, property,
+# corpus, end-to-end against the real server on port 0 with a real sled directory), the tests
+# that read the academic-use meshes of ../shared/data when they are there, then the
+# headless-browser test of the web page against the real `tdsearch serve`. Uses the `ci`
+# profile (optimised, so tests that solve real meshes take seconds) for tests and the binary
+# alike, so nothing compiles twice.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+scripts/ci/check_deps.sh
 cargo build --profile ci --locked -p tdsearch
 cargo test --profile ci --locked --workspace
+# Tests named shared_data_* read ../shared/data (not in this repository: academic-use data).
+# They are #[ignore]d with that reason, so a plain `cargo test` lists them as ignored; here
+# they run whenever the data is present (CI has it), and fail if a file they need is missing.
+if [ -d ../shared/data ]; then
+  cargo test --profile ci --locked --workspace -- --ignored shared_data_
+else
+  echo "SKIPPED: the shared_data_* tests (no ../shared/data here; listed as ignored above)"
+fi
 if [ "${TDSEARCH_SKIP_BROWSER:-0}" != "1" ]; then
-  TDSEARCH_BIN="$PWD/target/ci/tdsearch" scripts/browser_test.sh
+  TDSEARCH_BIN="$PWD/target/ci/tdsearch" scripts/ci/browser_test.sh
+else
+  echo "SKIPPED: the browser test (TDSEARCH_SKIP_BROWSER=1)"
 fi

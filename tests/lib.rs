@@ -224,36 +224,68 @@ pub enum ServerExe {
 
 /// The `tdsearch` binary next to the test executable's profile directory
 /// (`target/<profile>/tdsearch`, built by `cargo build -p tdsearch`, as `scripts/test.sh`
-/// does), or `$TDSEARCH_BIN`. When neither exists or the binary is older than the test, or
-/// `$TDSEARCH_E2E_SELF_EXEC` is set, the test executable itself serves (see
-/// [`child_server_main`]).
+/// does), or `$TDSEARCH_BIN`, when it is at least as new as every source file of the
+/// workspace (`crates/`, `config/`, `web/`). Otherwise, or when `$TDSEARCH_E2E_SELF_EXEC` is
+/// set, the test executable itself serves (see [`child_server_main`]): it was built from the
+/// current sources by definition.
 pub fn server_exe() -> ServerExe {
     let me = std::env::current_exe().expect("current exe");
     if std::env::var_os("TDSEARCH_E2E_SELF_EXEC").is_some() {
         return ServerExe::SelfExec(me);
     }
-    if let Ok(p) = std::env::var("TDSEARCH_BIN") {
-        return ServerExe::Binary(PathBuf::from(p));
+    match tdsearch_binary() {
+        Ok(bin) => ServerExe::Binary(bin),
+        Err(_) => ServerExe::SelfExec(me),
     }
-    let candidate = me
-        .parent()
-        .and_then(Path::parent)
-        .map(|profile| profile.join(format!("tdsearch{}", std::env::consts::EXE_SUFFIX)));
-    if let Some(bin) = candidate.filter(|b| b.is_file()) {
-        let fresh = match (
-            bin.metadata().and_then(|m| m.modified()),
-            me.metadata().and_then(|m| m.modified()),
-        ) {
-            // `scripts/test.sh` builds the binary just before the tests; an older binary
-            // would test stale code.
-            (Ok(b), Ok(t)) => b + Duration::from_secs(900) >= t,
-            _ => true,
-        };
-        if fresh {
-            return ServerExe::Binary(bin);
+}
+
+/// The up-to-date `tdsearch` binary (see [`server_exe`]), or why there is none: missing, or
+/// older than the named source file.
+pub fn tdsearch_binary() -> Result<PathBuf, String> {
+    let bin = match std::env::var("TDSEARCH_BIN") {
+        Ok(p) => PathBuf::from(p),
+        Err(_) => {
+            let me = std::env::current_exe().map_err(|e| format!("current exe: {e}"))?;
+            me.parent()
+                .and_then(Path::parent)
+                .map(|profile| profile.join(format!("tdsearch{}", std::env::consts::EXE_SUFFIX)))
+                .ok_or("no profile directory above the test executable")?
+        }
+    };
+    let built = bin.metadata().and_then(|m| m.modified()).map_err(|e| {
+        format!("{}: {e} (build it: cargo build --profile ci -p tdsearch)", bin.display())
+    })?;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    for dir in ["crates", "config", "web", "Cargo.lock"] {
+        if let Some(newer) = newest_file(&root.join(dir)).filter(|(t, _)| *t > built) {
+            return Err(format!(
+                "{} is older than {} (rebuild: cargo build --profile ci -p tdsearch)",
+                bin.display(),
+                newer.1.display()
+            ));
         }
     }
-    ServerExe::SelfExec(me)
+    Ok(bin)
+}
+
+/// The most recently modified file below `path` (or `path` itself), skipping `target`.
+fn newest_file(path: &Path) -> Option<(std::time::SystemTime, PathBuf)> {
+    let meta = std::fs::metadata(path).ok()?;
+    if meta.is_file() {
+        return Some((meta.modified().ok()?, path.to_path_buf()));
+    }
+    let mut best: Option<(std::time::SystemTime, PathBuf)> = None;
+    for entry in std::fs::read_dir(path).ok()?.flatten() {
+        if entry.file_name() == "target" || entry.file_name() == "node_modules" {
+            continue;
+        }
+        if let Some(c) = newest_file(&entry.path()) {
+            if best.as_ref().is_none_or(|b| c.0 > b.0) {
+                best = Some(c);
+            }
+        }
+    }
+    best
 }
 
 /// Environment variable that makes the test executable act as a server (self-exec mode).

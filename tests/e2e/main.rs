@@ -2,7 +2,7 @@
 //! real HTTP requests; the crash test kills a real server process with SIGKILL.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::io::Read;
+use std::io::{Read, Write};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
@@ -501,28 +501,24 @@ fn every_error_status_from_real_requests() {
         .unwrap();
     assert_eq!(r.status(), 200);
 
-    // 408: an upload slower than the deadline.
-    struct Slow(usize);
-    impl Read for Slow {
-        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-            if self.0 == 0 {
-                return Ok(0);
-            }
-            std::thread::sleep(Duration::from_millis(300));
-            self.0 -= 1;
-            buf[0] = b' ';
-            Ok(1)
-        }
-    }
+    // 408: an upload slower than the deadline. A raw connection that sends the head and one
+    // byte of a 20-byte body, then nothing: the server must answer 408 (not reset, not hang).
+    // Nothing unread is left in the server's socket, so its close is orderly and the answer
+    // always reaches us.
     let t = Instant::now();
-    let r = c
-        .post(server.url("/v1/shapes?format=off"))
-        .header(key.0, key.1)
-        .body(reqwest::blocking::Body::new(Slow(20)))
-        .send();
-    if let Ok(r) = r {
-        assert_eq!(r.status(), 408);
-    }
+    let mut sock = std::net::TcpStream::connect(server.base.trim_start_matches("http://")).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let head = format!(
+        "POST /v1/shapes?format=off HTTP/1.1\r\nHost: x\r\nAuthorization: {}\r\n\
+         Content-Type: application/octet-stream\r\nContent-Length: 20\r\n\r\nO",
+        key.1
+    );
+    sock.write_all(head.as_bytes()).unwrap();
+    let mut answer = Vec::new();
+    sock.read_to_end(&mut answer).expect("the server answers a slow upload and closes");
+    let answer = String::from_utf8_lossy(&answer);
+    assert!(answer.starts_with("HTTP/1.1 408"), "slow upload: {answer}");
+    assert!(answer.contains("\"timeout\""), "the JSON error shape: {answer}");
     assert!(t.elapsed() < Duration::from_secs(5), "slow upload cut after the deadline");
 
     // 503 with Retry-After once max_queue_depth jobs are pending.
@@ -648,14 +644,12 @@ fn cors_and_request_ids() {
 
 /// The command-line companions on a real data directory: `ingest` (labels from directories),
 /// then the service sees every shape ready; `similar --json` agrees with the service's
-/// `/similar`; `reindex` with another descriptor recomputes every shape. Needs the `tdsearch`
-/// binary (`scripts/test.sh` builds it first); without it the test says so and does nothing.
+/// `/similar`; `reindex` with another descriptor recomputes every shape. Needs an up-to-date
+/// `tdsearch` binary (`scripts/test.sh` builds it first); without one it fails.
 #[test]
 fn cli_ingest_similar_reindex() {
-    let ServerExe::Binary(bin) = server_exe() else {
-        eprintln!("SKIPPED cli_ingest_similar_reindex: no up-to-date tdsearch binary (cargo build -p tdsearch)");
-        return;
-    };
+    // The real binary is what this test is about: without an up-to-date one it fails.
+    let bin = tdsearch_binary().unwrap_or_else(|why| panic!("cli_ingest_similar_reindex: {why}"));
     let meshes = tempfile::tempdir().unwrap();
     let family = mesh_family(9);
     for (i, (label, mesh)) in family.iter().enumerate() {
@@ -810,4 +804,50 @@ fn nearly_full_disk_refuses_uploads_before_writing() {
     let (s, v) = upload(&c, &server.base, "", "application/octet-stream", to_off(mesh));
     assert_eq!(s, 202, "{v}");
     server.terminate(Duration::from_secs(10));
+}
+
+/// `Content-Encoding: gzip` bodies are inflated before parsing, and the body limit bounds the
+/// inflated bytes: a small gzip bomb is refused with 413, a broken stream with 400, another
+/// encoding with 415.
+#[test]
+fn gzip_uploads_are_inflated_and_bounded() {
+    use flate2::{write::GzEncoder, Compression};
+    let gz = |bytes: &[u8]| {
+        let mut e = GzEncoder::new(Vec::new(), Compression::default());
+        e.write_all(bytes).unwrap();
+        e.finish().unwrap()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = test_config(dir.path());
+    cfg.workers.enabled = false;
+    cfg.server.max_body_bytes = 200_000;
+    let server = TestServer::start(cfg);
+    let c = client();
+    let post = |body: Vec<u8>, encoding: &str| {
+        let r = c
+            .post(server.url("/v1/shapes?format=off"))
+            .header("content-type", "application/octet-stream")
+            .header("content-encoding", encoding)
+            .body(body)
+            .send()
+            .unwrap();
+        let s = r.status().as_u16();
+        (s, r.json::<Value>().unwrap_or(Value::Null))
+    };
+    let mesh = to_off(&mesh_family(1)[0].1);
+    let (s, v) = post(gz(&mesh), "gzip");
+    assert_eq!(s, 202, "a gzip upload is accepted: {v}");
+    let (s, v) = get_json(&c, &server.url(&format!("/v1/shapes/{}", id_of(&v))));
+    assert_eq!(s, 200);
+    assert_eq!(v["n_vertices"].as_u64().unwrap() as usize, mesh_family(1)[0].1.n_vertices());
+    // 10 MB of spaces compress to about 10 KB: under the limit compressed, far over inflated.
+    let bomb = gz(&vec![b' '; 10_000_000]);
+    assert!(bomb.len() < 200_000);
+    let (s, v) = post(bomb, "gzip");
+    assert_eq!(s, 413, "the limit bounds the inflated body: {v}");
+    let (s, v) = post(b"\x1f\x8b\x08\x00 definitely not deflate".to_vec(), "gzip");
+    assert_eq!(s, 400, "a broken gzip stream: {v}");
+    let (s, v) = post(mesh.clone(), "br");
+    assert_eq!(s, 415, "an encoding we do not decode: {v}");
+    server.stop();
 }

@@ -224,6 +224,18 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         k: usize,
         exclude: Option<K>,
     ) -> Result<Vec<Neighbor<K>>, IndexError> {
+        self.search_where(q, k, exclude, |_| true)
+    }
+
+    /// [`FlatIndex::search`] among the keys for which `keep` is true: the filter is applied
+    /// inside the scan, so `k` hits come back whenever `k` keys pass it.
+    pub fn search_where(
+        &self,
+        q: &[f32],
+        k: usize,
+        exclude: Option<K>,
+        keep: impl Fn(K) -> bool,
+    ) -> Result<Vec<Neighbor<K>>, IndexError> {
         check(self.dim, q)?;
         if k == 0 {
             return Ok(Vec::new());
@@ -236,12 +248,19 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         pulp::Arch::new().dispatch(|| {
             for (r, (row, &key)) in self.data.chunks_exact(self.dim).zip(&self.keys).enumerate() {
                 let d = l2_squared(q, row);
-                if r != skip {
+                if r != skip && keep(key) {
                     top.offer(d, key);
                 }
             }
         });
         Ok(top.into_sorted())
+    }
+
+    /// Bytes held by the vectors, keys and the key -> row map (capacity, not length).
+    pub fn memory_bytes(&self) -> usize {
+        self.data.capacity() * std::mem::size_of::<f32>()
+            + self.keys.capacity() * std::mem::size_of::<K>()
+            + self.rows.capacity() * (std::mem::size_of::<(K, usize)>() + 1)
     }
 
     /// [`FlatIndex::search`] for many queries at once (`queries` holds them row after row; one

@@ -1,12 +1,13 @@
 //! Exact top-k L2 nearest neighbours over fixed-length f32 vectors, in memory, with no I/O.
 //!
-//! The principal type is [`FlatIndex`]: vectors in one contiguous buffer, a key -> row map,
-//! [`FlatIndex::search`] returning [`Neighbor`]s nearest first (ties by key), identical to a
-//! brute-force scan with [`l2_squared`]. [`FlatIndex::search_batch`] answers many queries in one
-//! pass over memory. Errors are [`IndexError`].
-//!
-//! Difference from the first contract sketch: `search` returns `Result` (a query of the wrong
-//! length or with NaN is an error, not an empty answer or a panic).
+//! [`VectorIndex`] is what a caller needs of an index (insert, remove, top-k search with an
+//! exclusion and a filter predicate, length, memory); [`AnyIndex`] holds one implementation
+//! chosen at run time. The exact implementation is [`FlatIndex`]: vectors in one contiguous
+//! buffer, a key -> row map, [`FlatIndex::search`] returning [`Neighbor`]s nearest first (ties
+//! by key), identical to a brute-force scan with [`l2_squared`]; [`FlatIndex::search_where`]
+//! filters inside the scan; [`FlatIndex::search_batch`] answers many queries in one pass over
+//! memory. Errors are [`IndexError`]: a query of the wrong length or with NaN is an error, not
+//! an empty answer or a panic.
 //!
 //! # Example
 //! ```
@@ -22,8 +23,10 @@
 
 mod distance;
 mod flat;
+mod vector_index;
 
 pub use crate::{
     distance::l2_squared,
     flat::{FlatIndex, IndexError, Neighbor},
+    vector_index::{AnyIndex, VectorIndex},
 };

@@ -1,17 +1,18 @@
-//! The `Queue`.
+//! [`JobQueue`], the job lifecycle every queue backend implements, and [`run_once`], its one
+//! driver.
 
 use tdsearch_store::{
-    Claimed, Finish, JobId, JobRecord, Recovered, ShapeId, ShapeRecord, Store, StoredDescriptor,
-    Submitted,
+    Claimed, ContentHash, Finish, JobId, JobRecord, Recovered, ShapeId, ShapeRecord,
+    StoredDescriptor, Submitted,
 };
 
-use crate::error::{map_store, QueueError};
+use crate::error::QueueError;
 
 /// How many times a job may be claimed without finishing (the process died while computing it)
-/// before [`Queue::recover`] fails it instead of requeuing it.
+/// before [`JobQueue::recover`] fails it instead of requeuing it.
 pub const DEFAULT_MAX_ATTEMPTS: u32 = 3;
 
-/// What [`Queue::run_once`] did.
+/// What [`run_once`] did.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Outcome {
     /// A job ran and its descriptor was stored.
@@ -42,132 +43,101 @@ pub enum Outcome {
     Empty,
 }
 
-/// The durable job queue over a [`Store`]. Synchronous and blocking: call it from worker threads
-/// or `spawn_blocking`. Cheap to clone; safe to use from many threads at once (each pending job
-/// is claimed by exactly one caller).
+/// The life of a descriptor job, whatever holds it. Every method is synchronous and may block
+/// on I/O; implementations are safe to share between threads (each pending job is claimed by
+/// exactly one caller).
 ///
-/// Life of a job: [`Queue::submit`] (then the caller flushes the store before acknowledging) ->
-/// [`Queue::claim`] -> compute -> [`Queue::complete`] or [`Queue::fail`] (then flush). At start-up,
-/// [`Queue::recover`] puts jobs that were claimed when the previous process died back in the queue.
-#[derive(Clone, Debug)]
-pub struct Queue {
-    store: Store,
-    max_attempts: u32,
-}
+/// Life of a job: [`JobQueue::put_mesh`] + [`JobQueue::submit`] (then [`JobQueue::flush`]
+/// before acknowledging) -> [`JobQueue::claim`] -> compute -> [`JobQueue::complete`] or
+/// [`JobQueue::fail`] (then flush). At start-up [`JobQueue::recover`] requeues what a dead
+/// process held. [`crate::suite`] states the required behaviour as tests.
+pub trait JobQueue: Send + Sync + std::fmt::Debug {
+    /// Stores the mesh bytes a job will read, under their content hash (idempotent).
+    fn put_mesh(&self, hash: &ContentHash, bytes: &[u8]) -> Result<(), QueueError>;
 
-impl Queue {
-    /// A queue over `store` with [`DEFAULT_MAX_ATTEMPTS`].
-    pub fn new(store: &Store) -> Queue {
-        Queue { store: store.clone(), max_attempts: DEFAULT_MAX_ATTEMPTS }
-    }
+    /// The mesh bytes of a shape, as given to [`JobQueue::put_mesh`].
+    fn mesh_bytes(&self, shape: &ShapeRecord) -> Result<Vec<u8>, QueueError>;
 
-    /// Sets how many claims a job gets before [`Queue::recover`] fails it (at least 1).
-    pub fn with_max_attempts(mut self, max_attempts: u32) -> Queue {
-        self.max_attempts = max_attempts.max(1);
-        self
-    }
+    /// Registers the shape and its job in one step; the mesh must be stored first.
+    /// [`Submitted::Duplicate`] (nothing written) when a shape with the same hash exists.
+    fn submit(&self, shape: ShapeRecord) -> Result<Submitted, QueueError>;
 
-    /// The store underneath.
-    pub fn store(&self) -> &Store {
-        &self.store
-    }
+    /// Takes the oldest pending job, with its shape, counting the attempt; `None` when nothing
+    /// is pending.
+    fn claim(&self) -> Result<Option<Claimed>, QueueError>;
 
-    /// Registers the shape and its job in one transaction ([`Store::submit`]); the mesh blob must
-    /// be stored first ([`Store::put_mesh_blob`]). Await [`Store::flush_async`] (or call
-    /// [`Store::flush`]) BEFORE acknowledging. [`Submitted::Duplicate`] when the hash is known.
-    pub fn submit(&self, shape: ShapeRecord) -> Result<Submitted, QueueError> {
-        self.store.submit(shape).map_err(map_store)
-    }
-
-    /// Takes the oldest pending job (`pending` -> `inflight`, attempt counted), with its shape.
-    pub fn claim(&self) -> Result<Option<Claimed>, QueueError> {
-        self.store.claim_job().map_err(map_store)
-    }
-
-    /// Stores the descriptor and marks shape `Ready` and job `Done`, in one transaction.
-    /// Idempotent: see [`Store::complete_job`]. Flush before reporting the result.
-    // By value, as in the contract: the caller is done with the descriptor.
-    #[allow(clippy::needless_pass_by_value)]
-    pub fn complete(
+    /// Stores the descriptor and marks the shape ready and the job done, in one step.
+    /// Idempotent: a finished or superseded job, or a deleted shape, gives [`Finish::Dropped`].
+    fn complete(
         &self,
         job: JobId,
         shape: ShapeId,
         descriptor: StoredDescriptor,
-    ) -> Result<Finish, QueueError> {
-        self.store.complete_job(job, shape, &descriptor).map_err(map_store)
-    }
+    ) -> Result<Finish, QueueError>;
 
-    /// Marks shape and job failed with `reason`, in one transaction. Idempotent.
-    pub fn fail(&self, job: JobId, shape: ShapeId, reason: &str) -> Result<Finish, QueueError> {
-        self.store.fail_job(job, shape, reason).map_err(map_store)
-    }
+    /// Marks the shape and the job failed with `reason`, in one step. Idempotent.
+    fn fail(&self, job: JobId, shape: ShapeId, reason: &str) -> Result<Finish, QueueError>;
 
-    /// Start-up recovery: in-flight jobs back to pending (or failed after `max_attempts`
-    /// claims). Returns how many were requeued. Call once, before workers start.
-    pub fn recover(&self) -> Result<usize, QueueError> {
-        Ok(self.recover_detailed()?.requeued)
-    }
+    /// Gives a claimed job back without counting the attempt (graceful shutdown, or a storage
+    /// problem that is not the job's fault). Returns whether it was in flight.
+    fn release(&self, job: JobId) -> Result<bool, QueueError>;
 
-    /// [`Queue::recover`], also counting the jobs it failed.
-    pub fn recover_detailed(&self) -> Result<Recovered, QueueError> {
-        self.store.recover_jobs(self.max_attempts).map_err(map_store)
-    }
+    /// Start-up recovery: jobs claimed by a process that died are pending again, or failed
+    /// after too many attempts. Call once, before workers start.
+    fn recover(&self) -> Result<Recovered, QueueError>;
 
-    /// Gives a claimed job back without counting the attempt (graceful shutdown).
-    pub fn release(&self, job: JobId) -> Result<bool, QueueError> {
-        self.store.release_job(job).map_err(map_store)
-    }
-
-    /// Queues every shape lacking a descriptor under `descriptor_id` (reindex); see
-    /// [`Store::requeue_all`]. Returns the number queued.
-    pub fn requeue_all(&self, descriptor_id: &str) -> Result<usize, QueueError> {
-        self.store.requeue_all(descriptor_id).map_err(map_store)
-    }
-
-    /// Pending jobs (O(1); in-flight ones not included).
-    pub fn depth(&self) -> Result<usize, QueueError> {
-        Ok(self.store.pending_count())
-    }
-
-    /// Jobs claimed and not yet finished.
-    pub fn in_flight(&self) -> usize {
-        self.store.inflight_count()
-    }
+    /// Queues every shape lacking a descriptor under `descriptor_id` (reindex). Returns the
+    /// number queued.
+    fn requeue_all(&self, descriptor_id: &str) -> Result<usize, QueueError>;
 
     /// The job with this id.
-    pub fn job(&self, id: JobId) -> Result<Option<JobRecord>, QueueError> {
-        self.store.job(id).map_err(map_store)
-    }
+    fn job(&self, id: JobId) -> Result<Option<JobRecord>, QueueError>;
 
-    /// Claims one job, runs `compute` on its shape and mesh bytes, and records the result (a
-    /// missing or corrupt mesh blob fails the job with that reason). Does not flush. The loop of
-    /// `run_once` until [`Outcome::Empty`] drains the queue.
-    pub fn run_once(
-        &self,
-        compute: impl FnOnce(&ShapeRecord, &[u8]) -> Result<StoredDescriptor, String>,
-    ) -> Result<Outcome, QueueError> {
-        let Some(Claimed { job, shape }) = self.claim()? else { return Ok(Outcome::Empty) };
-        let (job_id, shape_id) = (job.id, shape.id);
-        let result = match self.store.mesh_blob(&shape.mesh_hash) {
-            Ok(bytes) => compute(&shape, &bytes),
-            Err(e) if e.is_full_disk() || e.is_read_only() => {
-                // Not the job's fault: give it back and report the storage problem.
-                self.release(job_id)?;
-                return Err(QueueError::Store(e));
-            }
-            Err(e) => Err(format!("cannot read the mesh: {e}")),
-        };
-        match result {
-            Ok(d) => match self.complete(job_id, shape_id, d)? {
-                Finish::Applied { .. } => Ok(Outcome::Completed { job: job_id, shape: shape_id }),
-                Finish::Dropped => Ok(Outcome::Dropped { job: job_id, shape: shape_id }),
-            },
-            Err(reason) => match self.fail(job_id, shape_id, &reason)? {
-                Finish::Applied { .. } => {
-                    Ok(Outcome::Failed { job: job_id, shape: shape_id, reason })
-                }
-                Finish::Dropped => Ok(Outcome::Dropped { job: job_id, shape: shape_id }),
-            },
+    /// Up to `limit` jobs in submission order, starting after `after`.
+    fn jobs(&self, after: Option<JobId>, limit: usize) -> Result<Vec<JobRecord>, QueueError>;
+
+    /// Pending jobs (in-flight ones not included).
+    fn depth(&self) -> Result<usize, QueueError>;
+
+    /// Jobs claimed and not yet finished.
+    fn in_flight(&self) -> usize;
+
+    /// Makes every change so far durable.
+    fn flush(&self) -> Result<(), QueueError>;
+}
+
+/// Claims one job of `queue`, runs `compute` on its shape (whose `descriptor_id` is the job's)
+/// and mesh bytes, and records the result: the one driver of the job cycle, for every [`JobQueue`]. A mesh that cannot be read
+/// fails the job with that reason, except when the disk is full or read-only: then the job is
+/// given back (not its fault) and the storage error returned. Does not flush.
+pub fn run_once<Q, F>(queue: &Q, compute: F) -> Result<Outcome, QueueError>
+where
+    Q: JobQueue + ?Sized,
+    F: FnOnce(&ShapeRecord, &[u8]) -> Result<StoredDescriptor, String>,
+{
+    let Some(Claimed { job, mut shape }) = queue.claim()? else { return Ok(Outcome::Empty) };
+    let (job_id, shape_id) = (job.id, shape.id);
+    // The shape as this job sees it: the descriptor to compute is the job's.
+    shape.descriptor_id = job.descriptor_id;
+    let result = match queue.mesh_bytes(&shape) {
+        Ok(bytes) => compute(&shape, &bytes),
+        Err(e) if e.is_full_disk() || e.is_read_only() => {
+            queue.release(job_id)?;
+            return Err(e);
         }
-    }
+        Err(e) => Err(format!("cannot read the mesh: {e}")),
+    };
+    let finish = match result {
+        Ok(d) => queue.complete(job_id, shape_id, d)?,
+        Err(reason) => {
+            return Ok(match queue.fail(job_id, shape_id, &reason)? {
+                Finish::Applied { .. } => Outcome::Failed { job: job_id, shape: shape_id, reason },
+                Finish::Dropped => Outcome::Dropped { job: job_id, shape: shape_id },
+            })
+        }
+    };
+    Ok(match finish {
+        Finish::Applied { .. } => Outcome::Completed { job: job_id, shape: shape_id },
+        Finish::Dropped => Outcome::Dropped { job: job_id, shape: shape_id },
+    })
 }

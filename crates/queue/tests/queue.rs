@@ -1,6 +1,9 @@
 //! The queue on a real store: run_once cycles, failures, duplicates, recovery.
 
-use tdsearch_queue::{Outcome, Queue, QueueError, ShapeStatus, Store, StoredDescriptor, Submitted};
+use tdsearch_queue::{
+    JobQueue, Outcome, QueueError, ShapeStatus, SledQueue as Queue, Store, StoredDescriptor,
+    Submitted,
+};
 use tdsearch_store::{ContentHash, ShapeId, ShapeRecord};
 
 fn submit(q: &Queue, n: u64) -> Submitted {
@@ -82,7 +85,7 @@ fn recover_after_a_crash_runs_the_job_again() {
     let store = Store::open(dir.path()).unwrap();
     let q = Queue::new(&store);
     assert_eq!(q.run_once(compute).unwrap(), Outcome::Empty);
-    assert_eq!(q.recover().unwrap(), 1);
+    assert_eq!(q.recover().unwrap().requeued, 1);
     assert!(matches!(q.run_once(compute).unwrap(), Outcome::Completed { job: j, .. } if j == job));
     assert_eq!(q.job(job).unwrap().unwrap().attempts, 2);
 }

@@ -191,6 +191,14 @@ impl Config {
         if s.api_keys.iter().any(|k| k.len() < 8) {
             return bad("server.api_keys: every key needs at least 8 characters");
         }
+        for origin in &s.cors_origins {
+            if !valid_origin(origin) {
+                return Err(ConfigError::Invalid(format!(
+                    "server.cors_origins: `{origin}` is not an origin (`*` or scheme://host[:port], \
+                     no path)"
+                )));
+            }
+        }
         if self.workers.max_queue_depth == 0 {
             return bad("workers.max_queue_depth must be positive");
         }
@@ -198,6 +206,22 @@ impl Config {
             return bad("limits.max_vertices and limits.max_faces must be positive");
         }
         Ok(())
+    }
+
+    /// What the engine needs of this configuration: the data directory, the descriptor and the
+    /// mesh limits (the byte limit is the body limit).
+    pub fn engine_options(&self) -> Result<tdsearch_engine::EngineOptions, ConfigError> {
+        let opts = tdsearch_engine::EngineOptions {
+            data_dir: self.store.data_dir.clone(),
+            spec: tdsearch_descriptor::DescriptorSpec::default(),
+            limits: tdsearch_mesh::Limits {
+                max_bytes: self.server.max_body_bytes,
+                max_vertices: self.limits.max_vertices,
+                max_faces: self.limits.max_faces,
+            },
+        };
+        opts.with_spec(&self.descriptor.spec)
+            .map_err(|e| ConfigError::Invalid(format!("descriptor.spec: {e}")))
     }
 
     /// The number of worker threads (`workers.count`, or the available cores when 0).
@@ -222,6 +246,19 @@ impl Config {
     pub fn upload_deadline(&self) -> Duration {
         Duration::from_secs_f64(self.server.upload_deadline_secs)
     }
+}
+
+/// `*`, or `scheme://host[:port]` with nothing after the authority, as a header value.
+fn valid_origin(origin: &str) -> bool {
+    if origin == "*" {
+        return true;
+    }
+    let Some((scheme, rest)) = origin.split_once("://") else { return false };
+    !scheme.is_empty()
+        && scheme.chars().all(|c| c.is_ascii_alphanumeric() || "+-.".contains(c))
+        && !rest.is_empty()
+        && !rest.contains(['/', '?', '#', ' '])
+        && axum::http::HeaderValue::from_str(origin).is_ok()
 }
 
 fn parse_table(text: &str, origin: &str) -> Result<toml::Table, ConfigError> {
@@ -363,5 +400,26 @@ mod tests {
             Config::load(None, env(&[("TDSEARCH__SERVER__BASE_PATH", "x/")])),
             Err(ConfigError::Invalid(_))
         ));
+    }
+
+    #[test]
+    fn cors_origins_are_validated_at_load() {
+        for bad in ["example.com", "https://a.example/path", "https://a b", "://x", "https://"] {
+            let e = Config::load(
+                None,
+                env(&[("TDSEARCH__SERVER__CORS_ORIGINS", &format!("[\"{bad}\"]"))]),
+            );
+            assert!(
+                matches!(e, Err(ConfigError::Invalid(ref m)) if m.contains("cors_origins")),
+                "{bad}: {e:?}"
+            );
+        }
+        for good in ["*", "https://a.example", "http://127.0.0.1:5173"] {
+            let c = Config::load(
+                None,
+                env(&[("TDSEARCH__SERVER__CORS_ORIGINS", &format!("[\"{good}\"]"))]),
+            );
+            assert!(c.is_ok(), "{good}: {c:?}");
+        }
     }
 }

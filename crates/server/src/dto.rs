@@ -1,7 +1,66 @@
 //! The JSON wire types of the API (the only serialisable views of shapes, jobs and hits).
 
 use serde::{Deserialize, Serialize};
+use tdsearch_engine::Engine;
+use tdsearch_queue::JobState;
+use tdsearch_store::{ShapeRecord, ShapeStatus};
 use utoipa::{IntoParams, ToSchema};
+
+use crate::error::ApiError;
+
+/// Where a shape is in its life: the one spelling of these words on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum ShapeState {
+    /// Its descriptor job is waiting for a worker.
+    Queued,
+    /// A worker is computing its descriptor now.
+    Running,
+    /// Its descriptor is stored and searchable.
+    Ready,
+    /// Its job failed (`reason` says why).
+    Failed,
+}
+
+impl ShapeState {
+    /// The wire word (`queued`, `running`, `ready`, `failed`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Queued => "queued",
+            Self::Running => "running",
+            Self::Ready => "ready",
+            Self::Failed => "failed",
+        }
+    }
+}
+
+/// Where a descriptor job is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum JobStatus {
+    /// Waiting for a worker.
+    Pending,
+    /// A worker is computing it now.
+    Running,
+    /// Its descriptor was stored.
+    Done,
+    /// It failed, was superseded, or its shape was deleted (`reason` says which).
+    Failed,
+}
+
+/// The wire state of a job (`running` comes from the workers' in-memory set).
+pub(crate) fn job_status_of(
+    engine: &Engine,
+    shape: tdsearch_store::ShapeId,
+    state: &JobState,
+) -> (JobStatus, Option<String>) {
+    match state {
+        JobState::Pending if engine.is_running(shape) => (JobStatus::Running, None),
+        JobState::Pending => (JobStatus::Pending, None),
+        JobState::Done => (JobStatus::Done, None),
+        JobState::Failed { reason } => (JobStatus::Failed, Some(reason.clone())),
+    }
+}
 
 /// A stored shape.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
@@ -9,7 +68,7 @@ pub struct ShapeView {
     /// Shape id (32 lowercase hex digits).
     pub id: String,
     /// `queued`, `running`, `ready` or `failed`.
-    pub status: String,
+    pub status: ShapeState,
     /// Why the job failed, when `status` is `failed`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
@@ -58,7 +117,7 @@ pub struct UploadResponse {
     /// The job computing the descriptor (absent for a duplicate whose job is gone).
     pub job_id: Option<String>,
     /// The shape's status now.
-    pub status: String,
+    pub status: ShapeState,
     /// True when the same geometry was already stored: nothing new was stored or queued.
     pub duplicate: bool,
     /// The full shape, for `200` (duplicate) and `201` (ready within `?wait=`).
@@ -126,6 +185,12 @@ pub struct Hit {
     pub distance: f32,
 }
 
+impl From<tdsearch_engine::Hit> for Hit {
+    fn from(h: tdsearch_engine::Hit) -> Self {
+        Self { id: h.id.to_string(), name: h.name, label: h.label, distance: h.distance }
+    }
+}
+
 /// The answer to a similarity query.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct SimilarResponse {
@@ -164,7 +229,7 @@ pub struct JobView {
     /// Descriptor parameter identifier.
     pub descriptor_id: String,
     /// `pending`, `running`, `done` or `failed`.
-    pub state: String,
+    pub state: JobStatus,
     /// Why it failed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
@@ -215,4 +280,48 @@ pub struct Readiness {
     /// Free bytes on the data directory's filesystem, when checked.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disk_free_bytes: Option<u64>,
+}
+
+/// The wire status of a record (`running` comes from the workers' in-memory set).
+pub(crate) fn status_of(engine: &Engine, rec: &ShapeRecord) -> (ShapeState, Option<String>) {
+    match &rec.status {
+        ShapeStatus::Queued if engine.is_running(rec.id) => (ShapeState::Running, None),
+        ShapeStatus::Queued => (ShapeState::Queued, None),
+        ShapeStatus::Ready => (ShapeState::Ready, None),
+        ShapeStatus::Failed { reason } => (ShapeState::Failed, Some(reason.clone())),
+    }
+}
+
+/// The view of a record, with its descriptor when ready and `with_descriptor`.
+pub(crate) fn view(
+    engine: &Engine,
+    rec: ShapeRecord,
+    with_descriptor: bool,
+) -> Result<ShapeView, ApiError> {
+    let (status, reason) = status_of(engine, &rec);
+    let descriptor = if with_descriptor && matches!(rec.status, ShapeStatus::Ready) {
+        engine.store().descriptor(rec.id, &rec.descriptor_id)?.map(|d| DescriptorView {
+            id: rec.descriptor_id.clone(),
+            values: d.values,
+            compute_ms: d.compute_ms,
+        })
+    } else {
+        None
+    };
+    Ok(ShapeView {
+        id: rec.id.to_string(),
+        status,
+        reason,
+        name: rec.name,
+        label: rec.label,
+        metadata: rec.metadata,
+        format: rec.format,
+        n_vertices: rec.n_vertices,
+        n_faces: rec.n_faces,
+        created_at_ms: rec.created_at_ms,
+        job_id: rec.job_id.map(|j| j.to_string()),
+        mesh_hash: rec.mesh_hash.to_string(),
+        descriptor_id: rec.descriptor_id,
+        descriptor,
+    })
 }

@@ -175,22 +175,44 @@ impl IntoResponse for ApiError {
     }
 }
 
-impl From<tdsearch_store::StoreError> for ApiError {
-    fn from(e: tdsearch_store::StoreError) -> Self {
-        if e.is_full_disk() {
-            tracing::error!(error = %e, "disk full");
-            return Self::InsufficientStorage(
-                "the server's disk is full; nothing was stored".into(),
-            );
-        }
-        if e.is_read_only() {
-            tracing::error!(error = %e, "data directory is read-only");
-            return Self::Unavailable("the server's data directory is read-only".into());
+impl From<tdsearch_engine::EngineError> for ApiError {
+    fn from(e: tdsearch_engine::EngineError) -> Self {
+        use tdsearch_engine::EngineError as E;
+        if let Some(special) = e.store_error().and_then(store_condition) {
+            return special;
         }
         match e {
-            tdsearch_store::StoreError::Invalid(m) => Self::InvalidParameter(m),
+            E::Mesh(m) => m.into(),
+            E::NotFound(m) => Self::NotFound(m),
+            E::NotReady(m) => Self::Conflict(m),
+            E::InvalidParameter(m) => Self::InvalidParameter(m),
             other => Self::Internal(other.into()),
         }
+    }
+}
+
+/// The store conditions a client is told about (full disk 507, read-only 503, invalid input
+/// 422); `None` for the rest, which are internal errors.
+fn store_condition(e: &tdsearch_store::StoreError) -> Option<ApiError> {
+    if e.is_full_disk() {
+        tracing::error!(error = %e, "disk full");
+        return Some(ApiError::InsufficientStorage(
+            "the server's disk is full; nothing was stored".into(),
+        ));
+    }
+    if e.is_read_only() {
+        tracing::error!(error = %e, "data directory is read-only");
+        return Some(ApiError::Unavailable("the server's data directory is read-only".into()));
+    }
+    match e {
+        tdsearch_store::StoreError::Invalid(m) => Some(ApiError::InvalidParameter(m.clone())),
+        _ => None,
+    }
+}
+
+impl From<tdsearch_store::StoreError> for ApiError {
+    fn from(e: tdsearch_store::StoreError) -> Self {
+        store_condition(&e).unwrap_or_else(|| Self::Internal(e.into()))
     }
 }
 

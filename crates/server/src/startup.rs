@@ -6,10 +6,10 @@ use std::time::Duration;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::Config;
-use crate::engine::Engine;
 use crate::routes::router;
 use crate::state::AppState;
-use crate::worker::WorkerPool;
+use tdsearch_engine::Engine;
+use tdsearch_engine::WorkerPool;
 
 /// How long shutdown waits for running jobs before leaving them to `recover` at the next start.
 const WORKER_GRACE: Duration = Duration::from_secs(30);
@@ -40,8 +40,8 @@ impl Application {
     /// were running when the last process stopped, loads the index, starts the workers and
     /// binds `config.server.listen`.
     pub async fn build(config: Config) -> anyhow::Result<Self> {
-        let cfg = config.clone();
-        let engine = tokio::task::spawn_blocking(move || Engine::open(&cfg)).await??;
+        let opts = config.engine_options()?;
+        let engine = tokio::task::spawn_blocking(move || Engine::open(&opts)).await??;
         let n_workers = if config.workers.enabled { config.worker_count() } else { 0 };
         let pool = WorkerPool::start(engine.clone(), n_workers)?;
         let listener = tokio::net::TcpListener::bind(config.server.listen)

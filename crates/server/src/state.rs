@@ -7,8 +7,8 @@ use metrics_exporter_prometheus::PrometheusHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::Config;
-use crate::engine::Engine;
 use crate::error::ApiError;
+use tdsearch_engine::Engine;
 
 /// Shared state of the HTTP handlers: configuration, the engine, the metrics handle.
 #[derive(Clone)]

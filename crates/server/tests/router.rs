@@ -3,7 +3,8 @@
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use http_body_util::BodyExt;
-use tdsearch_server::{router, AppState, Config, Engine};
+use tdsearch_engine::Engine;
+use tdsearch_server::{router, AppState, Config};
 use tokio_util::sync::CancellationToken;
 use tower::ServiceExt;
 
@@ -11,7 +12,7 @@ fn app(dir: &std::path::Path, tweak: impl FnOnce(&mut Config)) -> axum::Router {
     let mut config = Config::default();
     config.store.data_dir = dir.to_path_buf();
     tweak(&mut config);
-    let engine = Engine::open(&config).expect("engine");
+    let engine = Engine::open(&config.engine_options().expect("options")).expect("engine");
     router(AppState::new(config, engine, CancellationToken::new()))
 }
 

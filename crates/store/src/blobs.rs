@@ -61,7 +61,8 @@ impl Blobs {
         }
     }
 
-    /// Durably writes `bytes` under `hash`. Idempotent: an existing blob of the same length is kept.
+    /// Durably writes `bytes` under `hash`. Idempotent: an existing blob is kept only when its
+    /// bytes still hash to its name (a torn or corrupted file is replaced).
     pub(crate) fn put(&self, hash: &ContentHash, bytes: &[u8]) -> Result<(), StoreError> {
         let actual = ContentHash::of(bytes);
         if actual != *hash {
@@ -69,7 +70,7 @@ impl Blobs {
         }
         let dest = self.path(hash);
         if let Ok(m) = fs::metadata(&dest) {
-            if m.is_file() && m.len() == bytes.len() as u64 {
+            if m.is_file() && m.len() == bytes.len() as u64 && self.get(hash).is_ok() {
                 return Ok(());
             }
         }

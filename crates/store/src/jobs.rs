@@ -27,6 +27,40 @@ fn cap_reason(reason: &str) -> String {
     reason[..end].to_owned()
 }
 
+/// Marks `job` failed with `reason` at `now` and writes it: the one way a pending job ends
+/// without a result (its shape deleted, the job superseded).
+fn write_failed(
+    jobs: &sled::transaction::TransactionalTree,
+    key: &[u8],
+    mut job: JobRecord,
+    reason: &str,
+    now: u64,
+) -> crate::store::TxResult<()> {
+    job.state = JobState::Failed { reason: reason.to_owned() };
+    job.finished_at_ms = Some(now);
+    jobs.insert(key, codec::encode_job(&job))?;
+    Ok(())
+}
+
+/// Fails the job stored under `job_id` if it is still pending (see [`write_failed`]).
+pub(crate) fn fail_if_pending(
+    jobs: &sled::transaction::TransactionalTree,
+    job_id: JobId,
+    reason: &str,
+    now: u64,
+) -> crate::store::TxResult<()> {
+    let key = job_id.to_key();
+    let Some(jv) = jobs.get(key)? else { return Ok(()) };
+    let job = match codec::decode_job(job_id, &jv) {
+        Ok(j) => j,
+        Err(e) => return abort(e),
+    };
+    if job.state == JobState::Pending {
+        write_failed(jobs, &key, job, reason, now)?;
+    }
+    Ok(())
+}
+
 fn validate(shape: &ShapeRecord) -> Result<(), StoreError> {
     let too_long = |what: &str, s: &str, max: usize| {
         (s.len() > max).then(|| StoreError::Invalid(format!("{what} longer than {max} bytes")))
@@ -139,9 +173,7 @@ impl Store {
                             Err(e) => return abort(e),
                         },
                         None => {
-                            job.state = JobState::Failed { reason: "shape deleted".to_owned() };
-                            job.finished_at_ms = Some(now_ms());
-                            jobs.insert(&k, codec::encode_job(&job))?;
+                            write_failed(jobs, &k, job, "shape deleted", now_ms())?;
                             return Ok(ClaimStep::Dropped);
                         }
                     };
@@ -236,9 +268,7 @@ impl Store {
                         return Ok((Finish::Dropped, removed_pending));
                     }
                     let Some(sv) = shapes.get(shape_id.to_key())? else {
-                        job.state = JobState::Failed { reason: "shape deleted".to_owned() };
-                        job.finished_at_ms = Some(now);
-                        jobs.insert(&jk, codec::encode_job(&job))?;
+                        write_failed(jobs, &jk, job, "shape deleted", now)?;
                         return Ok((Finish::Dropped, removed_pending));
                     };
                     let mut shape = match codec::decode_shape(shape_id, &sv) {
@@ -405,18 +435,7 @@ impl Store {
                                     delta -= 1;
                                 }
                                 inflight.remove(&ok)?;
-                                if let Some(jv) = jobs.get(ok)? {
-                                    let mut j = match codec::decode_job(old, &jv) {
-                                        Ok(j) => j,
-                                        Err(e) => return abort(e),
-                                    };
-                                    if j.state == JobState::Pending {
-                                        j.state =
-                                            JobState::Failed { reason: "superseded".to_owned() };
-                                        j.finished_at_ms = Some(now);
-                                        jobs.insert(&ok, codec::encode_job(&j))?;
-                                    }
-                                }
+                                fail_if_pending(jobs, old, "superseded", now)?;
                             }
                         }
                         s.descriptor_id = descriptor_id.to_owned();
@@ -458,6 +477,28 @@ impl Store {
     /// Number of jobs currently claimed (O(n) in the in-flight jobs, which the worker pool bounds).
     pub fn inflight_count(&self) -> usize {
         self.inner.inflight.len()
+    }
+
+    /// Up to `limit` jobs in submission order (job ids are FIFO), starting after `after`.
+    pub fn list_jobs(
+        &self,
+        after: Option<JobId>,
+        limit: usize,
+    ) -> Result<Vec<JobRecord>, StoreError> {
+        let start = match after {
+            Some(a) => std::ops::Bound::Excluded(a.to_key().to_vec()),
+            None => std::ops::Bound::Unbounded,
+        };
+        let mut out = Vec::new();
+        for kv in self.inner.jobs.range::<Vec<u8>, _>((start, std::ops::Bound::Unbounded)) {
+            if out.len() >= limit {
+                break;
+            }
+            let (k, v) = kv?;
+            let id = codec::decode_job_id(tree::JOBS, &k)?;
+            out.push(codec::decode_job(id, &v)?);
+        }
+        Ok(out)
     }
 
     /// The job with this id.

@@ -24,16 +24,6 @@
 //! Trees, key layout and the durability argument in full: `crates/store/README.md`. Schema
 //! versions: [`SCHEMA_VERSION`], `migrations/README.md`.
 //!
-//! # Differences from the first contract sketch (`service_api.md`)
-//! - [`JobId`] is 128 bits (64-bit sequence + 64 random bits), shown as 32 hex digits, so job
-//!   ids cannot be enumerated to discover shape ids. It and the other job types are defined here
-//!   (a [`ShapeRecord`] names its job) and re-exported by `tdsearch-queue`.
-//! - The job primitives live on [`Store`] (they are sled transactions); `tdsearch-queue`'s
-//!   `Queue` is the API servers should use.
-//! - Added: [`Store::field`], [`Store::descriptor_ids`], [`Store::for_each_descriptor`],
-//!   [`Store::has_mesh_blob`], [`Store::check_consistency`], [`Store::release_job`],
-//!   [`Store::dir`].
-//!
 //! # Example
 //! ```
 //! use tdsearch_store::{ContentHash, ShapeId, ShapeRecord, ShapeStatus, Store, Submitted};

@@ -261,17 +261,7 @@ impl Store {
                         pending_delta -= 1;
                     }
                     inflight.remove(&jk)?;
-                    if let Some(jv) = jobs.get(jk)? {
-                        let mut j = match codec::decode_job(job, &jv) {
-                            Ok(j) => j,
-                            Err(e) => return abort(e),
-                        };
-                        if j.state == JobState::Pending {
-                            j.state = JobState::Failed { reason: "shape deleted".to_owned() };
-                            j.finished_at_ms = Some(now);
-                            jobs.insert(&jk, codec::encode_job(&j))?;
-                        }
-                    }
+                    crate::jobs::fail_if_pending(jobs, job, "shape deleted", now)?;
                 }
                 Ok(Some((rec.mesh_hash, pending_delta)))
             })
@@ -323,6 +313,21 @@ impl Store {
             let s = std::str::from_utf8(k.get(16..).unwrap_or_default())
                 .map_err(|_| StoreError::corrupt(tree::DESCRIPTORS, "descriptor id not UTF-8"))?;
             out.push(s.to_owned());
+        }
+        Ok(out)
+    }
+
+    /// Every descriptor id under which at least one descriptor is stored (one pass over the
+    /// keys of the `descriptors` tree, no values read).
+    pub fn stored_descriptor_ids(&self) -> Result<std::collections::BTreeSet<String>, StoreError> {
+        let mut out = std::collections::BTreeSet::new();
+        for k in self.inner.descriptors.iter().keys() {
+            let k = k?;
+            let id = std::str::from_utf8(k.get(16..).unwrap_or_default())
+                .map_err(|_| StoreError::corrupt(tree::DESCRIPTORS, "descriptor id not UTF-8"))?;
+            if !out.contains(id) {
+                out.insert(id.to_owned());
+            }
         }
         Ok(out)
     }

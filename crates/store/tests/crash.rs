@@ -67,7 +67,10 @@ fn xorshift(s: &mut u64) -> u64 {
     *s
 }
 
-/// Runs one child round: spawn, let it write for `ms`, SIGKILL, return its output lines.
+/// Runs one child round: spawn, let it write for `ms`, SIGKILL, return its output lines. With
+/// `noflush` the `ms` count from the child's first acknowledgement, so that a slow start on a
+/// loaded machine cannot leave the negative control with nothing to lose; otherwise from the
+/// spawn, so kills also land while the child opens and recovers the store.
 fn run_child(dir: &std::path::Path, round: u64, ms: u64, noflush: bool) -> Vec<String> {
     let exe = std::env::current_exe().unwrap();
     let mut cmd = Command::new(exe);
@@ -81,9 +84,23 @@ fn run_child(dir: &std::path::Path, round: u64, ms: u64, noflush: bool) -> Vec<S
     }
     let mut child = cmd.spawn().unwrap();
     let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
     let reader = std::thread::spawn(move || {
-        BufReader::new(stdout).lines().map_while(Result::ok).collect::<Vec<_>>()
+        let mut lines = Vec::new();
+        let mut first_ack = true;
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if first_ack && line.starts_with("ACK ") {
+                first_ack = false;
+                let _ = tx.send(());
+            }
+            lines.push(line);
+        }
+        lines
     });
+    if noflush {
+        // Bounded: a child that never acknowledges leaves nothing acknowledged to check.
+        let _ = rx.recv_timeout(Duration::from_secs(60));
+    }
     std::thread::sleep(Duration::from_millis(ms));
     child.kill().unwrap(); // SIGKILL on Unix
     let status = child.wait().unwrap();
@@ -91,11 +108,12 @@ fn run_child(dir: &std::path::Path, round: u64, ms: u64, noflush: bool) -> Vec<S
     reader.join().unwrap()
 }
 
+/// The negative control: the harness must see losses when acknowledgements do not wait for a
+/// flush, or its passing runs above prove nothing.
 #[test]
-#[ignore = "shows the harness detects losses: acks without flush must lose some (manual check)"]
 fn harness_catches_acks_without_flush() {
     let dir = tempfile::tempdir().unwrap();
-    let lines = run_child(dir.path(), 0, 700, true);
+    let lines = run_child(dir.path(), 0, 300, true);
     let acked: Vec<ShapeId> = lines
         .iter()
         .filter_map(|l| l.strip_prefix("ACK "))

@@ -1,6 +1,7 @@
 //! A full disk and a read-only data directory give clear typed errors and corrupt nothing
-//! (issue 5). Each test mounts a small tmpfs (needs root, as in CI); where mounting is not
-//! permitted it says so on stderr and returns.
+//! (issue 5). Each test mounts a small tmpfs, which needs root (CI runs as root): where
+//! mounting is not permitted the test fails and says why (skip it by name with
+//! `cargo test -- --skip disk` on such a machine).
 
 mod common;
 
@@ -15,7 +16,7 @@ struct Tmpfs {
 }
 
 impl Tmpfs {
-    fn mount(size: &str) -> Option<Tmpfs> {
+    fn mount(size: &str) -> Tmpfs {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("mnt");
         std::fs::create_dir(&path).unwrap();
@@ -24,11 +25,8 @@ impl Tmpfs {
             .arg(&path)
             .status()
             .is_ok_and(|s| s.success());
-        if !ok {
-            eprintln!("SKIPPED: cannot mount a tmpfs here (needs root)");
-            return None;
-        }
-        Some(Tmpfs { path, _dir: dir })
+        assert!(ok, "cannot mount a tmpfs here (needs root); skip with `--skip disk`");
+        Tmpfs { path, _dir: dir }
     }
 
     fn remount(&self, opts: &str) {
@@ -111,7 +109,7 @@ fn check_all_there(dir: &Path, acked: &[ShapeId]) -> Store {
 #[test]
 #[ignore = "sled may deadlock after ENOSPC; run explicitly"]
 fn full_disk_is_a_clear_error_and_loses_nothing() {
-    let Some(t) = Tmpfs::mount("3m") else { return };
+    let t = Tmpfs::mount("3m");
     let dir = data(&t);
     let mut acked = Vec::new();
     {
@@ -170,7 +168,7 @@ fn full_disk_is_a_clear_error_and_loses_nothing() {
 
 #[test]
 fn read_only_data_directory_is_a_clear_error() {
-    let Some(t) = Tmpfs::mount("16m") else { return };
+    let t = Tmpfs::mount("16m");
     let dir = data(&t);
     let mut acked = Vec::new();
     {

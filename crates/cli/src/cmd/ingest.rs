@@ -6,8 +6,8 @@ use std::time::Instant;
 
 use anyhow::Context as _;
 use indicatif::{ProgressBar, ProgressStyle};
+use tdsearch_engine::{prepare_mesh, Engine, Ingested, UploadMeta};
 use tdsearch_mesh::Format;
-use tdsearch_server::{prepare_mesh, Engine, Ingested, UploadMeta};
 
 use super::serve::{init_tracing, load_config};
 
@@ -89,7 +89,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     if files.is_empty() {
         anyhow::bail!("no mesh files (.ply, .off, .obj, .stl) found");
     }
-    let engine = Engine::open(&config)?;
+    let engine = Engine::open(&config.engine_options()?)?;
     let start = Instant::now();
     let (mut queued, mut duplicates, mut rejected) = (0usize, 0usize, Vec::new());
     let pb = bar(files.len() as u64, "storing");
@@ -158,12 +158,14 @@ pub(crate) fn compute_pending(
             .map(|_| {
                 let pb = pb.clone();
                 s.spawn(move || {
-                    engine.drain(|p| {
-                        if let Err(reason) = &p.outcome {
-                            pb.suspend(|| eprintln!("failed {}: {reason}", p.shape_id));
-                        }
-                        pb.inc(1);
-                    })
+                    engine
+                        .drain(|p| {
+                            if let Err(reason) = &p.outcome {
+                                pb.suspend(|| eprintln!("failed {}: {reason}", p.shape_id));
+                            }
+                            pb.inc(1);
+                        })
+                        .map_err(anyhow::Error::from)
                 })
             })
             .collect();

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use tdsearch_server::Engine;
+use tdsearch_engine::Engine;
 
 use super::ingest::compute_pending;
 use super::serve::{init_tracing, load_config};
@@ -33,7 +33,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         config.descriptor.spec = d;
     }
     let start = Instant::now();
-    let engine = Engine::open(&config)?;
+    let engine = Engine::open(&config.engine_options()?)?;
     let spec_id = engine.spec_id().to_string();
     let queued = engine.queue().requeue_all(&spec_id)?;
     engine.store().flush()?;

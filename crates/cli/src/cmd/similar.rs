@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use tdsearch_server::Engine;
+use tdsearch_engine::Engine;
 
 use super::serve::{init_tracing, load_config};
 
@@ -32,14 +32,14 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         anyhow::bail!("-k must be at least 1");
     }
     let id = args.id.parse().map_err(|_| anyhow::anyhow!("`{}` is not a shape id", args.id))?;
-    let engine = Engine::open(&config)?;
+    let engine = Engine::open(&config.engine_options()?)?;
     let (descriptor_id, hits) = engine.similar(id, args.k)?;
     if args.json {
         let out = tdsearch_server::SimilarResponse {
             query: Some(args.id),
             descriptor_id,
             k: args.k,
-            hits,
+            hits: hits.into_iter().map(Into::into).collect(),
             descriptor: None,
         };
         println!("{}", serde_json::to_string_pretty(&out)?);

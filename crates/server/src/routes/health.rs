@@ -7,7 +7,7 @@ use axum::routing::get;
 use axum::{Json, Router};
 
 use crate::dto::Readiness;
-use crate::routes::shapes::blocking;
+use crate::routes::extract::blocking;
 use crate::state::AppState;
 
 /// The routes of this module.

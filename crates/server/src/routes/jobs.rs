@@ -3,11 +3,11 @@
 use axum::extract::State;
 use axum::routing::get;
 use axum::{Json, Router};
-use tdsearch_queue::{JobId, JobState};
+use tdsearch_queue::JobId;
 
-use crate::dto::JobView;
+use crate::dto::{job_status_of, JobView};
 use crate::error::{ApiError, ApiPath, ErrorBody};
-use crate::routes::shapes::blocking;
+use crate::routes::extract::blocking;
 use crate::state::AppState;
 
 /// The routes of this module.
@@ -35,17 +35,12 @@ pub(crate) async fn get_job(
             .job(job_id)
             .map_err(ApiError::internal)?
             .ok_or_else(|| ApiError::NotFound(format!("no job `{job_id}`")))?;
-        let (state, reason) = match &job.state {
-            JobState::Pending if engine.is_running(job.shape_id) => ("running", None),
-            JobState::Pending => ("pending", None),
-            JobState::Done => ("done", None),
-            JobState::Failed { reason } => ("failed", Some(reason.clone())),
-        };
+        let (state, reason) = job_status_of(&engine, job.shape_id, &job.state);
         Ok(Json(JobView {
             id: job.id.to_string(),
             shape_id: job.shape_id.to_string(),
             descriptor_id: job.descriptor_id,
-            state: state.to_string(),
+            state,
             reason,
             attempts: job.attempts,
             created_at_ms: job.created_at_ms,

@@ -10,6 +10,7 @@ use tower::ServiceBuilder;
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::compression::CompressionLayer;
 use tower_http::cors::{AllowOrigin, CorsLayer};
+use tower_http::decompression::RequestDecompressionLayer;
 use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
 use tower_http::timeout::{RequestBodyDeadlineLayer, TimeoutLayer};
@@ -18,6 +19,7 @@ use tower_http::trace::{DefaultOnResponse, TraceLayer};
 use crate::error::ApiError;
 use crate::state::AppState;
 
+pub(crate) mod extract;
 pub(crate) mod health;
 pub(crate) mod jobs;
 pub(crate) mod openapi;
@@ -32,10 +34,16 @@ pub fn router(state: AppState) -> Router {
     let cfg = state.config().server.clone();
     let request_id = HeaderName::from_static("x-request-id");
     let cors = (!cfg.cors_origins.is_empty()).then(|| {
+        // Config::validate checked every origin, so none is dropped here.
         let origins: Vec<HeaderValue> =
             cfg.cors_origins.iter().filter_map(|o| HeaderValue::from_str(o).ok()).collect();
+        let allow = if cfg.cors_origins.iter().any(|o| o == "*") {
+            AllowOrigin::any()
+        } else {
+            AllowOrigin::list(origins)
+        };
         CorsLayer::new()
-            .allow_origin(AllowOrigin::list(origins))
+            .allow_origin(allow)
             .allow_methods([Method::GET, Method::POST, Method::DELETE])
             .allow_headers([
                 axum::http::header::CONTENT_TYPE,
@@ -61,6 +69,10 @@ pub fn router(state: AppState) -> Router {
                     StatusCode::REQUEST_TIMEOUT,
                     Duration::from_secs_f64(cfg.request_timeout_secs),
                 ))
+                // `Content-Encoding: gzip` bodies are inflated here, outside the body limit, so
+                // the limit bounds the inflated bytes (no gzip bomb gets past it); another
+                // encoding answers 415.
+                .layer(RequestDecompressionLayer::new())
                 .layer(RequestBodyLimitLayer::new(cfg.max_body_bytes))
                 .layer(RequestBodyDeadlineLayer::new(Duration::from_secs_f64(
                     cfg.upload_deadline_secs,

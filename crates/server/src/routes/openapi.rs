@@ -29,7 +29,7 @@ use crate::state::AppState;
         crate::dto::ShapeView, crate::dto::DescriptorView, crate::dto::UploadResponse,
         crate::dto::ShapeList, crate::dto::Hit, crate::dto::SimilarResponse,
         crate::dto::DescriptorQuery, crate::dto::JobView, crate::dto::FieldView,
-        crate::dto::Readiness, crate::error::ErrorBody, crate::error::ErrorDetail,
+        crate::dto::Readiness, crate::dto::ShapeState, crate::dto::JobStatus, crate::error::ErrorBody, crate::error::ErrorDetail,
     )),
     tags(
         (name = "shapes", description = "Upload, list, read and delete shapes"),

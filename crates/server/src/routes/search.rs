@@ -5,10 +5,11 @@ use axum::http::{header, HeaderMap};
 use axum::routing::post;
 use axum::{Json, Router};
 
+use tdsearch_engine::prepare_mesh;
+
 use crate::dto::{DescriptorQuery, KQuery, SimilarResponse, UploadQuery};
-use crate::engine::prepare_mesh;
 use crate::error::{ApiError, ApiJson, ApiQuery, ErrorBody};
-use crate::routes::shapes::{blocking, check_k, read_mesh_body, MeshUpload};
+use crate::routes::extract::{blocking, check_k, read_mesh_body, MeshUpload};
 use crate::state::AppState;
 
 /// The routes of this module.
@@ -72,6 +73,7 @@ pub(crate) async fn search(
     };
     let id = descriptor_id.clone();
     let query = computed.then(|| values.clone());
-    let hits = blocking(move || engine.search(&id, &values, k, None)).await?;
+    let hits = blocking(move || Ok(engine.search(&id, &values, k, None)?)).await?;
+    let hits = hits.into_iter().map(Into::into).collect();
     Ok(Json(SimilarResponse { query: None, descriptor_id, k, hits, descriptor: query }))
 }

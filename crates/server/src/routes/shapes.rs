@@ -2,33 +2,29 @@
 
 use std::time::Duration;
 
-use axum::body::Bytes;
-use axum::extract::{FromRequest, Multipart, Request, State};
+use axum::extract::{Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
-use tdsearch_mesh::Format;
 use tdsearch_store::{ShapeId, ShapeRecord, ShapeStatus};
 
+use tdsearch_engine::{prepare_mesh, read_canonical, Engine, Ingested};
+
 use crate::dto::{
-    DescriptorView, FieldView, KQuery, ListQuery, ShapeList, ShapeView, SimilarResponse,
-    UploadQuery, UploadResponse,
+    status_of, view, FieldView, KQuery, ListQuery, ShapeList, ShapeState, ShapeView,
+    SimilarResponse, UploadQuery, UploadResponse,
 };
-use crate::engine::{prepare_mesh, read_canonical, Engine, Ingested, UploadMeta};
 use crate::error::{ApiError, ApiPath, ApiQuery, ErrorBody};
+use crate::routes::extract::{
+    blocking, check_k, parse_shape_id, read_mesh_body, truncate, MeshUpload,
+};
 use crate::state::AppState;
 
-/// Longest accepted name or label.
-const MAX_NAME_LEN: usize = 256;
-/// Largest accepted metadata object (JSON bytes).
-const MAX_METADATA_BYTES: usize = 64 * 1024;
 /// Largest page of `GET /v1/shapes`.
 const MAX_PAGE: usize = 500;
 /// Default page size.
 const DEFAULT_PAGE: usize = 50;
-/// Default `k`.
-pub(crate) const DEFAULT_K: usize = 10;
 
 /// The routes of this module.
 pub(crate) fn router() -> Router<AppState> {
@@ -39,247 +35,12 @@ pub(crate) fn router() -> Router<AppState> {
         .route("/v1/shapes/{id}/field", get(field))
 }
 
-/// Parses a shape id from a path; anything that is not an id names no shape (404).
-pub(crate) fn parse_shape_id(s: &str) -> Result<ShapeId, ApiError> {
-    s.parse::<ShapeId>().map_err(|_| ApiError::NotFound(format!("no shape `{}`", truncate(s))))
-}
-
-fn truncate(s: &str) -> String {
-    s.chars().take(64).collect()
-}
-
-/// Runs blocking work off the executor; a panic there becomes an internal error.
-pub(crate) async fn blocking<T, F>(f: F) -> Result<T, ApiError>
-where
-    F: FnOnce() -> Result<T, ApiError> + Send + 'static,
-    T: Send + 'static,
-{
-    tokio::task::spawn_blocking(f).await.map_err(ApiError::internal)?
-}
-
-/// The wire status of a record (`running` comes from the workers' in-memory set).
-pub(crate) fn status_of(engine: &Engine, rec: &ShapeRecord) -> (&'static str, Option<String>) {
-    match &rec.status {
-        ShapeStatus::Queued if engine.is_running(rec.id) => ("running", None),
-        ShapeStatus::Queued => ("queued", None),
-        ShapeStatus::Ready => ("ready", None),
-        ShapeStatus::Failed { reason } => ("failed", Some(reason.clone())),
-    }
-}
-
-/// The view of a record, with its descriptor when ready and `with_descriptor`.
-pub(crate) fn view(
-    engine: &Engine,
-    rec: ShapeRecord,
-    with_descriptor: bool,
-) -> Result<ShapeView, ApiError> {
-    let (status, reason) = status_of(engine, &rec);
-    let descriptor = if with_descriptor && matches!(rec.status, ShapeStatus::Ready) {
-        engine.store().descriptor(rec.id, &rec.descriptor_id).map_err(ApiError::internal)?.map(
-            |d| DescriptorView {
-                id: rec.descriptor_id.clone(),
-                values: d.values,
-                compute_ms: d.compute_ms,
-            },
-        )
-    } else {
-        None
-    };
-    Ok(ShapeView {
-        id: rec.id.to_string(),
-        status: status.to_string(),
-        reason,
-        name: rec.name,
-        label: rec.label,
-        metadata: rec.metadata,
-        format: rec.format,
-        n_vertices: rec.n_vertices,
-        n_faces: rec.n_faces,
-        created_at_ms: rec.created_at_ms,
-        job_id: rec.job_id.map(|j| j.to_string()),
-        mesh_hash: rec.mesh_hash.to_string(),
-        descriptor_id: rec.descriptor_id,
-        descriptor,
-    })
-}
-
 fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
     engine
         .store()
         .shape(id)
         .map_err(ApiError::internal)?
         .ok_or_else(|| ApiError::NotFound(format!("no shape `{id}`")))
-}
-
-/// Resolves the format of an upload: `?format=`, then the Content-Type (unless generic), then
-/// the file name's extension; `None` lets the reader detect it from the bytes.
-pub(crate) fn format_hint(
-    explicit: Option<&str>,
-    content_type: Option<&str>,
-    file_name: Option<&str>,
-) -> Result<Option<Format>, ApiError> {
-    if let Some(f) = explicit.map(str::trim).filter(|f| !f.is_empty()) {
-        return Format::from_extension(f).map(Some).ok_or_else(|| {
-            ApiError::UnsupportedFormat(format!("unknown mesh format `{}`", truncate(f)))
-        });
-    }
-    if let Some(ct) = content_type {
-        let essence = ct.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
-        let generic = essence.is_empty()
-            || essence == "application/octet-stream"
-            || essence == "text/plain"
-            || essence == "application/x-www-form-urlencoded";
-        if !generic {
-            return Format::from_mime(&essence).map(Some).ok_or_else(|| {
-                ApiError::UnsupportedFormat(format!(
-                    "unsupported Content-Type `{}`: send a mesh (PLY, OFF, OBJ, STL) or set ?format=",
-                    truncate(&essence)
-                ))
-            });
-        }
-    }
-    if let Some(ext) = file_name.and_then(|n| n.rsplit_once('.')).map(|(_, e)| e) {
-        if let Some(f) = Format::from_extension(ext) {
-            return Ok(Some(f));
-        }
-    }
-    Ok(None)
-}
-
-fn check_text(field: &str, v: Option<String>) -> Result<Option<String>, ApiError> {
-    match v {
-        Some(s) if s.chars().count() > MAX_NAME_LEN => Err(ApiError::InvalidParameter(format!(
-            "`{field}` is longer than {MAX_NAME_LEN} characters"
-        ))),
-        Some(s) if s.is_empty() => Ok(None),
-        other => Ok(other),
-    }
-}
-
-fn parse_metadata(
-    raw: Option<&str>,
-) -> Result<serde_json::Map<String, serde_json::Value>, ApiError> {
-    let Some(raw) = raw.map(str::trim).filter(|r| !r.is_empty()) else {
-        return Ok(serde_json::Map::new());
-    };
-    if raw.len() > MAX_METADATA_BYTES {
-        return Err(ApiError::InvalidParameter(format!(
-            "`metadata` is larger than {MAX_METADATA_BYTES} bytes"
-        )));
-    }
-    match serde_json::from_str::<serde_json::Value>(raw) {
-        Ok(serde_json::Value::Object(m)) => Ok(m),
-        Ok(_) => Err(ApiError::InvalidParameter("`metadata` must be a JSON object".into())),
-        Err(e) => Err(ApiError::InvalidParameter(format!("`metadata` is not valid JSON: {e}"))),
-    }
-}
-
-/// A mesh body with its format hint and metadata.
-pub(crate) struct MeshUpload {
-    pub(crate) bytes: Bytes,
-    pub(crate) hint: Option<Format>,
-    pub(crate) meta: UploadMeta,
-}
-
-/// Reads a raw or multipart mesh body.
-pub(crate) async fn read_mesh_body(
-    state: &AppState,
-    query: &UploadQuery,
-    headers: &HeaderMap,
-    req: Request,
-) -> Result<MeshUpload, ApiError> {
-    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok());
-    let is_multipart = content_type
-        .is_some_and(|ct| ct.trim().to_ascii_lowercase().starts_with("multipart/form-data"));
-    if !is_multipart {
-        let bytes = axum::body::to_bytes(req.into_body(), state.config().server.max_body_bytes)
-            .await
-            .map_err(|e| ApiError::from_body_error(&e))?;
-        if bytes.is_empty() {
-            return Err(ApiError::MalformedMesh("the request body is empty".into()));
-        }
-        let hint = format_hint(query.format.as_deref(), content_type, query.name.as_deref())?;
-        let meta = UploadMeta {
-            name: check_text("name", query.name.clone())?,
-            label: check_text("label", query.label.clone())?,
-            metadata: parse_metadata(query.metadata.as_deref())?,
-        };
-        return Ok(MeshUpload { bytes, hint, meta });
-    }
-    let mut multipart = Multipart::from_request(req, state)
-        .await
-        .map_err(|e| ApiError::BadRequest(e.body_text()))?;
-    let mut file: Option<(Bytes, Option<String>, Option<String>)> = None;
-    let (mut name, mut label, mut metadata, mut format) =
-        (query.name.clone(), query.label.clone(), query.metadata.clone(), query.format.clone());
-    loop {
-        let field = match multipart.next_field().await {
-            Ok(Some(f)) => f,
-            Ok(None) => break,
-            Err(e) => return Err(multipart_error(&e)),
-        };
-        let field_name = field.name().unwrap_or("").to_string();
-        match field_name.as_str() {
-            "file" | "mesh" => {
-                let file_name = field.file_name().map(str::to_string);
-                let ct = field.content_type().map(str::to_string);
-                let data = field.bytes().await.map_err(|e| multipart_error(&e))?;
-                file = Some((data, file_name, ct));
-            }
-            "name" | "label" | "metadata" | "format" => {
-                let text = field.text().await.map_err(|e| multipart_error(&e))?;
-                if text.len() > MAX_METADATA_BYTES {
-                    return Err(ApiError::InvalidParameter(format!(
-                        "field `{field_name}` is too long"
-                    )));
-                }
-                let slot = match field_name.as_str() {
-                    "name" => &mut name,
-                    "label" => &mut label,
-                    "metadata" => &mut metadata,
-                    _ => &mut format,
-                };
-                *slot = Some(text);
-            }
-            _ => {
-                // Drain and ignore unknown fields (browsers may add some).
-                let _ = field.bytes().await.map_err(|e| multipart_error(&e))?;
-            }
-        }
-    }
-    let Some((bytes, file_name, part_ct)) = file else {
-        return Err(ApiError::BadRequest("multipart upload without a `file` field".into()));
-    };
-    if bytes.is_empty() {
-        return Err(ApiError::MalformedMesh("the uploaded file is empty".into()));
-    }
-    let hint = format_hint(format.as_deref(), part_ct.as_deref(), file_name.as_deref())?;
-    let name = name.or_else(|| {
-        file_name.as_deref().map(|n| n.rsplit_once('.').map_or(n, |(stem, _)| stem).to_string())
-    });
-    let meta = UploadMeta {
-        name: check_text("name", name)?,
-        label: check_text("label", label)?,
-        metadata: parse_metadata(metadata.as_deref())?,
-    };
-    Ok(MeshUpload { bytes, hint, meta })
-}
-
-fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {
-    match e.status() {
-        StatusCode::PAYLOAD_TOO_LARGE => {
-            ApiError::TooLarge("the request body is larger than the configured limit".into())
-        }
-        _ => {
-            if let Some(src) = std::error::Error::source(e) {
-                let mapped = ApiError::from_body_error(src);
-                if !matches!(mapped, ApiError::BadRequest(_)) {
-                    return mapped;
-                }
-            }
-            ApiError::BadRequest(e.body_text())
-        }
-    }
 }
 
 /// Store a mesh and queue its descriptor job.
@@ -361,7 +122,7 @@ pub(crate) async fn upload(
         blocking(move || {
             let _permit = permit;
             let prepared = prepare_mesh(&bytes, hint, e.limits())?;
-            e.ingest(&prepared, meta)
+            Ok(e.ingest(&prepared, meta)?)
         })
         .await?
     };
@@ -381,8 +142,11 @@ pub(crate) async fn upload(
                     let body = UploadResponse {
                         shape_id: shape_id.to_string(),
                         job_id: Some(job_id.to_string()),
-                        status: if engine.is_running(shape_id) { "running" } else { "queued" }
-                            .to_string(),
+                        status: if engine.is_running(shape_id) {
+                            ShapeState::Running
+                        } else {
+                            ShapeState::Queued
+                        },
                         duplicate: false,
                         shape: None,
                     };
@@ -398,7 +162,7 @@ pub(crate) async fn upload(
     let body = UploadResponse {
         shape_id: shape.id.clone(),
         job_id: shape.job_id.clone(),
-        status: shape.status.clone(),
+        status: shape.status,
         duplicate,
         shape: Some(shape),
     };
@@ -506,15 +270,6 @@ pub(crate) async fn delete_shape(
     Ok(StatusCode::NO_CONTENT)
 }
 
-/// Checks `k` against `server.max_k`.
-pub(crate) fn check_k(state: &AppState, k: Option<usize>) -> Result<usize, ApiError> {
-    let max = state.config().server.max_k;
-    match k.unwrap_or(DEFAULT_K) {
-        k if (1..=max).contains(&k) => Ok(k),
-        _ => Err(ApiError::InvalidParameter(format!("`k` must be between 1 and {max}"))),
-    }
-}
-
 /// The k nearest stored shapes of a ready shape (itself excluded).
 #[utoipa::path(
     get, path = "/v1/shapes/{id}/similar", tag = "search",
@@ -536,7 +291,7 @@ pub(crate) async fn similar(
             query: Some(id.to_string()),
             descriptor_id,
             k,
-            hits,
+            hits: hits.into_iter().map(Into::into).collect(),
             descriptor: None,
         }))
     })
@@ -569,7 +324,7 @@ pub(crate) async fn field(
         if !matches!(rec.status, ShapeStatus::Ready) {
             return Err(ApiError::Conflict(format!(
                 "shape `{id}` is not ready (status {})",
-                status_of(&engine, &rec).0
+                status_of(&engine, &rec).0.as_str()
             )));
         }
         let d = engine
@@ -622,34 +377,5 @@ mod tests {
     fn unit_range_clamps_into_0_1() {
         assert_eq!(unit_range(&[-0.5, 0.25, 2.0, f32::NAN]), vec![0.0, 0.25, 1.0, 0.0]);
         assert!(unit_range(&[]).is_empty());
-    }
-
-    #[test]
-    fn format_hint_precedence() {
-        assert_eq!(
-            format_hint(Some("off"), Some("model/stl"), Some("a.obj")).unwrap(),
-            Some(Format::Off)
-        );
-        assert!(matches!(
-            format_hint(Some("xyz"), None, None),
-            Err(ApiError::UnsupportedFormat(_))
-        ));
-        assert_eq!(
-            format_hint(None, Some("application/octet-stream"), Some("a.stl")).unwrap(),
-            Some(Format::Stl)
-        );
-        assert_eq!(format_hint(None, None, None).unwrap(), None);
-        assert!(matches!(
-            format_hint(None, Some("image/png"), None),
-            Err(ApiError::UnsupportedFormat(_))
-        ));
-    }
-
-    #[test]
-    fn metadata_must_be_an_object() {
-        assert!(parse_metadata(Some("{\"a\": 1}")).unwrap().contains_key("a"));
-        assert!(parse_metadata(None).unwrap().is_empty());
-        assert!(matches!(parse_metadata(Some("[1]")), Err(ApiError::InvalidParameter(_))));
-        assert!(matches!(parse_metadata(Some("{")), Err(ApiError::InvalidParameter(_))));
     }
 }

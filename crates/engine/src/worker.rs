@@ -1,4 +1,4 @@
-//! [`WorkerPool`]: dedicated threads that claim jobs and compute descriptors off the async
+//! [`WorkerPool`]: dedicated threads that claim jobs and compute descriptors off any async
 //! runtime.
 
 use std::thread::JoinHandle;
@@ -45,7 +45,7 @@ impl WorkerPool {
 
     /// Asks every worker to stop after its current job and waits up to `grace` for them.
     /// Returns false if some worker was still computing then (its job stays in flight in the
-    /// store and is requeued by `recover` at the next start).
+    /// store and is requeued by recovery at the next start).
     pub fn stop(self, grace: Duration) -> bool {
         self.engine.request_stop();
         let deadline = Instant::now() + grace;
@@ -76,7 +76,7 @@ fn work(engine: &Engine) {
             },
             Ok(None) => engine.wait_for_work(POLL_INTERVAL),
             Err(e) => {
-                tracing::error!(error = format!("{e:#}"), "worker: store error");
+                tracing::error!(error = %e, "worker: store error");
                 std::thread::sleep(ERROR_BACKOFF);
             }
         }

@@ -5,7 +5,7 @@
 # the pinned npm packages of tests/browser (npm ci, from package-lock.json).
 # Screenshots and the server log land in tests/browser/artifacts/.
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 ROOT="$PWD"
 
 if [ -z "${TDSEARCH_BIN:-}" ]; then

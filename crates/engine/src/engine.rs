@@ -1,0 +1,571 @@
+//! [`Engine`]: the store, the job queue, the in-memory indexes and the descriptor pipeline.
+
+use std::collections::{BTreeSet, HashMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use tdsearch_descriptor::DescriptorSpec;
+use tdsearch_index::{AnyIndex, VectorIndex};
+use tdsearch_mesh::Limits;
+use tdsearch_queue::{run_once, JobId, JobQueue, Outcome, SledQueue, Submitted};
+use tdsearch_store::{ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor};
+
+use crate::error::EngineError;
+use crate::prepare::{read_canonical, PreparedMesh};
+use crate::wake::Wake;
+
+/// What [`Engine::open`] needs: where the data lives, which descriptor is computed, and the
+/// mesh limits.
+#[derive(Debug, Clone)]
+pub struct EngineOptions {
+    /// The data directory (sled database and mesh files); created if missing.
+    pub data_dir: PathBuf,
+    /// The descriptor computed for every upload.
+    pub spec: DescriptorSpec,
+    /// Mesh size limits for uploads and stored meshes.
+    pub limits: Limits,
+}
+
+impl EngineOptions {
+    /// The default descriptor and limits on `data_dir`.
+    pub fn new(data_dir: impl Into<PathBuf>) -> Self {
+        Self {
+            data_dir: data_dir.into(),
+            spec: DescriptorSpec::default(),
+            limits: Limits::default(),
+        }
+    }
+
+    /// Selects the descriptor by name or id (empty: the default).
+    ///
+    /// # Errors
+    /// [`EngineError::Config`] when `spec` does not parse.
+    pub fn with_spec(mut self, spec: &str) -> Result<Self, EngineError> {
+        let s = spec.trim();
+        self.spec = if s.is_empty() {
+            DescriptorSpec::default()
+        } else {
+            DescriptorSpec::parse(s)
+                .map_err(|e| EngineError::Config(format!("descriptor spec `{s}`: {e}")))?
+        };
+        Ok(self)
+    }
+}
+
+/// Name, label and metadata given with an upload.
+#[derive(Debug, Clone, Default)]
+pub struct UploadMeta {
+    /// Display name.
+    pub name: Option<String>,
+    /// Class label.
+    pub label: Option<String>,
+    /// Free-form metadata.
+    pub metadata: serde_json::Map<String, serde_json::Value>,
+}
+
+/// What [`Engine::ingest`] did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Ingested {
+    /// A new shape was stored and its job queued.
+    Queued {
+        /// The new shape.
+        shape_id: ShapeId,
+        /// Its job.
+        job_id: JobId,
+    },
+    /// The same geometry is already stored.
+    Duplicate {
+        /// The existing shape.
+        shape_id: ShapeId,
+    },
+}
+
+impl Ingested {
+    /// The shape concerned.
+    pub fn shape_id(&self) -> ShapeId {
+        match self {
+            Self::Queued { shape_id, .. } | Self::Duplicate { shape_id } => *shape_id,
+        }
+    }
+}
+
+/// The result of one job run by [`Engine::process_next`].
+#[derive(Debug, Clone)]
+pub struct Processed {
+    /// The shape.
+    pub shape_id: ShapeId,
+    /// `Ok(compute seconds)` or the failure reason.
+    pub outcome: Result<f64, String>,
+}
+
+/// One search result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hit {
+    /// The shape.
+    pub id: ShapeId,
+    /// Its name.
+    pub name: Option<String>,
+    /// Its label.
+    pub label: Option<String>,
+    /// L2 distance to the query.
+    pub distance: f32,
+}
+
+/// The in-memory indexes, one per descriptor id, and the ids that may be searched.
+#[derive(Debug, Default)]
+struct Indexes {
+    /// Loaded indexes.
+    loaded: HashMap<String, AnyIndex<ShapeId>>,
+    /// Every descriptor id with stored descriptors or configured: the only ids a search may
+    /// name (anything else is refused before any scan).
+    known: BTreeSet<String>,
+}
+
+/// The service's core, cheap to clone.
+#[derive(Clone)]
+pub struct Engine {
+    inner: Arc<EngineInner>,
+}
+
+struct EngineInner {
+    store: Store,
+    queue: SledQueue,
+    spec: DescriptorSpec,
+    spec_id: String,
+    limits: Limits,
+    indexes: RwLock<Indexes>,
+    running: Mutex<HashSet<ShapeId>>,
+    wake: Wake,
+    completions: tokio::sync::Notify,
+    index_loaded: AtomicBool,
+    stopping: AtomicBool,
+}
+
+impl std::fmt::Debug for Engine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Engine").field("spec_id", &self.inner.spec_id).finish_non_exhaustive()
+    }
+}
+
+/// Milliseconds since the Unix epoch.
+fn now_ms() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
+}
+
+fn open_store(dir: &Path) -> Result<Store, EngineError> {
+    Store::open(dir).map_err(|e| {
+        if e.is_locked() {
+            EngineError::Config(format!(
+                "the store in {} is in use by another process (a running `tdsearch serve`?): {e}",
+                dir.display()
+            ))
+        } else {
+            EngineError::store(format!("cannot open the store in {}", dir.display()), e)
+        }
+    })
+}
+
+impl Engine {
+    /// Opens the store in `opts.data_dir` (creating it and running migrations), moves jobs
+    /// that were running when the last process stopped back to pending, and loads the index of
+    /// the configured descriptor.
+    pub fn open(opts: &EngineOptions) -> Result<Self, EngineError> {
+        let store = open_store(&opts.data_dir)?;
+        let queue = SledQueue::new(&store);
+        let recovered = queue.recover().map_err(|e| EngineError::queue("queue recovery", e))?;
+        if recovered.requeued > 0 || recovered.failed > 0 {
+            tracing::info!(
+                requeued = recovered.requeued,
+                failed = recovered.failed,
+                "jobs that were running at the last stop were recovered"
+            );
+        }
+        let spec_id = opts.spec.id();
+        let mut known = store
+            .stored_descriptor_ids()
+            .map_err(|e| EngineError::store("listing descriptor ids", e))?;
+        known.insert(spec_id.clone());
+        let engine = Self {
+            inner: Arc::new(EngineInner {
+                store,
+                queue,
+                spec: opts.spec.clone(),
+                spec_id: spec_id.clone(),
+                limits: opts.limits,
+                indexes: RwLock::new(Indexes { loaded: HashMap::new(), known }),
+                running: Mutex::new(HashSet::new()),
+                wake: Wake::default(),
+                completions: tokio::sync::Notify::new(),
+                index_loaded: AtomicBool::new(false),
+                stopping: AtomicBool::new(false),
+            }),
+        };
+        let start = Instant::now();
+        let n = engine.ensure_index(&spec_id)?;
+        engine.inner.index_loaded.store(true, Ordering::SeqCst);
+        tracing::info!(vectors = n, descriptor = %spec_id, secs = start.elapsed().as_secs_f64(), "index loaded");
+        Ok(engine)
+    }
+
+    /// The store.
+    pub fn store(&self) -> &Store {
+        &self.inner.store
+    }
+
+    /// The job queue.
+    pub fn queue(&self) -> &dyn JobQueue {
+        &self.inner.queue
+    }
+
+    /// The configured descriptor.
+    pub fn spec(&self) -> &DescriptorSpec {
+        &self.inner.spec
+    }
+
+    /// The configured descriptor's parameter identifier.
+    pub fn spec_id(&self) -> &str {
+        &self.inner.spec_id
+    }
+
+    /// The mesh limits.
+    pub fn limits(&self) -> &Limits {
+        &self.inner.limits
+    }
+
+    /// True once the configured descriptor's index is loaded.
+    pub fn index_loaded(&self) -> bool {
+        self.inner.index_loaded.load(Ordering::SeqCst)
+    }
+
+    /// True when a worker is computing this shape's descriptor now.
+    pub fn is_running(&self, id: ShapeId) -> bool {
+        self.inner.running.lock().unwrap_or_else(|e| e.into_inner()).contains(&id)
+    }
+
+    /// Whether `descriptor_id` can be searched: it is configured or has stored descriptors.
+    pub fn knows_descriptor(&self, descriptor_id: &str) -> bool {
+        self.read_indexes().known.contains(descriptor_id)
+    }
+
+    /// Number of vectors in the index of `descriptor_id` (0 if not loaded).
+    pub fn indexed(&self, descriptor_id: &str) -> usize {
+        self.read_indexes().loaded.get(descriptor_id).map_or(0, |ix| ix.len())
+    }
+
+    fn read_indexes(&self) -> std::sync::RwLockReadGuard<'_, Indexes> {
+        self.inner.indexes.read().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn write_indexes(&self) -> std::sync::RwLockWriteGuard<'_, Indexes> {
+        self.inner.indexes.write().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Loads the index of a known `descriptor_id` from the store if it is not in memory yet;
+    /// returns its size. An unknown id is refused without touching the store.
+    pub fn ensure_index(&self, descriptor_id: &str) -> Result<usize, EngineError> {
+        {
+            let g = self.read_indexes();
+            if let Some(ix) = g.loaded.get(descriptor_id) {
+                return Ok(ix.len());
+            }
+            if !g.known.contains(descriptor_id) {
+                return Err(unknown_descriptor(descriptor_id));
+            }
+        }
+        let mut g = self.write_indexes();
+        if let Some(ix) = g.loaded.get(descriptor_id) {
+            return Ok(ix.len());
+        }
+        let mut ix = AnyIndex::flat(tdsearch_descriptor::DIM);
+        self.inner
+            .store
+            .for_each_descriptor(descriptor_id, |id, values| {
+                if let Err(e) = ix.insert(id, values) {
+                    tracing::warn!(shape = %id, error = %e, "stored descriptor skipped");
+                }
+            })
+            .map_err(|e| EngineError::store(format!("loading descriptors `{descriptor_id}`"), e))?;
+        let n = ix.len();
+        g.loaded.insert(descriptor_id.to_string(), ix);
+        Ok(n)
+    }
+
+    /// Stores a prepared mesh and queues its job, or finds the same geometry already stored.
+    /// The caller must flush the store before acknowledging.
+    pub fn ingest(
+        &self,
+        prepared: &PreparedMesh,
+        meta: UploadMeta,
+    ) -> Result<Ingested, EngineError> {
+        let store = &self.inner.store;
+        if let Some(existing) =
+            store.shape_by_hash(&prepared.hash).map_err(|e| EngineError::store("lookup", e))?
+        {
+            return Ok(Ingested::Duplicate { shape_id: existing });
+        }
+        let queue = &self.inner.queue;
+        queue
+            .put_mesh(&prepared.hash, &prepared.canonical)
+            .map_err(|e| EngineError::queue("storing the mesh", e))?;
+        let record = ShapeRecord {
+            id: ShapeId::random(),
+            name: meta.name,
+            label: meta.label,
+            metadata: meta.metadata,
+            mesh_hash: prepared.hash,
+            format: prepared.format.as_str().to_string(),
+            n_vertices: prepared.mesh.n_vertices() as u64,
+            n_faces: prepared.mesh.n_faces() as u64,
+            created_at_ms: now_ms(),
+            status: ShapeStatus::Queued,
+            job_id: None,
+            descriptor_id: self.inner.spec_id.clone(),
+        };
+        let shape_id = record.id;
+        match queue.submit(record).map_err(|e| EngineError::queue("queueing the job", e))? {
+            Submitted::Enqueued { job_id, .. } => {
+                self.inner.wake.notify();
+                Ok(Ingested::Queued { shape_id, job_id })
+            }
+            Submitted::Duplicate { shape_id } => Ok(Ingested::Duplicate { shape_id }),
+        }
+    }
+
+    /// Claims one pending job and runs it to completion or failure (through
+    /// [`tdsearch_queue::run_once`]); `None` when the queue is empty. On a store error the job
+    /// stays in flight and recovery requeues it at the next start.
+    pub fn process_next(&self) -> Result<Option<Processed>, EngineError> {
+        let mut ran: Option<(ShapeId, String, Result<(Vec<f32>, f64), String>)> = None;
+        let outcome = run_once(&self.inner.queue, |shape, bytes| {
+            let shape_id = shape.id;
+            let descriptor_id = shape.descriptor_id.clone();
+            self.inner.running.lock().unwrap_or_else(|e| e.into_inner()).insert(shape_id);
+            let result = self.compute(bytes, &descriptor_id);
+            ran = Some((
+                shape_id,
+                descriptor_id,
+                result.as_ref().map(|(d, secs)| (d.values.clone(), *secs)).map_err(Clone::clone),
+            ));
+            result.map(|(d, _)| d)
+        });
+        if let Some((shape_id, ..)) = &ran {
+            self.inner.running.lock().unwrap_or_else(|e| e.into_inner()).remove(shape_id);
+        }
+        self.inner.completions.notify_waiters();
+        let outcome = outcome.map_err(|e| EngineError::queue("recording a job's result", e))?;
+        let Some((shape_id, descriptor_id, result)) = ran else {
+            return match outcome {
+                Outcome::Empty => Ok(None),
+                // A job whose mesh could not be read failed before computing.
+                Outcome::Failed { shape, reason, .. } => {
+                    Ok(Some(Processed { shape_id: shape, outcome: Err(reason) }))
+                }
+                Outcome::Completed { shape, .. } | Outcome::Dropped { shape, .. } => {
+                    Ok(Some(Processed { shape_id: shape, outcome: Err("dropped".into()) }))
+                }
+            };
+        };
+        Ok(Some(match (outcome, result) {
+            (Outcome::Completed { .. }, Ok((values, secs))) => {
+                self.index_insert(&descriptor_id, shape_id, &values);
+                Processed { shape_id, outcome: Ok(secs) }
+            }
+            (Outcome::Failed { reason, .. }, _) => {
+                tracing::warn!(shape = %shape_id, %reason, "descriptor job failed");
+                Processed { shape_id, outcome: Err(reason) }
+            }
+            (_, Ok((_, secs))) => Processed { shape_id, outcome: Ok(secs) },
+            (_, Err(reason)) => Processed { shape_id, outcome: Err(reason) },
+        }))
+    }
+
+    /// Parses a stored mesh and computes its descriptor; never panics (a panic in the
+    /// numerical code becomes a failure reason).
+    fn compute(
+        &self,
+        bytes: &[u8],
+        descriptor_id: &str,
+    ) -> Result<(StoredDescriptor, f64), String> {
+        let spec = if descriptor_id == self.inner.spec_id {
+            self.inner.spec.clone()
+        } else {
+            DescriptorSpec::parse(descriptor_id)
+                .map_err(|e| format!("unknown descriptor `{descriptor_id}`: {e}"))?
+        };
+        let limits = self.inner.limits;
+        let outcome = std::panic::catch_unwind(move || {
+            let mesh =
+                read_canonical(bytes, &limits).map_err(|e| format!("stored mesh invalid: {e}"))?;
+            let start = Instant::now();
+            let d = tdsearch_descriptor::compute(&mesh, &spec).map_err(|e| e.to_string())?;
+            Ok::<_, String>((d, start.elapsed().as_secs_f64()))
+        });
+        let (d, secs) = match outcome {
+            Ok(r) => r?,
+            Err(panic) => {
+                let msg = panic
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| panic.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "unknown panic".to_string());
+                return Err(format!("descriptor computation panicked: {msg}"));
+            }
+        };
+        metrics::histogram!("tdsearch_descriptor_seconds").record(secs);
+        Ok((StoredDescriptor { values: d.values, field: d.field, compute_ms: secs * 1e3 }, secs))
+    }
+
+    /// Adds a computed descriptor to the in-memory index, unless the shape was deleted meanwhile
+    /// (checked under the index lock, which [`Engine::delete`] also takes). When the store
+    /// cannot say, the vector is indexed anyway: a search skips hits whose record is gone, while
+    /// a saved descriptor left out would be missing from every search until a restart.
+    fn index_insert(&self, descriptor_id: &str, shape_id: ShapeId, values: &[f32]) {
+        let mut g = self.write_indexes();
+        g.known.insert(descriptor_id.to_owned());
+        let Some(ix) = g.loaded.get_mut(descriptor_id) else { return };
+        let keep = match self.inner.store.shape(shape_id) {
+            Ok(found) => found.is_some(),
+            Err(e) => {
+                tracing::warn!(shape = %shape_id, error = %e, "store read failed; indexing anyway");
+                true
+            }
+        };
+        if keep {
+            if let Err(e) = ix.insert(shape_id, values) {
+                tracing::warn!(shape = %shape_id, error = %e, "descriptor not indexed");
+            }
+        }
+    }
+
+    /// The `k` nearest shapes in `descriptor_id`'s index of a query vector, nearest first, with
+    /// names and labels (shapes deleted meanwhile are skipped).
+    ///
+    /// # Errors
+    /// [`EngineError::InvalidParameter`] for an unknown descriptor id or a bad query vector.
+    pub fn search(
+        &self,
+        descriptor_id: &str,
+        query: &[f32],
+        k: usize,
+        exclude: Option<ShapeId>,
+    ) -> Result<Vec<Hit>, EngineError> {
+        self.ensure_index(descriptor_id)?;
+        let neighbors = {
+            let g = self.read_indexes();
+            match g.loaded.get(descriptor_id) {
+                Some(ix) => ix
+                    .search(query, k, exclude, None)
+                    .map_err(|e| EngineError::InvalidParameter(format!("bad query vector: {e}")))?,
+                None => Vec::new(),
+            }
+        };
+        let mut hits = Vec::with_capacity(neighbors.len());
+        for n in neighbors {
+            let rec = self
+                .inner
+                .store
+                .shape(n.key)
+                .map_err(|e| EngineError::store("reading a hit's record", e))?;
+            if let Some(rec) = rec {
+                hits.push(Hit {
+                    id: n.key,
+                    name: rec.name,
+                    label: rec.label,
+                    distance: n.distance,
+                });
+            }
+        }
+        Ok(hits)
+    }
+
+    /// The `k` nearest shapes of a stored, ready shape (itself excluded): its descriptor id and
+    /// the hits.
+    ///
+    /// # Errors
+    /// [`EngineError::NotFound`] if unknown, [`EngineError::NotReady`] without a descriptor.
+    pub fn similar(&self, id: ShapeId, k: usize) -> Result<(String, Vec<Hit>), EngineError> {
+        let store = &self.inner.store;
+        let rec = store
+            .shape(id)
+            .map_err(|e| EngineError::store("reading the shape", e))?
+            .ok_or_else(|| EngineError::NotFound(format!("no shape `{id}`")))?;
+        match &rec.status {
+            ShapeStatus::Ready => {}
+            ShapeStatus::Failed { reason } => {
+                return Err(EngineError::NotReady(format!(
+                    "shape `{id}` has no descriptor: its job failed: {reason}"
+                )))
+            }
+            ShapeStatus::Queued => {
+                let status = if self.is_running(id) { "running" } else { "queued" };
+                return Err(EngineError::NotReady(format!(
+                    "shape `{id}` is not ready yet (status {status})"
+                )));
+            }
+        }
+        let d = store
+            .descriptor(id, &rec.descriptor_id)
+            .map_err(|e| EngineError::store("reading the descriptor", e))?
+            .ok_or_else(|| EngineError::NotReady(format!("shape `{id}` has no descriptor")))?;
+        let hits = self.search(&rec.descriptor_id, &d.values, k, Some(id))?;
+        Ok((rec.descriptor_id, hits))
+    }
+
+    /// Deletes a shape from the store and every index; false when it did not exist.
+    pub fn delete(&self, id: ShapeId) -> Result<bool, EngineError> {
+        let existed =
+            self.inner.store.delete_shape(id).map_err(|e| EngineError::store("delete", e))?;
+        let mut g = self.write_indexes();
+        for ix in g.loaded.values_mut() {
+            ix.remove(id);
+        }
+        Ok(existed)
+    }
+
+    /// Waits (on a worker thread) for work or the polling interval.
+    pub(crate) fn wait_for_work(&self, timeout: Duration) {
+        self.inner.wake.wait(timeout);
+    }
+
+    /// Notified whenever a job finishes (for a request that waits for its descriptor).
+    pub fn completions(&self) -> &tokio::sync::Notify {
+        &self.inner.completions
+    }
+
+    /// Asks the workers to stop after their current job.
+    pub fn request_stop(&self) {
+        self.inner.stopping.store(true, Ordering::SeqCst);
+        self.inner.wake.notify();
+    }
+
+    /// True once [`Engine::request_stop`] was called.
+    pub fn stopping(&self) -> bool {
+        self.inner.stopping.load(Ordering::SeqCst)
+    }
+
+    /// Runs pending jobs on this thread until the queue is empty; returns how many ran and how
+    /// many of those failed. `progress` is called after each job.
+    pub fn drain(
+        &self,
+        mut progress: impl FnMut(&Processed),
+    ) -> Result<(usize, usize), EngineError> {
+        let (mut done, mut failed) = (0, 0);
+        while let Some(p) = self.process_next()? {
+            done += 1;
+            if p.outcome.is_err() {
+                failed += 1;
+            }
+            progress(&p);
+        }
+        Ok((done, failed))
+    }
+}
+
+fn unknown_descriptor(descriptor_id: &str) -> EngineError {
+    let shown: String = descriptor_id.chars().take(80).collect();
+    EngineError::InvalidParameter(format!(
+        "no descriptor `{shown}` is stored or configured here; use the id the shapes report"
+    ))
+}

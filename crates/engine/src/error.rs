@@ -1,0 +1,70 @@
+//! [`EngineError`]: what the engine's operations can fail with, without any HTTP meaning. The
+//! server maps each variant to a status in one `From` impl.
+
+use tdsearch_mesh::MeshError;
+use tdsearch_queue::QueueError;
+use tdsearch_store::StoreError;
+
+/// Every error an [`crate::Engine`] operation returns.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EngineError {
+    /// The upload is not a mesh we can read (malformed, unsupported, over the limits); the
+    /// [`MeshError`]'s kind says which.
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    /// No such shape or job.
+    #[error("{0}")]
+    NotFound(String),
+    /// The shape exists but has no descriptor (queued, running or failed).
+    #[error("{0}")]
+    NotReady(String),
+    /// A request parameter is invalid (a query vector of the wrong length, an unknown
+    /// descriptor id, ...).
+    #[error("{0}")]
+    InvalidParameter(String),
+    /// The configuration cannot be used (an unparsable descriptor spec, a locked store).
+    #[error("{0}")]
+    Config(String),
+    /// The store failed; [`StoreError::is_full_disk`] and [`StoreError::is_read_only`] tell the
+    /// conditions a caller may report specially.
+    #[error("{context}: {source}")]
+    Store {
+        /// What the engine was doing.
+        context: String,
+        /// The store's error.
+        #[source]
+        source: StoreError,
+    },
+    /// The queue failed.
+    #[error("{context}: {source}")]
+    Queue {
+        /// What the engine was doing.
+        context: String,
+        /// The queue's error.
+        #[source]
+        source: QueueError,
+    },
+}
+
+impl EngineError {
+    /// A store error with what the engine was doing.
+    pub(crate) fn store(context: impl Into<String>, source: StoreError) -> Self {
+        Self::Store { context: context.into(), source }
+    }
+
+    /// A queue error with what the engine was doing.
+    pub(crate) fn queue(context: impl Into<String>, source: QueueError) -> Self {
+        Self::Queue { context: context.into(), source }
+    }
+
+    /// The store error underneath, if any (a queue error wrapping one included).
+    pub fn store_error(&self) -> Option<&StoreError> {
+        match self {
+            Self::Store { source, .. } | Self::Queue { source: QueueError::Store(source), .. } => {
+                Some(source)
+            }
+            _ => None,
+        }
+    }
+}

@@ -1,0 +1,253 @@
+//! What the handlers share to read a request: ids from paths, `k`, mesh bodies (raw or
+//! multipart) with their format hint and metadata, and [`blocking`] to run CPU or store work
+//! off the executor.
+
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Multipart, Request};
+use axum::http::{header, HeaderMap, StatusCode};
+use tdsearch_engine::UploadMeta;
+use tdsearch_mesh::Format;
+use tdsearch_store::ShapeId;
+
+use crate::dto::UploadQuery;
+use crate::error::ApiError;
+use crate::state::AppState;
+
+/// Longest accepted name or label.
+const MAX_NAME_LEN: usize = 256;
+/// Largest accepted metadata object (JSON bytes).
+const MAX_METADATA_BYTES: usize = 64 * 1024;
+/// Default `k`.
+pub(crate) const DEFAULT_K: usize = 10;
+
+/// Parses a shape id from a path; anything that is not an id names no shape (404).
+pub(crate) fn parse_shape_id(s: &str) -> Result<ShapeId, ApiError> {
+    s.parse::<ShapeId>().map_err(|_| ApiError::NotFound(format!("no shape `{}`", truncate(s))))
+}
+
+pub(crate) fn truncate(s: &str) -> String {
+    s.chars().take(64).collect()
+}
+
+/// Runs blocking work off the executor; a panic there becomes an internal error.
+pub(crate) async fn blocking<T, F>(f: F) -> Result<T, ApiError>
+where
+    F: FnOnce() -> Result<T, ApiError> + Send + 'static,
+    T: Send + 'static,
+{
+    tokio::task::spawn_blocking(f).await.map_err(ApiError::internal)?
+}
+
+/// Resolves the format of an upload: `?format=`, then the Content-Type (unless generic), then
+/// the file name's extension; `None` lets the reader detect it from the bytes.
+pub(crate) fn format_hint(
+    explicit: Option<&str>,
+    content_type: Option<&str>,
+    file_name: Option<&str>,
+) -> Result<Option<Format>, ApiError> {
+    if let Some(f) = explicit.map(str::trim).filter(|f| !f.is_empty()) {
+        return Format::from_extension(f).map(Some).ok_or_else(|| {
+            ApiError::UnsupportedFormat(format!("unknown mesh format `{}`", truncate(f)))
+        });
+    }
+    if let Some(ct) = content_type {
+        let essence = ct.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+        let generic = essence.is_empty()
+            || essence == "application/octet-stream"
+            || essence == "text/plain"
+            || essence == "application/x-www-form-urlencoded";
+        if !generic {
+            return Format::from_mime(&essence).map(Some).ok_or_else(|| {
+                ApiError::UnsupportedFormat(format!(
+                    "unsupported Content-Type `{}`: send a mesh (PLY, OFF, OBJ, STL) or set ?format=",
+                    truncate(&essence)
+                ))
+            });
+        }
+    }
+    if let Some(ext) = file_name.and_then(|n| n.rsplit_once('.')).map(|(_, e)| e) {
+        if let Some(f) = Format::from_extension(ext) {
+            return Ok(Some(f));
+        }
+    }
+    Ok(None)
+}
+
+fn check_text(field: &str, v: Option<String>) -> Result<Option<String>, ApiError> {
+    match v {
+        Some(s) if s.chars().count() > MAX_NAME_LEN => Err(ApiError::InvalidParameter(format!(
+            "`{field}` is longer than {MAX_NAME_LEN} characters"
+        ))),
+        Some(s) if s.is_empty() => Ok(None),
+        other => Ok(other),
+    }
+}
+
+fn parse_metadata(
+    raw: Option<&str>,
+) -> Result<serde_json::Map<String, serde_json::Value>, ApiError> {
+    let Some(raw) = raw.map(str::trim).filter(|r| !r.is_empty()) else {
+        return Ok(serde_json::Map::new());
+    };
+    if raw.len() > MAX_METADATA_BYTES {
+        return Err(ApiError::InvalidParameter(format!(
+            "`metadata` is larger than {MAX_METADATA_BYTES} bytes"
+        )));
+    }
+    match serde_json::from_str::<serde_json::Value>(raw) {
+        Ok(serde_json::Value::Object(m)) => Ok(m),
+        Ok(_) => Err(ApiError::InvalidParameter("`metadata` must be a JSON object".into())),
+        Err(e) => Err(ApiError::InvalidParameter(format!("`metadata` is not valid JSON: {e}"))),
+    }
+}
+
+/// A mesh body with its format hint and metadata.
+pub(crate) struct MeshUpload {
+    pub(crate) bytes: Bytes,
+    pub(crate) hint: Option<Format>,
+    pub(crate) meta: UploadMeta,
+}
+
+/// Reads a raw or multipart mesh body.
+pub(crate) async fn read_mesh_body(
+    state: &AppState,
+    query: &UploadQuery,
+    headers: &HeaderMap,
+    req: Request,
+) -> Result<MeshUpload, ApiError> {
+    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok());
+    let is_multipart = content_type
+        .is_some_and(|ct| ct.trim().to_ascii_lowercase().starts_with("multipart/form-data"));
+    if !is_multipart {
+        let bytes = axum::body::to_bytes(req.into_body(), state.config().server.max_body_bytes)
+            .await
+            .map_err(|e| ApiError::from_body_error(&e))?;
+        if bytes.is_empty() {
+            return Err(ApiError::MalformedMesh("the request body is empty".into()));
+        }
+        let hint = format_hint(query.format.as_deref(), content_type, query.name.as_deref())?;
+        let meta = UploadMeta {
+            name: check_text("name", query.name.clone())?,
+            label: check_text("label", query.label.clone())?,
+            metadata: parse_metadata(query.metadata.as_deref())?,
+        };
+        return Ok(MeshUpload { bytes, hint, meta });
+    }
+    let mut multipart = Multipart::from_request(req, state)
+        .await
+        .map_err(|e| ApiError::BadRequest(e.body_text()))?;
+    let mut file: Option<(Bytes, Option<String>, Option<String>)> = None;
+    let (mut name, mut label, mut metadata, mut format) =
+        (query.name.clone(), query.label.clone(), query.metadata.clone(), query.format.clone());
+    loop {
+        let field = match multipart.next_field().await {
+            Ok(Some(f)) => f,
+            Ok(None) => break,
+            Err(e) => return Err(multipart_error(&e)),
+        };
+        let field_name = field.name().unwrap_or("").to_string();
+        match field_name.as_str() {
+            "file" | "mesh" => {
+                let file_name = field.file_name().map(str::to_string);
+                let ct = field.content_type().map(str::to_string);
+                let data = field.bytes().await.map_err(|e| multipart_error(&e))?;
+                file = Some((data, file_name, ct));
+            }
+            "name" | "label" | "metadata" | "format" => {
+                let text = field.text().await.map_err(|e| multipart_error(&e))?;
+                if text.len() > MAX_METADATA_BYTES {
+                    return Err(ApiError::InvalidParameter(format!(
+                        "field `{field_name}` is too long"
+                    )));
+                }
+                let slot = match field_name.as_str() {
+                    "name" => &mut name,
+                    "label" => &mut label,
+                    "metadata" => &mut metadata,
+                    _ => &mut format,
+                };
+                *slot = Some(text);
+            }
+            _ => {
+                // Drain and ignore unknown fields (browsers may add some).
+                let _ = field.bytes().await.map_err(|e| multipart_error(&e))?;
+            }
+        }
+    }
+    let Some((bytes, file_name, part_ct)) = file else {
+        return Err(ApiError::BadRequest("multipart upload without a `file` field".into()));
+    };
+    if bytes.is_empty() {
+        return Err(ApiError::MalformedMesh("the uploaded file is empty".into()));
+    }
+    let hint = format_hint(format.as_deref(), part_ct.as_deref(), file_name.as_deref())?;
+    let name = name.or_else(|| {
+        file_name.as_deref().map(|n| n.rsplit_once('.').map_or(n, |(stem, _)| stem).to_string())
+    });
+    let meta = UploadMeta {
+        name: check_text("name", name)?,
+        label: check_text("label", label)?,
+        metadata: parse_metadata(metadata.as_deref())?,
+    };
+    Ok(MeshUpload { bytes, hint, meta })
+}
+
+fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {
+    match e.status() {
+        StatusCode::PAYLOAD_TOO_LARGE => {
+            ApiError::TooLarge("the request body is larger than the configured limit".into())
+        }
+        _ => {
+            if let Some(src) = std::error::Error::source(e) {
+                let mapped = ApiError::from_body_error(src);
+                if !matches!(mapped, ApiError::BadRequest(_)) {
+                    return mapped;
+                }
+            }
+            ApiError::BadRequest(e.body_text())
+        }
+    }
+}
+
+/// Checks `k` against `server.max_k`.
+pub(crate) fn check_k(state: &AppState, k: Option<usize>) -> Result<usize, ApiError> {
+    let max = state.config().server.max_k;
+    match k.unwrap_or(DEFAULT_K) {
+        k if (1..=max).contains(&k) => Ok(k),
+        _ => Err(ApiError::InvalidParameter(format!("`k` must be between 1 and {max}"))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn format_hint_precedence() {
+        assert_eq!(
+            format_hint(Some("off"), Some("model/stl"), Some("a.obj")).unwrap(),
+            Some(Format::Off)
+        );
+        assert!(matches!(
+            format_hint(Some("xyz"), None, None),
+            Err(ApiError::UnsupportedFormat(_))
+        ));
+        assert_eq!(
+            format_hint(None, Some("application/octet-stream"), Some("a.stl")).unwrap(),
+            Some(Format::Stl)
+        );
+        assert_eq!(format_hint(None, None, None).unwrap(), None);
+        assert!(matches!(
+            format_hint(None, Some("image/png"), None),
+            Err(ApiError::UnsupportedFormat(_))
+        ));
+    }
+
+    #[test]
+    fn metadata_must_be_an_object() {
+        assert!(parse_metadata(Some("{\"a\": 1}")).unwrap().contains_key("a"));
+        assert!(parse_metadata(None).unwrap().is_empty());
+        assert!(matches!(parse_metadata(Some("[1]")), Err(ApiError::InvalidParameter(_))));
+        assert!(matches!(parse_metadata(Some("{")), Err(ApiError::InvalidParameter(_))));
+    }
+}

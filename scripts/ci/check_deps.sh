@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# The dependency arrow of ARCHITECTURE.md, checked on the resolved graph (Cargo.lock):
+#   cli -> server -> engine -> queue/store/index -> descriptor -> spectral -> mesh
+# No crate below `server` may depend (directly or not) on axum, hyper or tower-http; the
+# numerical crates (mesh, spectral, descriptor, index) may not depend on sled, serde_json,
+# tokio or any HTTP/NATS client either. Exits non-zero and names the offending path.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+fail=0
+check() {
+  local crate=$1 pattern=$2
+  local hits
+  hits=$(cargo tree --locked -q -p "$crate" -e normal --prefix none 2>/dev/null \
+    | sed 's/ .*//' | sort -u | grep -E "^($pattern)$" || true)
+  if [ -n "$hits" ]; then
+    echo "FAIL: $crate depends on: $(echo "$hits" | tr '\n' ' ')"
+    fail=1
+  else
+    echo "ok: $crate has none of ($pattern)"
+  fi
+}
+http='axum|axum-core|hyper|hyper-util|tower-http|tower|utoipa'
+for c in tdsearch-engine tdsearch-queue tdsearch-store tdsearch-index tdsearch-eval \
+         tdsearch-descriptor tdsearch-spectral tdsearch-mesh; do
+  check "$c" "$http"
+done
+for c in tdsearch-mesh tdsearch-spectral tdsearch-descriptor tdsearch-index; do
+  check "$c" 'sled|serde_json|tokio|async-nats|reqwest'
+done
+# The arrow itself: no crate depends on one above it.
+order=(tdsearch-mesh tdsearch-spectral tdsearch-descriptor tdsearch-index tdsearch-store tdsearch-queue tdsearch-engine tdsearch-server tdsearch)
+for i in "${!order[@]}"; do
+  above=$(printf '%s|' "${order[@]:$((i + 1))}"); above=${above%|}
+  [ -n "$above" ] && check "${order[$i]}" "$above"
+done
+exit $fail
