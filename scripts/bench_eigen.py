@@ -1,9 +1,12 @@
 #!/usr/bin/env python3
-"""Runs `tdsearch eigen` and `ref_td.py` side by side (see bench_eigen.sh) and prints a
-markdown table: N, k, our eigensolve seconds, the reference's, their ratio, peak RSS of
-both, largest relative residual of both, and the fitted exponent of cost versus N over the
-perf spheres. Eigensolve = factorization + iteration (+ our residual verification) on both
-sides; assembly, file loading and descriptors are excluded (both report them separately)."""
+"""Runs our eigensolver (the `eigen_json` example, or BIN: `tdsearch eigen --json` takes the
+same arguments) and `ref_td.py` side by side (see bench_eigen.sh) and prints the CPU model,
+then one markdown table per vector level (TDSEARCH_SIMD): N, k, our eigensolve seconds, the
+reference's, their ratio, peak RSS of both, largest relative residual of both, the largest
+relative eigenvalue difference, the vector level that ran, and the fitted exponent of cost
+versus N over the perf spheres. Eigensolve = factorization + iteration (+ our residual
+verification) on both sides; assembly, file loading and descriptors are excluded (both report
+them separately)."""
 import argparse
 import json
 import math
@@ -18,10 +21,26 @@ SPHERES = {"5k": 22, "25k": 50, "50k": 71, "100k": 100, "200k": 141}
 TOSCA = ["centaur4", "horse6", "cat1", "victoria21", "michael11"]
 
 
-def timed(cmd):
+def cpu_model():
+    """The CPU's model name and the vector extensions that matter here."""
+    model, flags = "unknown CPU", set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name") and model == "unknown CPU":
+                    model = line.split(":", 1)[1].strip()
+                elif line.startswith("flags") and not flags:
+                    flags = set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    ext = [x for x in ("avx2", "fma", "avx512f") if x in flags]
+    return f"{model}, {os.cpu_count()} logical CPUs, {' '.join(ext) or 'no AVX2'}"
+
+
+def timed(cmd, env=None):
     """Run cmd under /usr/bin/time -v; return (stdout, peak RSS MB, wall s)."""
     t0 = time.time()
-    p = subprocess.run(["/usr/bin/time", "-v"] + cmd, capture_output=True, text=True)
+    p = subprocess.run(["/usr/bin/time", "-v"] + cmd, capture_output=True, text=True, env=env)
     wall = time.time() - t0
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{p.stderr[-2000:]}")
@@ -50,7 +69,16 @@ def main():
     tosca = os.environ.get("MESHES", " ".join(TOSCA)).split()
     spheres = os.environ.get("SPHERES", " ".join(SPHERES)).split()
     repeat = max(1, int(os.environ.get("REPEAT", "1")))
-    binary = os.environ.get("BIN") or os.path.join(a.root, "target", "release", "tdsearch")
+    # RUNS="michael11:200 cat1:64" names (mesh, k) pairs instead of MESHES x KS.
+    runs = [r.split(":") for r in os.environ.get("RUNS", "").split()]
+    if runs:
+        tosca, spheres = sorted({m for m, _ in runs}), []
+    # SIMD_LEVELS="avx2 avx512": each level is run (as TDSEARCH_SIMD) against one shared
+    # reference run per repeat; empty: the best level the CPU has.
+    levels = os.environ.get("SIMD_LEVELS", "").split() or [None]
+    binary = os.environ.get("BIN") or os.path.join(a.root, "target", "ci", "examples", "eigen_json")
+    print(f"CPU: {cpu_model()}")
+    print()
     ref = os.path.join(a.shared, "reference", "ref_td.py")
     meshes = []
     perf = os.path.join(a.shared, "data", "perf")
@@ -70,50 +98,74 @@ def main():
         meshes += [(w, os.path.join(gen, w + ".ply"), True) for w in want]
     results = []
     log = open(os.path.join(a.out, "results.jsonl"), "a")
-    for name, path, is_sphere in meshes:
-        for k in ks:
-            # REPEAT runs of each, interleaved (ours, ref, ours, ref, ...); the fastest of each
-            # is kept, which removes most of the noise of a shared machine from the ratio.
-            ours = theirs = None
-            for _ in range(repeat):
-                out, rss_i, wall_i = timed([binary, "eigen", path, "--k", str(k), "--json"])
+    jobs = [(name, path, is_sphere, k) for name, path, is_sphere in meshes for k in ks]
+    if runs:
+        paths = {name: path for name, path, _ in meshes}
+        jobs = [(m, paths[m], False, int(k)) for m, k in runs if m in paths]
+    tt = lambda d: d["timings"]["factorize_s"] + d["timings"]["eigsolve_s"]
+    for name, path, is_sphere, k in jobs:
+        # REPEAT rounds, interleaved (each level, then the reference, then again); the fastest
+        # of each is kept, which removes most of the noise of a shared machine from the ratio.
+        ours = {lv: None for lv in levels}
+        theirs = None
+        for _ in range(repeat):
+            for lv in levels:
+                env = dict(os.environ)
+                if lv:
+                    env["TDSEARCH_SIMD"] = lv
+                cmd = [binary, path, "--k", str(k)]
+                if os.path.basename(binary) == "tdsearch":
+                    cmd = [binary, "eigen", path, "--k", str(k), "--json"]
+                out, rss_i, wall_i = timed(cmd, env)
                 o = json.loads(out)
-                if ours is None or o["timings"]["eigensolve_s"] < ours["timings"]["eigensolve_s"]:
-                    ours, rss, wall = o, rss_i, wall_i
-                out, rrss_i, rwall_i = timed([sys.executable, ref, path, "--k", str(k), "--no-hks", "--t", "0.1"])
-                t = json.loads(out)
-                tt = lambda d: d["timings"]["factorize_s"] + d["timings"]["eigsolve_s"]
-                if theirs is None or tt(t) < tt(theirs):
-                    theirs, rrss, rwall = t, rrss_i, rwall_i
+                best = ours[lv]
+                if best is None or o["timings"]["eigensolve_s"] < best[0]["timings"]["eigensolve_s"]:
+                    ours[lv] = (o, rss_i, wall_i)
+            out, rrss_i, rwall_i = timed([sys.executable, ref, path, "--k", str(k), "--no-hks", "--t", "0.1"])
+            t = json.loads(out)
+            if theirs is None or tt(t) < tt(theirs[0]):
+                theirs = (t, rrss_i, rwall_i)
+        t, rrss, rwall = theirs
+        for lv in levels:
+            o, rss, wall = ours[lv]
             row = {
-                "mesh": name, "sphere": is_sphere, "n": ours["n_vertices"], "k": k,
-                "ours_s": ours["timings"]["eigensolve_s"],
-                "ref_s": theirs["timings"]["factorize_s"] + theirs["timings"]["eigsolve_s"],
+                "mesh": name, "sphere": is_sphere, "n": o["n_vertices"], "k": k,
+                "simd_asked": lv, "simd": o.get("simd", "?"),
+                "ours_s": o["timings"]["eigensolve_s"], "ref_s": tt(t),
                 "ours_rss_mb": rss, "ref_rss_mb": rrss,
-                "ours_res": ours["max_rel_residual"], "ref_res": theirs["max_rel_residual"],
+                "ours_res": o["max_rel_residual"], "ref_res": t["max_rel_residual"],
                 "ours_wall_s": wall, "ref_wall_s": rwall,
-                "ours_solver": ours["solver"], "repeat": repeat,
+                "ours_timings": o["timings"], "ours_solver": o["solver"], "repeat": repeat,
                 "max_eig_rel_diff": max(abs(x - y) / abs(y) for x, y in
-                                        zip(ours["eigenvalues"][1:], theirs["eigenvalues"][1:])),
+                                        zip(o["eigenvalues"][1:], t["eigenvalues"][1:])),
             }
             results.append(row)
             log.write(json.dumps(row) + "\n")
             log.flush()
-            print(f"{name} k={k}: ours {row['ours_s']:.2f} s, ref {row['ref_s']:.2f} s", file=sys.stderr)
-    print("| mesh | N | k | ours eigensolve s | ref eigensolve s | ref/ours | ours RSS MB | ref RSS MB "
-          "| ours max res | ref max res | max eig rel diff |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in results:
-        print(f"| {r['mesh']} | {r['n']} | {r['k']} | {r['ours_s']:.2f} | {r['ref_s']:.2f} | "
-              f"{r['ref_s'] / r['ours_s']:.1f}x | {r['ours_rss_mb']:.0f} | {r['ref_rss_mb']:.0f} | "
-              f"{r['ours_res']:.1e} | {r['ref_res']:.1e} | {r['max_eig_rel_diff']:.1e} |")
-    print()
-    print("| k | fitted exponent of eigensolve cost vs N over the perf spheres (ours) | (ref) |")
-    print("|---|---|---|")
-    for k in ks:
-        pts = [(r["n"], r["ours_s"]) for r in results if r["sphere"] and r["k"] == k]
-        rpts = [(r["n"], r["ref_s"]) for r in results if r["sphere"] and r["k"] == k]
-        print(f"| {k} | {fit_exponent(pts):.2f} | {fit_exponent(rpts):.2f} |")
+            print(f"{name} k={k} [{row['simd']}]: ours {row['ours_s']:.2f} s, ref {row['ref_s']:.2f} s",
+                  file=sys.stderr)
+    for lv in levels:
+        rows = [r for r in results if r["simd_asked"] == lv]
+        ran = sorted({r["simd"] for r in rows})
+        print(f"### vector level {lv or 'default'} (ran: {', '.join(ran)}), best of {repeat}")
+        print()
+        print("| mesh | N | k | ours eigensolve s | ref eigensolve s | ref/ours | ours RSS MB | ref RSS MB "
+              "| ours max res | ref max res | max eig rel diff | ours orth s | level |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['mesh']} | {r['n']} | {r['k']} | {r['ours_s']:.2f} | {r['ref_s']:.2f} | "
+                  f"{r['ref_s'] / r['ours_s']:.2f}x | {r['ours_rss_mb']:.0f} | {r['ref_rss_mb']:.0f} | "
+                  f"{r['ours_res']:.1e} | {r['ref_res']:.1e} | {r['max_eig_rel_diff']:.1e} | "
+                  f"{r['ours_timings'].get('orth_s', float('nan')):.2f} | {r['simd']} |")
+        print()
+        if any(r["sphere"] for r in rows):
+            print("| k | fitted exponent of eigensolve cost vs N over the perf spheres (ours) | (ref) |")
+            print("|---|---|---|")
+            for k in ks:
+                pts = [(r["n"], r["ours_s"]) for r in rows if r["sphere"] and r["k"] == k]
+                rpts = [(r["n"], r["ref_s"]) for r in rows if r["sphere"] and r["k"] == k]
+                print(f"| {k} | {fit_exponent(pts):.2f} | {fit_exponent(rpts):.2f} |")
+            print()
 
 
 if __name__ == "__main__":

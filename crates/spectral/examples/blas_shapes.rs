@@ -1,6 +1,6 @@
 //! Times the two tall-skinny products of block Gram-Schmidt (`C = Q^T Z`, `Z -= Q C`) on the
-//! shapes of a k = 200 solve of a 52k-vertex mesh, faer's GEMM against our AVX-512 kernels,
-//! one thread each:
+//! shapes of a k = 200 solve of a 52k-vertex mesh, faer's GEMM against our kernels at every
+//! vector level this CPU runs, one thread each:
 //!
 //! ```text
 //! cargo run --release -p tdsearch-spectral --example blas_shapes
@@ -12,10 +12,12 @@ use faer::{Accum, Mat, Par};
 use tdsearch_spectral::kernels;
 
 fn main() {
-    let Some(simd) = kernels::V4::try_new() else {
-        println!("no AVX-512 on this CPU: the solver uses faer's GEMM");
+    let levels: Vec<kernels::Kernel> =
+        kernels::SimdLevel::available().into_iter().filter_map(kernels::Kernel::new).collect();
+    if levels.is_empty() {
+        println!("no AVX2 or AVX-512 on this CPU: the solver uses faer's GEMM");
         return;
-    };
+    }
     let n = 52565usize;
     let reps: u32 = 20;
     for &(m, b) in &[(300usize, 15usize), (300, 32), (100, 15)] {
@@ -34,13 +36,28 @@ fn main() {
         let s = time(&mut || {
             matmul(c.as_mut(), Accum::Replace, q.transpose(), z.as_ref(), 1.0, Par::Seq)
         });
-        println!("n={n} m={m} b={b}  Q^T Z  faer {:6.2} ms {:5.1} GFLOP/s", s * 1e3, gflops(s));
-        let s = time(&mut || kernels::qt_z(simd, c.as_mut(), q.as_ref(), z.as_ref()));
-        println!("n={n} m={m} b={b}  Q^T Z  ours {:6.2} ms {:5.1} GFLOP/s", s * 1e3, gflops(s));
+        println!("n={n} m={m} b={b}  Q^T Z  faer     {:6.2} ms {:5.1} GFLOP/s", s * 1e3, gflops(s));
+        for &kern in &levels {
+            let s = time(&mut || kernels::qt_z(kern, c.as_mut(), q.as_ref(), z.as_ref()));
+            let l = kern.level().as_str();
+            println!(
+                "n={n} m={m} b={b}  Q^T Z  {l:8} {:6.2} ms {:5.1} GFLOP/s",
+                s * 1e3,
+                gflops(s)
+            );
+        }
         let s =
             time(&mut || matmul(zz.as_mut(), Accum::Add, q.as_ref(), c.as_ref(), -1e-9, Par::Seq));
-        println!("n={n} m={m} b={b}  Z-=QC  faer {:6.2} ms {:5.1} GFLOP/s", s * 1e3, gflops(s));
-        let s = time(&mut || kernels::z_add_qc(simd, zz.as_mut(), q.as_ref(), c.as_ref(), -1e-9));
-        println!("n={n} m={m} b={b}  Z-=QC  ours {:6.2} ms {:5.1} GFLOP/s", s * 1e3, gflops(s));
+        println!("n={n} m={m} b={b}  Z-=QC  faer     {:6.2} ms {:5.1} GFLOP/s", s * 1e3, gflops(s));
+        for &kern in &levels {
+            let s =
+                time(&mut || kernels::z_add_qc(kern, zz.as_mut(), q.as_ref(), c.as_ref(), -1e-9));
+            let l = kern.level().as_str();
+            println!(
+                "n={n} m={m} b={b}  Z-=QC  {l:8} {:6.2} ms {:5.1} GFLOP/s",
+                s * 1e3,
+                gflops(s)
+            );
+        }
     }
 }

@@ -8,8 +8,7 @@ use faer::linalg::matmul::matmul;
 use faer::reborrow::ReborrowMut;
 use faer::{Accum, MatMut, MatRef, Par};
 
-#[cfg(target_arch = "x86_64")]
-use crate::kernels;
+use crate::kernels::{self, simd_level, Kernel, SimdLevel};
 
 /// Below this many rows (or output rows) a product runs on one thread.
 const SPLIT_MIN: usize = 4096;
@@ -21,22 +20,23 @@ const ROW_CHUNK: usize = 4096;
 
 /// `c = q^T z` (`q`: n x m, `z`: n x b, `c`: m x b). Split over the rows of `c`.
 pub(crate) fn qt_z(c: MatMut<'_, f64>, q: MatRef<'_, f64>, z: MatRef<'_, f64>, parallel: bool) {
-    qt_z_with(c, q, z, parallel, true);
+    qt_z_with(c, q, z, parallel, simd_level());
 }
 
-/// [`qt_z`], through the AVX-512 kernel when `simd` and the CPU has it, else faer's GEMM.
+/// [`qt_z`] at vector level `level` (our kernels, or faer's GEMM for
+/// [`SimdLevel::Portable`] and for a level this CPU lacks); returns the level that ran.
 fn qt_z_with(
     c: MatMut<'_, f64>,
     q: MatRef<'_, f64>,
     z: MatRef<'_, f64>,
     parallel: bool,
-    simd: bool,
-) {
+    level: SimdLevel,
+) -> SimdLevel {
     let m = q.ncols();
+    let kernel = Kernel::new(level);
     let chunked = |mut c: MatMut<'_, f64>, q: MatRef<'_, f64>| {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(v4) = kernels::V4::try_new().filter(|_| simd) {
-            return kernels::qt_z(v4, c, q, z);
+        if let Some(kernel) = kernel {
+            return kernels::qt_z(kernel, c, q, z);
         }
         let n = q.nrows();
         if n == 0 {
@@ -65,6 +65,7 @@ fn qt_z_with(
     } else {
         chunked(c, q);
     }
+    kernel.map_or(SimdLevel::Portable, Kernel::level)
 }
 
 /// `z += alpha q c` (`q`: n x m, `c`: m x b, `z`: n x b). Split over the rows of `z`,
@@ -77,23 +78,24 @@ pub(crate) fn z_add_qc(
     alpha: f64,
     parallel: bool,
 ) {
-    z_add_qc_with(z, q, c, alpha, parallel, true);
+    z_add_qc_with(z, q, c, alpha, parallel, simd_level());
 }
 
-/// [`z_add_qc`], through the AVX-512 kernel when `simd` and the CPU has it.
+/// [`z_add_qc`] at vector level `level` (as [`qt_z_with`]); returns the level that ran.
 fn z_add_qc_with(
     z: MatMut<'_, f64>,
     q: MatRef<'_, f64>,
     c: MatRef<'_, f64>,
     alpha: f64,
     parallel: bool,
-    simd: bool,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if let Some(v4) = kernels::V4::try_new().filter(|_| simd) {
-        return rows_halves(z, q, parallel, |zc, qc| kernels::z_add_qc(v4, zc, qc, c, alpha));
+    level: SimdLevel,
+) -> SimdLevel {
+    if let Some(kernel) = Kernel::new(level) {
+        rows_halves(z, q, parallel, |zc, qc| kernels::z_add_qc(kernel, zc, qc, c, alpha));
+        return kernel.level();
     }
     rows_split(z, q, parallel, |zc, qc| matmul(zc, Accum::Add, qc, c, alpha, Par::Seq));
+    SimdLevel::Portable
 }
 
 /// `dst = q c` (`dst`: n x p). Split over the rows of `dst`, in row chunks.
@@ -182,36 +184,54 @@ mod tests {
         Mat::from_fn(n, m, |i, j| (((i * 131 + j * 71 + s * 17) % 193) as f64 - 96.0) / 13.0)
     }
 
-    /// Both paths (the AVX-512 kernels where the CPU has them, faer's GEMM) agree to
-    /// rounding, and each gives bitwise the same result on one thread and on two.
+    /// Every level this CPU runs (the test fails if one it runs was not exercised: each call
+    /// returns the level that ran) agrees with the portable path to rounding, and each gives
+    /// bitwise the same result on one thread and on two.
     #[test]
-    fn both_paths_agree_and_are_thread_count_independent() {
+    fn every_level_agrees_with_portable_and_is_thread_count_independent() {
+        let levels = SimdLevel::available();
+        eprintln!("levels compared: {levels:?}");
+        #[cfg(target_arch = "x86_64")]
+        {
+            // std's own detection: a level the CPU runs must be among those compared.
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                assert!(levels.contains(&SimdLevel::Avx2), "AVX2 not compared: {levels:?}");
+            }
+            if is_x86_feature_detected!("avx512f") {
+                assert!(levels.contains(&SimdLevel::Avx512), "AVX-512 not compared: {levels:?}");
+            }
+        }
+        assert_eq!(levels[0], SimdLevel::Portable);
         for &(n, m, b) in &[(9000, 37, 15), (5000, 16, 8), (4097, 130, 3), (100, 5, 2)] {
             let q = data(n, m, 1);
             let z = data(n, b, 2);
             let mut out: Vec<(Mat<f64>, Mat<f64>)> = Vec::new();
-            for simd in [true, false] {
+            for &level in &levels {
                 let mut per_thread: Vec<(Mat<f64>, Mat<f64>)> = Vec::new();
                 for parallel in [false, true] {
                     let mut c = Mat::<f64>::zeros(m, b);
-                    qt_z_with(c.as_mut(), q.as_ref(), z.as_ref(), parallel, simd);
+                    let ran = qt_z_with(c.as_mut(), q.as_ref(), z.as_ref(), parallel, level);
+                    assert_eq!(ran, level, "qt_z ran {ran:?} when {level:?} was asked");
                     let mut z2 = z.clone();
-                    z_add_qc_with(
+                    let ran = z_add_qc_with(
                         z2.as_mut(),
                         q.as_ref(),
                         c.as_ref(),
                         -1.0 / n as f64,
                         parallel,
-                        simd,
+                        level,
                     );
+                    assert_eq!(ran, level, "z_add_qc ran {ran:?} when {level:?} was asked");
                     per_thread.push((c, z2));
                 }
-                assert!(per_thread[0] == per_thread[1], "{n}x{m}x{b} simd={simd}: threads differ");
+                assert!(per_thread[0] == per_thread[1], "{n}x{m}x{b} {level:?}: threads differ");
                 out.push(per_thread.swap_remove(0));
             }
-            let ec = (&out[0].0 - &out[1].0).norm_max() / out[1].0.norm_max();
-            let ez = (&out[0].1 - &out[1].1).norm_max() / out[1].1.norm_max();
-            assert!(ec < 1e-13 && ez < 1e-13, "{n}x{m}x{b}: paths differ by {ec:e} / {ez:e}");
+            for (level, (c, z2)) in levels.iter().zip(&out).skip(1) {
+                let ec = (c - &out[0].0).norm_max() / out[0].0.norm_max();
+                let ez = (z2 - &out[0].1).norm_max() / out[0].1.norm_max();
+                assert!(ec < 1e-13 && ez < 1e-13, "{n}x{m}x{b} {level:?}: {ec:e} / {ez:e}");
+            }
         }
     }
 

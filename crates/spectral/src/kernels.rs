@@ -1,4 +1,5 @@
-//! AVX-512 kernels for the two tall-skinny products of block orthogonalisation.
+//! AVX-512 and AVX2 kernels for the two tall-skinny products of block orthogonalisation,
+//! and the choice of vector level ([`simd_level`]).
 //!
 //! Block Gram-Schmidt spends its time in `C = Q^T Z` and `Z += alpha Q C` with `Q` tall
 //! (`n` ~ 5e4 rows, `m` ~ 400 columns) and `Z` a block of `b` ~ 8-64 columns. General GEMM
@@ -9,16 +10,125 @@
 //!
 //! On this machine both products are bound by memory bandwidth at `b` ~ 15 (about 8 GB/s a
 //! core once the basis outgrows the cache); the kernels reach that bound, faer's GEMM about
-//! 60-70 % of it. Safe code only: `pulp` provides the vector types and selects the AVX-512 path at run
-//! time ([`V4::try_new`]); the callers in [`crate::blas`] keep faer's GEMM for CPUs without
-//! it. The order of every floating-point operation depends only on the shapes, so results
-//! are deterministic (and independent of the thread count, which splits outputs only).
+//! 60-70 % of it. Safe code only: `pulp` provides the vector types; the level is chosen at
+//! run time, once ([`simd_level`]): AVX-512 (pulp's x86-v4, register tiles 4 x 4 and 16 x 8)
+//! or AVX2 + FMA (x86-v3, 16 registers of 4 lanes: tiles 3 x 4 and 8 x 6, so the
+//! accumulators, the loaded vectors and a broadcast fit without spilling); the callers in
+//! [`crate::blas`] keep faer's GEMM as the portable path. The order of every floating-point
+//! operation depends only on the shapes and the level, so results are deterministic (and
+//! independent of the thread count, which splits outputs only); the levels round differently
+//! (about 1e-15 relative in these products).
+
+use std::sync::OnceLock;
 
 use faer::{MatMut, MatRef};
 use pulp::{Simd, WithSimd};
 
 #[cfg(target_arch = "x86_64")]
-pub use pulp::x86::V4;
+pub use pulp::x86::{V3, V4};
+
+/// The vector instruction level of the orthogonalisation kernels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+pub enum SimdLevel {
+    /// faer's GEMM (whatever it dispatches to); every CPU.
+    #[default]
+    Portable,
+    /// Our kernels on AVX2 + FMA (pulp's x86-v3).
+    Avx2,
+    /// Our kernels on AVX-512 (pulp's x86-v4).
+    Avx512,
+}
+
+impl SimdLevel {
+    /// Every level, lowest first.
+    pub const ALL: [SimdLevel; 3] = [SimdLevel::Portable, SimdLevel::Avx2, SimdLevel::Avx512];
+
+    /// The name `TDSEARCH_SIMD` takes: `portable`, `avx2`, `avx512`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SimdLevel::Portable => "portable",
+            SimdLevel::Avx2 => "avx2",
+            SimdLevel::Avx512 => "avx512",
+        }
+    }
+
+    /// Parses [`SimdLevel::as_str`]'s names (case-insensitive).
+    pub fn parse(s: &str) -> Option<SimdLevel> {
+        Self::ALL.into_iter().find(|l| l.as_str().eq_ignore_ascii_case(s.trim()))
+    }
+
+    /// Whether this CPU can run the level.
+    pub fn is_available(self) -> bool {
+        match self {
+            SimdLevel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx2 => V3::try_new().is_some(),
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx512 => V4::try_new().is_some(),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The best level this CPU runs.
+    pub fn best() -> SimdLevel {
+        Self::ALL.into_iter().rev().find(|l| l.is_available()).unwrap_or(SimdLevel::Portable)
+    }
+
+    /// The levels this CPU runs, lowest first.
+    pub fn available() -> Vec<SimdLevel> {
+        Self::ALL.into_iter().filter(|l| l.is_available()).collect()
+    }
+}
+
+/// The level the solver uses, decided once per process: the best the CPU has, or the one the
+/// environment variable `TDSEARCH_SIMD` (`avx512`, `avx2`, `portable`) names when the CPU can
+/// run it (a level the CPU lacks, or an unknown name, gives the best it has). For tests and
+/// benchmarks of the lower paths on a CPU that has the higher ones.
+pub fn simd_level() -> SimdLevel {
+    static LEVEL: OnceLock<SimdLevel> = OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        let asked = std::env::var("TDSEARCH_SIMD").ok().and_then(|v| SimdLevel::parse(&v));
+        asked.filter(|l| l.is_available()).unwrap_or_else(SimdLevel::best)
+    })
+}
+
+/// One of our kernels' vector levels, with the proof that the CPU runs it.
+#[derive(Debug, Clone, Copy)]
+pub enum Kernel {
+    /// AVX-512.
+    #[cfg(target_arch = "x86_64")]
+    V4(V4),
+    /// AVX2 + FMA.
+    #[cfg(target_arch = "x86_64")]
+    V3(V3),
+}
+
+impl Kernel {
+    /// The kernel of `level`, or `None` for [`SimdLevel::Portable`] or a level this CPU
+    /// lacks.
+    pub fn new(level: SimdLevel) -> Option<Kernel> {
+        match level {
+            SimdLevel::Portable => None,
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx2 => V3::try_new().map(Kernel::V3),
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx512 => V4::try_new().map(Kernel::V4),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => None,
+        }
+    }
+
+    /// The level this kernel runs.
+    pub fn level(self) -> SimdLevel {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Kernel::V4(_) => SimdLevel::Avx512,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::V3(_) => SimdLevel::Avx2,
+        }
+    }
+}
 
 /// Rows of `Q` per cache block in [`qt_z`] (a 4-column strip is 16 KB, `Z`'s block is
 /// `512 b` doubles).
@@ -39,17 +149,27 @@ fn cols<'a>(q: MatRef<'a, f64>) -> Vec<&'a [f64]> {
     q.col_iter().map(|col| col.try_as_col_major().expect("unit row stride").as_slice()).collect()
 }
 
-/// `c = q^T z` on the AVX-512 path (`q`: n x m, `z`: n x b, `c`: m x b; unit row strides).
-/// Every entry is a sum of lane-wise partial sums over blocks of `QTZ_ROWS` rows.
-#[cfg(target_arch = "x86_64")]
-pub fn qt_z(simd: V4, c: MatMut<'_, f64>, q: MatRef<'_, f64>, z: MatRef<'_, f64>) {
-    Simd::vectorize(simd, QtZ { c, q: cols(q), z: cols(z), n: q.nrows() });
+/// `c = q^T z` (`q`: n x m, `z`: n x b, `c`: m x b; unit row strides). Every entry is a
+/// sum of lane-wise partial sums over blocks of `QTZ_ROWS` rows.
+pub fn qt_z(kernel: Kernel, c: MatMut<'_, f64>, q: MatRef<'_, f64>, z: MatRef<'_, f64>) {
+    let op = QtZ { c, q: cols(q), z: cols(z), n: q.nrows() };
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::V4(simd) => Simd::vectorize(simd, op),
+        #[cfg(target_arch = "x86_64")]
+        Kernel::V3(simd) => Simd::vectorize(simd, op),
+    }
 }
 
-/// `z += alpha q c` on the AVX-512 path (`q`: n x m, `c`: m x b, `z`: n x b), `z` updated once
-/// per block of `ZQC_COLS` columns of `q`.
-#[cfg(target_arch = "x86_64")]
-pub fn z_add_qc(simd: V4, z: MatMut<'_, f64>, q: MatRef<'_, f64>, c: MatRef<'_, f64>, alpha: f64) {
+/// `z += alpha q c` (`q`: n x m, `c`: m x b, `z`: n x b), `z` updated once per block of
+/// `ZQC_COLS` columns of `q`.
+pub fn z_add_qc(
+    kernel: Kernel,
+    z: MatMut<'_, f64>,
+    q: MatRef<'_, f64>,
+    c: MatRef<'_, f64>,
+    alpha: f64,
+) {
     let (m, b) = (c.nrows(), c.ncols());
     // alpha C, row-major: the broadcasts of one row of C are adjacent.
     let mut cs = vec![0.0f64; m * b];
@@ -59,7 +179,13 @@ pub fn z_add_qc(simd: V4, z: MatMut<'_, f64>, q: MatRef<'_, f64>, c: MatRef<'_, 
         }
     }
     let n = z.nrows();
-    Simd::vectorize(simd, ZAddQc { z: cols_mut(z), q: cols(q), cs, n, b });
+    let op = ZAddQc { z: cols_mut(z), q: cols(q), cs, n, b };
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::V4(simd) => Simd::vectorize(simd, op),
+        #[cfg(target_arch = "x86_64")]
+        Kernel::V3(simd) => Simd::vectorize(simd, op),
+    }
 }
 
 struct QtZ<'a> {
@@ -76,6 +202,8 @@ impl WithSimd for QtZ<'_> {
     fn with_simd<S: Simd>(self, simd: S) {
         let QtZ { mut c, q, z, n } = self;
         let (m, b) = (q.len(), z.len());
+        // Rows of a register tile: 4 with 32 vector registers, 3 with 16 (3 x 4 tiles).
+        let rows_max = if S::F64_LANES >= 8 { 4 } else { 3 };
         let zero = simd.splat_f64s(0.0);
         // Lane-wise partial sums, reduced once at the end: a fixed order.
         let mut part = vec![zero; m * b];
@@ -84,7 +212,7 @@ impl WithSimd for QtZ<'_> {
             let r1 = (r0 + QTZ_ROWS).min(n);
             let mut i0 = 0;
             while i0 < m {
-                let a = (m - i0).min(4);
+                let a = (m - i0).min(rows_max);
                 let mut j0 = 0;
                 while j0 < b {
                     let cc = (b - j0).min(4);
@@ -96,12 +224,21 @@ impl WithSimd for QtZ<'_> {
                         (4, 3) => dot_tile::<S, 4, 3>(simd, qs, zs, r0, r1, out, i0, j0, b),
                         (4, 2) => dot_tile::<S, 4, 2>(simd, qs, zs, r0, r1, out, i0, j0, b),
                         (4, 1) => dot_tile::<S, 4, 1>(simd, qs, zs, r0, r1, out, i0, j0, b),
+                        (3, 4) if rows_max == 3 => {
+                            dot_tile::<S, 3, 4>(simd, qs, zs, r0, r1, out, i0, j0, b)
+                        }
+                        (3, 3) if rows_max == 3 => {
+                            dot_tile::<S, 3, 3>(simd, qs, zs, r0, r1, out, i0, j0, b)
+                        }
+                        (3, 2) if rows_max == 3 => {
+                            dot_tile::<S, 3, 2>(simd, qs, zs, r0, r1, out, i0, j0, b)
+                        }
                         (3, _) => dot_tile::<S, 3, 1>(simd, qs, zs, r0, r1, out, i0, j0, b),
                         (2, _) => dot_tile::<S, 2, 1>(simd, qs, zs, r0, r1, out, i0, j0, b),
                         _ => dot_tile::<S, 1, 1>(simd, qs, zs, r0, r1, out, i0, j0, b),
                     }
-                    // The narrow-row tiles above take one column of z at a time.
-                    j0 += if a == 4 { cc } else { 1 };
+                    // Tiles narrower than `rows_max` take one column of z at a time.
+                    j0 += if a == rows_max { cc } else { 1 };
                 }
                 i0 += a;
             }
@@ -203,7 +340,7 @@ impl WithSimd for ZAddQc<'_, '_> {
 }
 
 /// `z[r..r + rows, :] += q[r..r + rows, :] cs` for `rows <= RT * lanes` (a partial last
-/// vector only when `RT == 1`), eight columns of `z` at a time.
+/// vector only when `RT == 1`), `cols_max` columns of `z` at a time.
 #[inline(always)]
 fn axpy_rows<S: Simd, const RT: usize>(
     simd: S,
@@ -214,9 +351,12 @@ fn axpy_rows<S: Simd, const RT: usize>(
     r: usize,
     rows: usize,
 ) {
+    // Columns of a register tile: 8 with 32 vector registers (16 accumulators), 6 with 16
+    // (12 accumulators, two row vectors and a broadcast).
+    let cols_max = if S::F64_LANES >= 8 { 8 } else { 6 };
     let mut j0 = 0;
     while j0 < b {
-        let cc = (b - j0).min(8);
+        let cc = (b - j0).min(cols_max);
         match cc {
             8 => axpy_tile::<S, RT, 8>(simd, q, cs, b, j0, z, r, rows),
             7 => axpy_tile::<S, RT, 7>(simd, q, cs, b, j0, z, r, rows),
@@ -276,7 +416,7 @@ fn axpy_tile<S: Simd, const RT: usize, const C: usize>(
     }
 }
 
-#[cfg(all(test, target_arch = "x86_64"))]
+#[cfg(test)]
 mod tests {
     use super::*;
     use faer::Mat;
@@ -285,22 +425,61 @@ mod tests {
         Mat::from_fn(n, m, |i, j| (((i * 31 + j * 17 + s) % 97) as f64 - 48.0) / 7.0)
     }
 
+    /// The levels this CPU runs by std's own feature detection (independent of pulp's).
+    fn detected() -> Vec<SimdLevel> {
+        let mut v = vec![SimdLevel::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                v.push(SimdLevel::Avx2);
+            }
+            if is_x86_feature_detected!("avx512f") {
+                v.push(SimdLevel::Avx512);
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn levels_parse_and_the_detected_ones_are_available() {
+        for l in SimdLevel::ALL {
+            assert_eq!(SimdLevel::parse(l.as_str()), Some(l));
+        }
+        assert_eq!(SimdLevel::parse(" AVX2 "), Some(SimdLevel::Avx2));
+        assert_eq!(SimdLevel::parse("sse2"), None);
+        assert_eq!(SimdLevel::available(), detected());
+        assert_eq!(SimdLevel::best(), *detected().last().unwrap());
+        assert!(simd_level().is_available());
+    }
+
+    /// Every kernel level this CPU runs (all of them, by std's detection: a missing one fails)
+    /// against the definition, on ragged shapes that hit every tile and tail.
     #[test]
     fn kernels_match_the_definition_on_ragged_shapes() {
-        let Some(simd) = V4::try_new() else { return };
-        for &(n, m, b) in &[(1, 1, 1), (7, 3, 2), (600, 13, 15), (1031, 130, 9), (2000, 5, 17)] {
-            let q = data(n, m, 1);
-            let z = data(n, b, 2);
-            let mut c = Mat::<f64>::zeros(m, b);
-            qt_z(simd, c.as_mut(), q.as_ref(), z.as_ref());
-            let want = q.transpose() * &z;
-            let err = (&c - &want).norm_max() / want.norm_max().max(1.0);
-            assert!(err < 1e-13, "qt_z {n}x{m}x{b}: {err}");
-            let mut z2 = z.clone();
-            z_add_qc(simd, z2.as_mut(), q.as_ref(), c.as_ref(), -0.5);
-            let want2 = &z - (&q * &c) * faer::Scale(0.5);
-            let err2 = (&z2 - &want2).norm_max() / want2.norm_max().max(1.0);
-            assert!(err2 < 1e-13, "z_add_qc {n}x{m}x{b}: {err2}");
+        let levels: Vec<Kernel> = detected().into_iter().filter_map(Kernel::new).collect();
+        let ran: Vec<SimdLevel> = levels.iter().map(|k| k.level()).collect();
+        eprintln!("kernel levels compared with the definition: {ran:?}");
+        assert_eq!(
+            ran,
+            detected().into_iter().filter(|&l| l != SimdLevel::Portable).collect::<Vec<_>>()
+        );
+        for kernel in levels {
+            for &(n, m, b) in &[(1, 1, 1), (7, 3, 2), (600, 13, 15), (1031, 130, 9), (2000, 5, 17)]
+            {
+                let q = data(n, m, 1);
+                let z = data(n, b, 2);
+                let mut c = Mat::<f64>::zeros(m, b);
+                qt_z(kernel, c.as_mut(), q.as_ref(), z.as_ref());
+                let want = q.transpose() * &z;
+                let err = (&c - &want).norm_max() / want.norm_max().max(1.0);
+                let l = kernel.level();
+                assert!(err < 1e-13, "{l:?} qt_z {n}x{m}x{b}: {err}");
+                let mut z2 = z.clone();
+                z_add_qc(kernel, z2.as_mut(), q.as_ref(), c.as_ref(), -0.5);
+                let want2 = &z - (&q * &c) * faer::Scale(0.5);
+                let err2 = (&z2 - &want2).norm_max() / want2.norm_max().max(1.0);
+                assert!(err2 < 1e-13, "{l:?} z_add_qc {n}x{m}x{b}: {err2}");
+            }
         }
     }
 }

@@ -60,6 +60,7 @@ impl Deflation {
 }
 
 /// Solver parameters.
+#[derive(Debug, Clone)]
 pub(crate) struct KrylovParams {
     pub(crate) nev: usize,
     /// Initial block size.

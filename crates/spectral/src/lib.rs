@@ -41,6 +41,7 @@ pub mod kernels;
 mod krylov;
 mod laplacian;
 mod shift_invert;
+mod sparse;
 mod td;
 
 pub use crate::{
@@ -50,6 +51,7 @@ pub use crate::{
     },
     error::SpectralError,
     heat::{avg_temperature, heat_kernel_signature, heat_truncation_error, k_for_t, shape_dna},
+    kernels::{simd_level, SimdLevel},
     laplacian::{cotan_laplacian, vertex_lumped_mass, MassKind},
     td::{td_histogram, temperature_distribution, Scaling, Td, TdParams, DEFAULT_TRUNCATION_EPS},
 };

@@ -13,6 +13,7 @@ use faer::sparse::SparseColMat;
 use faer::{Conj, MatMut, Par, Side};
 
 use crate::error::SpectralError;
+use crate::sparse;
 
 /// A factorized `K = W - sigma M` and `sqrt(M)`, applied to blocks of vectors.
 pub(crate) struct ShiftInvert {
@@ -34,17 +35,11 @@ impl ShiftInvert {
     ) -> Result<Self, SpectralError> {
         let n = w.nrows();
         // K = W - sigma M: same pattern as W, whose diagonal is always stored.
-        let col_ptr = w.symbolic().col_ptr();
-        let row_idx = w.symbolic().row_idx();
         let mut val = w.val().to_vec();
         let mut has_diag = vec![false; n];
-        for c in 0..n {
-            for idx in col_ptr[c]..col_ptr[c + 1] {
-                if row_idx[idx] == c {
-                    val[idx] -= sigma * mass[c];
-                    has_diag[c] = true;
-                }
-            }
+        for e in sparse::diagonal(w) {
+            val[e.idx] -= sigma * mass[e.col];
+            has_diag[e.col] = true;
         }
         if let Some(c) = has_diag.iter().position(|&d| !d) {
             return Err(SpectralError::DimensionMismatch(format!(

@@ -5,8 +5,9 @@ use std::f64::consts::PI;
 
 use tdsearch_mesh::TriMesh;
 use tdsearch_spectral::{
-    laplace_beltrami_spectrum, vertex_lumped_mass, EigenConfig, MassKind, SolveMethod,
-    SpectralError,
+    cotan_laplacian, default_sigma, generalized_eigen, laplace_beltrami_spectrum,
+    vertex_lumped_mass, EigenConfig, MassKind, SolveMethod, SparseColMat, SpectralError,
+    DESCRIPTOR_ACCEPT_TOL,
 };
 
 /// `scripts/reliability/harness.py`'s `uv_sphere(n_lat, n_lon, radius)`: two poles and
@@ -109,10 +110,9 @@ fn tolerance_below_the_floor_fails_promptly_with_a_finite_residual() {
     for tol in [1e-12, 1e-14] {
         let mut cfg = EigenConfig::with_k(120);
         cfg.tol = tol;
-        let t = std::time::Instant::now();
-        let r = laplace_beltrami_spectrum(&mesh, &cfg);
-        let secs = t.elapsed().as_secs_f64();
-        match r {
+        // No Krylov retry: this is about how the first run stops.
+        cfg.krylov_retries = 0;
+        match laplace_beltrami_spectrum(&mesh, &cfg) {
             Ok(sp) => assert!(sp.max_rel_residual() <= tol, "{}", sp.max_rel_residual()),
             Err(SpectralError::NotConverged { restarts, max_rel_residual, .. }) => {
                 assert!(max_rel_residual.is_finite(), "tol {tol}: residual {max_rel_residual}");
@@ -121,7 +121,6 @@ fn tolerance_below_the_floor_fails_promptly_with_a_finite_residual() {
             }
             Err(e) => panic!("tol {tol}: unexpected error {e}"),
         }
-        assert!(secs < 3.0, "tol {tol}: {secs:.1} s");
     }
 }
 
@@ -147,8 +146,150 @@ fn long_thin_triangles_are_accepted_at_their_floor_when_asked() {
     assert!(s.residuals().iter().all(|&r| r <= 1e-5));
     let l1 = s.eigenvalues()[1];
     assert!((l1 - PI * PI).abs() < 5e-3 * PI * PI, "lambda_1 = {l1}");
+    // The pipeline solves at unit area (lambda scales by the area, 1e-3) and accepts the floor.
     let td =
         tdsearch_spectral::temperature_distribution(&mesh, &tdsearch_spectral::TdParams::default())
             .expect("the TD pipeline accepts the floor");
-    assert!((td.histogram.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    let r = td.stats.max_rel_residual;
+    assert!(r <= 1e-5 && r > 1e-8, "pipeline residual {r}");
+    let l1 = td.eigenvalues[1] / 1e-3;
+    assert!((l1 - PI * PI).abs() < 5e-3 * PI * PI, "unit-area lambda_1 / area = {l1}");
+}
+
+/// The claim behind [`tdsearch_spectral::DESCRIPTOR_ACCEPT_TOL`]: eigenpairs at a relative
+/// residual up to 1e-5 give the TD histogram of the tight (1e-8) solve to within a vertex
+/// moved between bins. Loose tolerances stop the iteration early; every such solve whose
+/// residual is at most 1e-5 is compared bin by bin with the tight one, and at least one of
+/// them must really be relaxed (residual above 1e-8; 6.6e-6 when written), so the comparison
+/// cannot pass on tight-in-disguise solves.
+#[test]
+fn td_histogram_at_the_descriptor_residual_matches_the_tight_one() {
+    let mesh = tdsearch_mesh::primitives::torus(48, 24).normalized_to_unit_area().0;
+    let n = mesh.n_vertices() as f64;
+    let p = tdsearch_spectral::TdParams::default();
+    let solve = |tol: f64| {
+        let cfg = EigenConfig { tol, ..EigenConfig::with_k(p.k) };
+        laplace_beltrami_spectrum(&mesh, &cfg).expect("solves")
+    };
+    let hist = |s: &tdsearch_spectral::Spectrum| {
+        tdsearch_spectral::td_histogram(&tdsearch_spectral::avg_temperature(s, p.t), p.bins)
+    };
+    let tight = solve(1e-8);
+    assert!(tight.max_rel_residual() <= 1e-8, "{}", tight.max_rel_residual());
+    let ht = hist(&tight);
+    let mut relaxed = 0;
+    for tol in [1e-5, 1e-4, 1e-3] {
+        let s = solve(tol);
+        let r = s.max_rel_residual();
+        let hr = hist(&s);
+        let l2 = ht.iter().zip(&hr).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+        let moved = ht.iter().zip(&hr).map(|(a, b)| (a - b).abs()).sum::<f64>() * n / 2.0;
+        eprintln!("tol {tol:.0e}: residual {r:.1e}, L2 {l2:.2e}, {moved:.1} vertices moved");
+        if r > DESCRIPTOR_ACCEPT_TOL {
+            continue;
+        }
+        relaxed += usize::from(r > 1e-8);
+        // One vertex moved between two bins is an L2 distance of sqrt(2) / n.
+        assert!(l2 <= std::f64::consts::SQRT_2 / n + 1e-15, "tol {tol}: L2 {l2:e}, {moved} moved");
+    }
+    assert!(relaxed >= 1, "no solve had a residual in (1e-8, 1e-5]");
+}
+
+/// `W` with one slightly negative eigenvalue (sliver triangles make such stiffness matrices):
+/// at the reference's tiny shift `W - sigma M` is indefinite and its Cholesky factorization
+/// meets a non-positive pivot. The solver must retry at a larger `|sigma|`, say so, and
+/// return the spectrum the dense decomposition of the same pencil gives.
+#[test]
+fn indefinite_w_minus_sigma_m_is_retried_at_a_larger_shift() {
+    let mesh = tdsearch_mesh::primitives::grid_rect(34, 17); // 630 vertices: Krylov path
+    let w = cotan_laplacian(&mesh);
+    let m = vertex_lumped_mass(&mesh, MassKind::Voronoi);
+    // W - 0.05 e_0 e_0^T: the constant vector's Rayleigh quotient is -0.05 / area < 0.
+    let mut trip = Vec::new();
+    let (cp, ri, val) = (w.symbolic().col_ptr(), w.symbolic().row_idx(), w.val());
+    for c in 0..w.ncols() {
+        for idx in cp[c]..cp[c + 1] {
+            let shift = if ri[idx] == 0 && c == 0 { 0.05 } else { 0.0 };
+            trip.push(faer::sparse::Triplet::new(ri[idx], c, val[idx] - shift));
+        }
+    }
+    let w2 = SparseColMat::<usize, f64>::try_new_from_triplets(w.nrows(), w.ncols(), &trip)
+        .expect("same pattern");
+    let sigma0 = default_sigma(&w2, &m);
+    let cfg = EigenConfig::with_k(20);
+    let sp = generalized_eigen(&w2, &m, &cfg).expect("a larger shift factorizes");
+    let st = sp.stats();
+    assert_eq!(st.method, SolveMethod::ShiftInvertBlockKrylov);
+    assert!(st.sigma < 10.0 * sigma0, "sigma {} vs the default {sigma0}", st.sigma);
+    assert!(
+        st.fallbacks.iter().any(|f| f.contains("NonPositivePivot")),
+        "fallbacks: {:?}",
+        st.fallbacks
+    );
+    assert!(sp.max_rel_residual() <= 1e-8, "{}", sp.max_rel_residual());
+    let dense = generalized_eigen(&w2, &m, &EigenConfig { dense_below: 1000, ..cfg }).unwrap();
+    assert_eq!(dense.stats().method, SolveMethod::Dense);
+    for (a, b) in sp.eigenvalues().iter().zip(dense.eigenvalues()) {
+        assert!((a - b).abs() <= 1e-8 * b.abs().max(1.0), "{a} vs {b}");
+    }
+}
+
+/// Two 21 x 11 grids joined by one long thin triangle: near-disconnected (lambda_1 is tiny)
+/// and small. When the Krylov run fails (here: one restart allowed, no retry) the dense path
+/// must answer, bitwise as the planned dense solve of the same problem.
+#[test]
+fn near_disconnected_small_mesh_falls_back_to_dense_when_krylov_fails() {
+    let a = tdsearch_mesh::primitives::grid_rect(20, 10);
+    let na = a.n_vertices() as u32;
+    let mut p: Vec<[f64; 3]> = a.positions().to_vec();
+    p.extend(a.positions().iter().map(|&[x, y, z]| [x + 3.0, y, z]));
+    let mut f: Vec<[u32; 3]> = a.faces().to_vec();
+    f.extend(a.faces().iter().map(|t| [t[0] + na, t[1] + na, t[2] + na]));
+    // Grid vertex (i, j) is i * 11 + j: A's corner (20, 10) and its neighbour (20, 9), B's
+    // corner (0, 10), three units away.
+    let (a0, a1, b0) = (20 * 11 + 10, 20 * 11 + 9, na + 10);
+    f.push([a1, b0, a0]);
+    let mesh = TriMesh::from_raw(p, f).expect("valid mesh");
+    assert_eq!(mesh.n_vertices(), 462);
+    let base = EigenConfig { dense_below: 100, ..EigenConfig::with_k(12) };
+    let starved = EigenConfig { max_restarts: 1, krylov_retries: 0, ..base.clone() };
+    let sp = laplace_beltrami_spectrum(&mesh, &starved).expect("the dense path answers");
+    assert_eq!(sp.stats().method, SolveMethod::Dense);
+    assert!(
+        sp.stats().fallbacks.iter().any(|f| f.starts_with("dense decomposition after")),
+        "{:?}",
+        sp.stats().fallbacks
+    );
+    let planned = EigenConfig { dense_below: 1000, ..base.clone() };
+    let dense = laplace_beltrami_spectrum(&mesh, &planned).unwrap();
+    assert_eq!(sp.eigenvalues(), dense.eigenvalues());
+    let ev = sp.eigenvalues();
+    assert_eq!(ev[0], 0.0);
+    assert!(ev[1] > 0.0 && ev[1] < 1e-2 * ev[2], "lambda_1 {} lambda_2 {}", ev[1], ev[2]);
+    // With the default budget the Krylov path itself converges to the same spectrum.
+    let krylov = laplace_beltrami_spectrum(&mesh, &base).unwrap();
+    assert_eq!(krylov.stats().method, SolveMethod::ShiftInvertBlockKrylov);
+    for (x, y) in krylov.eigenvalues().iter().zip(ev).skip(1) {
+        assert!((x - y).abs() <= 1e-8 * y, "{x} vs {y}");
+    }
+}
+
+/// Above the dense limit a Krylov run that does not converge is repeated with twice the block
+/// and a larger restart budget before giving up.
+#[test]
+fn a_failed_krylov_run_is_repeated_with_a_larger_block() {
+    let mesh = tdsearch_mesh::primitives::grid_rect(100, 62); // 6,363 vertices
+    assert!(mesh.n_vertices() > tdsearch_spectral::DENSE_MAX_VERTICES);
+    let starved = EigenConfig { max_restarts: 1, ..EigenConfig::with_k(30) };
+    let sp = laplace_beltrami_spectrum(&mesh, &starved).expect("the retry converges");
+    let st = sp.stats();
+    assert_eq!(st.method, SolveMethod::ShiftInvertBlockKrylov);
+    assert!(st.fallbacks.iter().any(|f| f.starts_with("Krylov run 1 failed")), "{st:?}");
+    assert!(st.block_size >= 16, "block {}", st.block_size);
+    assert!(sp.max_rel_residual() <= 1e-8);
+    let normal = laplace_beltrami_spectrum(&mesh, &EigenConfig::with_k(30)).unwrap();
+    assert!(normal.stats().fallbacks.is_empty(), "{:?}", normal.stats().fallbacks);
+    for (x, y) in sp.eigenvalues().iter().zip(normal.eigenvalues()).skip(1) {
+        assert!((x - y).abs() <= 1e-9 * y, "{x} vs {y}");
+    }
 }

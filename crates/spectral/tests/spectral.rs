@@ -440,16 +440,16 @@ fn heat_quantities_are_consistent() {
 }
 
 /// The TOSCA cat0 golden needs the academic-use mesh, which is never copied into the
-/// repository: this test runs only when `../shared/data` exists next to the repository and
-/// passes trivially (printing that it skipped) otherwise.
+/// repository: it is read in place from `<workspace root>/../shared/data`, and a missing or
+/// unreadable file is a failure.
 #[test]
-fn tosca5k_cat0_matches_reference_when_shared_data_is_present() {
+#[ignore = "reads ../shared/data (academic-use meshes); scripts/test.sh runs it"]
+fn shared_data_tosca5k_cat0_matches_reference() {
     let path =
         format!("{}/../../../shared/data/tosca5k/meshes/cat0.off", env!("CARGO_MANIFEST_DIR"));
-    let Ok(bytes) = std::fs::read(&path) else {
-        eprintln!("SKIPPED: {path} is absent (TOSCA data is not part of the repository)");
-        return;
-    };
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| {
+        panic!("{path}: {e} (this test needs the shared academic data next to the repository)")
+    });
     let mesh =
         tdsearch_mesh::read_mesh(&bytes, None, &tdsearch_mesh::Limits::default()).unwrap().mesh;
     for (file, scaling, t) in [
