@@ -12,7 +12,7 @@
 //! core once the basis outgrows the cache); the kernels reach that bound, faer's GEMM about
 //! 60-70 % of it. Safe code only: `pulp` provides the vector types; the level is chosen at
 //! run time, once ([`simd_level`]): AVX-512 (pulp's x86-v4, register tiles 4 x 4 and 16 x 8)
-//! or AVX2 + FMA (x86-v3, 16 registers of 4 lanes: tiles 3 x 4 and 8 x 6, so the
+//! or AVX2 + FMA (x86-v3, 16 registers of 4 lanes: tiles 3 x 4 and 12 x 4, so the
 //! accumulators, the loaded vectors and a broadcast fit without spilling); the callers in
 //! [`crate::blas`] keep faer's GEMM as the portable path. The order of every floating-point
 //! operation depends only on the shapes and the level, so results are deterministic (and
@@ -321,11 +321,19 @@ impl WithSimd for ZAddQc<'_, '_> {
                 let i1 = (i0 + ZQC_COLS).min(m);
                 let qs = &q[i0..i1];
                 let cb = &cs[i0 * b..i1 * b];
-                // Row tiles of two vectors, then one vector, then the partial tail.
+                // Row tiles of two vectors (three with 16 registers: 3 x 4 tiles load 7
+                // vectors for 12 FMAs), then one vector, then the partial tail.
                 let mut r = r0;
-                while r + 2 * lanes <= r1 {
-                    axpy_rows::<S, 2>(simd, qs, cb, b, &mut z, r, 2 * lanes);
-                    r += 2 * lanes;
+                if S::F64_LANES >= 8 {
+                    while r + 2 * lanes <= r1 {
+                        axpy_rows::<S, 2>(simd, qs, cb, b, &mut z, r, 2 * lanes);
+                        r += 2 * lanes;
+                    }
+                } else {
+                    while r + 3 * lanes <= r1 {
+                        axpy_rows::<S, 3>(simd, qs, cb, b, &mut z, r, 3 * lanes);
+                        r += 3 * lanes;
+                    }
                 }
                 while r < r1 {
                     let rows = (r1 - r).min(lanes);
@@ -351,9 +359,9 @@ fn axpy_rows<S: Simd, const RT: usize>(
     r: usize,
     rows: usize,
 ) {
-    // Columns of a register tile: 8 with 32 vector registers (16 accumulators), 6 with 16
-    // (12 accumulators, two row vectors and a broadcast).
-    let cols_max = if S::F64_LANES >= 8 { 8 } else { 6 };
+    // Columns of a register tile: 8 with 32 vector registers (16 accumulators), 4 with 16
+    // (12 accumulators, three row vectors and a broadcast).
+    let cols_max = if S::F64_LANES >= 8 { 8 } else { 4 };
     let mut j0 = 0;
     while j0 < b {
         let cc = (b - j0).min(cols_max);
