@@ -77,7 +77,7 @@ def main():
     # reference run per repeat; empty: the best level the CPU has.
     levels = os.environ.get("SIMD_LEVELS", "").split() or [None]
     binary = os.environ.get("BIN") or os.path.join(a.root, "target", "ci", "examples", "eigen_json")
-    print(f"CPU: {cpu_model()}")
+    print(f"CPU: {cpu_model()}; load average at the start {os.getloadavg()[0]:.1f}")
     print()
     ref = os.path.join(a.shared, "reference", "ref_td.py")
     meshes = []
@@ -144,6 +144,9 @@ def main():
             log.flush()
             print(f"{name} k={k} [{row['simd']}]: ours {row['ours_s']:.2f} s, ref {row['ref_s']:.2f} s",
                   file=sys.stderr)
+    print(f"load average at the end {os.getloadavg()[0]:.1f} (a loaded machine slows the "
+          "reference more than us: quote only quiet-machine ratios)")
+    print()
     for lv in levels:
         rows = [r for r in results if r["simd_asked"] == lv]
         ran = sorted({r["simd"] for r in rows})
