@@ -191,16 +191,8 @@ mod tests {
     fn every_level_agrees_with_portable_and_is_thread_count_independent() {
         let levels = SimdLevel::available();
         eprintln!("levels compared: {levels:?}");
-        #[cfg(target_arch = "x86_64")]
-        {
-            // std's own detection: a level the CPU runs must be among those compared.
-            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-                assert!(levels.contains(&SimdLevel::Avx2), "AVX2 not compared: {levels:?}");
-            }
-            if is_x86_feature_detected!("avx512f") {
-                assert!(levels.contains(&SimdLevel::Avx512), "AVX-512 not compared: {levels:?}");
-            }
-        }
+        // std's own detection: every level the CPU runs must be among those compared.
+        assert_eq!(levels, crate::kernels::tests::detected(), "a level this CPU runs is missing");
         assert_eq!(levels[0], SimdLevel::Portable);
         for &(n, m, b) in &[(9000, 37, 15), (5000, 16, 8), (4097, 130, 3), (100, 5, 2)] {
             let q = data(n, m, 1);

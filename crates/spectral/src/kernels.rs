@@ -425,7 +425,7 @@ fn axpy_tile<S: Simd, const RT: usize, const C: usize>(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use faer::Mat;
 
@@ -433,15 +433,20 @@ mod tests {
         Mat::from_fn(n, m, |i, j| (((i * 31 + j * 17 + s) % 97) as f64 - 48.0) / 7.0)
     }
 
-    /// The levels this CPU runs by std's own feature detection (independent of pulp's).
-    fn detected() -> Vec<SimdLevel> {
+    /// The levels this CPU runs by std's own feature detection (independent of pulp's,
+    /// with the feature sets of pulp's x86-v3 and x86-v4).
+    pub(crate) fn detected() -> Vec<SimdLevel> {
         let mut v = vec![SimdLevel::Portable];
         #[cfg(target_arch = "x86_64")]
         {
-            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            use std::arch::is_x86_feature_detected as has;
+            let v3 = has!("avx") && has!("avx2") && has!("fma") && has!("bmi1") && has!("bmi2");
+            let v3 = v3 && has!("lzcnt") && has!("popcnt") && has!("sse4.2");
+            if v3 {
                 v.push(SimdLevel::Avx2);
             }
-            if is_x86_feature_detected!("avx512f") {
+            let v4 = has!("avx512f") && has!("avx512bw") && has!("avx512cd");
+            if v3 && v4 && has!("avx512dq") && has!("avx512vl") {
                 v.push(SimdLevel::Avx512);
             }
         }
