@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use tdsearch_mesh::TriMesh;
 use tdsearch_spectral::{
-    laplace_beltrami_spectrum, shape_dna, vertex_lumped_mass, EigenConfig, MassKind, Spectrum,
+    build_laplacian, generalized_eigen, shape_dna, EigenConfig, LaplacianKind, Spectrum,
 };
 
 use crate::error::DescriptorError;
@@ -20,9 +20,12 @@ fn denoise_key(d: Denoise) -> (u64, u64) {
     (d.start.to_bits(), d.stop.to_bits())
 }
 
-/// A spectrum shared by the spectral specs of one denoising setting.
+/// The grouping key of a spectrum: the denoising setting and the Laplacian.
+type SpectrumKey = (Option<(u64, u64)>, LaplacianKind);
+
+/// A spectrum shared by the spectral specs of one denoising setting and Laplacian.
 struct Shared {
-    key: Option<(u64, u64)>,
+    key: SpectrumKey,
     spectrum: Spectrum,
     mass: Vec<f64>,
     area: f64,
@@ -63,20 +66,22 @@ pub fn compute(mesh: &TriMesh, spec: &DescriptorSpec) -> Result<Descriptor, Desc
 }
 
 /// Every descriptor of `specs` for `mesh`, in order. The spectral kinds with the same
-/// denoising setting share one eigensolve of the unit-area mesh with the largest `k` any of
-/// them needs (more eigenpairs only make a truncated heat kernel more accurate; `k` is
-/// clamped to the vertex count).
+/// denoising setting and Laplacian ([`DescriptorSpec::laplacian`]) share one eigensolve of
+/// the unit-area mesh with the largest `k` any of them needs (more eigenpairs only make a
+/// truncated heat kernel more accurate; `k` is clamped to the vertex count). The lumped
+/// mass the TD kinds weigh by is that Laplacian's: Voronoi for cotan, the cover's
+/// barycentric mass for robust.
 pub fn compute_many(
     mesh: &TriMesh,
     specs: &[DescriptorSpec],
     opts: &ComputeOptions,
 ) -> Result<Vec<Descriptor>, DescriptorError> {
     // One spectrum per denoising setting, with the largest k its specs need.
-    let mut groups: Vec<(Option<(u64, u64)>, usize)> = Vec::new();
+    let mut groups: Vec<(SpectrumKey, usize)> = Vec::new();
     for s in specs {
         let need = match s.params() {
-            DescriptorParams::Td(p) => Some((p.denoise.map(denoise_key), p.k)),
-            DescriptorParams::ShapeDna(p) => Some((None, p.n + 1)),
+            DescriptorParams::Td(p) => Some(((p.denoise.map(denoise_key), s.laplacian()), p.k)),
+            DescriptorParams::ShapeDna(p) => Some(((None, s.laplacian()), p.n + 1)),
             _ => None,
         };
         if let Some((key, k)) = need {
@@ -103,7 +108,7 @@ pub fn compute_many(
         }
         let mut timings = Vec::new();
         let denoised;
-        let source = match key {
+        let source = match key.0 {
             Some((start, stop)) => {
                 let (start, stop) = (f64::from_bits(start), f64::from_bits(stop));
                 let (m, _pairs) = denoise(mesh, start, stop, MAX_DENOISE_PAIRS);
@@ -120,15 +125,15 @@ pub fn compute_many(
         // Long thin triangles put the attainable residual above the strict 1e-8 for any
         // solver; the descriptor is insensitive far below 1e-5 (see DESCRIPTOR_ACCEPT_TOL).
         cfg.accept_tol = Some(tdsearch_spectral::DESCRIPTOR_ACCEPT_TOL);
-        let spectrum = laplace_beltrami_spectrum(&unit, &cfg)
-            .map_err(|e| DescriptorError::Spectral(e.to_string()))?;
-        let mass = vertex_lumped_mass(&unit, MassKind::Voronoi);
+        let spectral =
+            |e: tdsearch_spectral::SpectralError| DescriptorError::Spectral(e.to_string());
+        let (w, mass) = build_laplacian(&unit, key.1).map_err(spectral)?;
+        let spectrum = generalized_eigen(&w, &mass, &cfg).map_err(spectral)?;
         timings.push(("eigen", t1.elapsed().as_secs_f64()));
         shared.push(Shared { key, spectrum, mass, area, unit_area: unit.surface_area(), timings });
     }
-    let find = |key: Option<(u64, u64)>| {
-        shared.iter().find(|s| s.key == key).expect("a spectrum per group")
-    };
+    let find =
+        |key: SpectrumKey| shared.iter().find(|s| s.key == key).expect("a spectrum per group");
     specs
         .iter()
         .map(|spec| {
@@ -136,14 +141,14 @@ pub fn compute_many(
             let mut timings = Vec::new();
             let (values, field, stage) = match spec.params() {
                 DescriptorParams::Td(p) => {
-                    let g = find(p.denoise.map(denoise_key));
+                    let g = find((p.denoise.map(denoise_key), spec.laplacian()));
                     timings.extend_from_slice(&g.timings);
                     let u = UnitSpectrum { spectrum: &g.spectrum, mass: &g.mass, area: g.area };
                     let (v, f) = td(&u, p);
                     (v, Some(f), "td")
                 }
                 DescriptorParams::ShapeDna(p) => {
-                    let g = find(None);
+                    let g = find((None, spec.laplacian()));
                     timings.extend_from_slice(&g.timings);
                     let (s, unit_area) = (&g.spectrum, &g.unit_area);
                     // lambda_i A / i: Weyl's law (lambda_i ~ 4 pi i / A) makes every entry about

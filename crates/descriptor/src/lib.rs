@@ -42,3 +42,5 @@ pub use crate::{
         TdQuantity, TdRange, TdScaling, TdSpec, TdWeights, DIM,
     },
 };
+/// The Laplacian a spectral descriptor is computed on ([`DescriptorSpec::laplacian`]).
+pub use tdsearch_spectral::LaplacianKind;

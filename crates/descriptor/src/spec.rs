@@ -2,6 +2,8 @@
 
 use std::fmt::Write as _;
 
+use tdsearch_spectral::LaplacianKind;
+
 use crate::error::DescriptorError;
 
 /// The length of every descriptor vector.
@@ -188,10 +190,16 @@ pub enum DescriptorParams {
 
 /// A descriptor kind with its exact parameters. [`DescriptorSpec::id`] is the stable string
 /// stored beside every descriptor; distances are only meaningful between equal ids.
+///
+/// The spectral kinds also carry the Laplacian their spectrum comes from
+/// ([`DescriptorSpec::laplacian`]): [`LaplacianKind::Cotan`] (cotan stiffness, Voronoi
+/// mass), which every id without an `L=` part means, or [`LaplacianKind::Robust`] (the
+/// tufted intrinsic Delaunay Laplacian, id part `/L=robust`, written last).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DescriptorSpec {
     kind: DescriptorKind,
     params: DescriptorParams,
+    laplacian: LaplacianKind,
 }
 
 /// Version tag of the identifier grammar and of the algorithms behind it.
@@ -239,7 +247,20 @@ impl DescriptorSpec {
             DescriptorKind::D2 => DescriptorParams::D2(D2Spec { pairs: 1 << 20, seed: 0 }),
             DescriptorKind::Evd => DescriptorParams::Evd(EvdSpec { m: 256 }),
         };
-        DescriptorSpec { kind, params }
+        DescriptorSpec { kind, params, laplacian: LaplacianKind::Cotan }
+    }
+
+    /// The Laplacian of the spectral kinds ([`LaplacianKind::Cotan`] for the others).
+    pub fn laplacian(&self) -> LaplacianKind {
+        self.laplacian
+    }
+
+    /// The same spec with another Laplacian; only the spectral kinds
+    /// ([`DescriptorKind::is_spectral`]) take one other than [`LaplacianKind::Cotan`].
+    pub fn with_laplacian(mut self, laplacian: LaplacianKind) -> Result<Self, DescriptorError> {
+        self.laplacian = laplacian;
+        self.validate()?;
+        Ok(self)
     }
 
     /// The kind.
@@ -259,13 +280,20 @@ impl DescriptorSpec {
 
     /// Builds a spec, checking that the parameters fit the kind and are in range.
     pub fn new(kind: DescriptorKind, params: DescriptorParams) -> Result<Self, DescriptorError> {
-        let spec = DescriptorSpec { kind, params };
+        let spec = DescriptorSpec { kind, params, laplacian: LaplacianKind::Cotan };
         spec.validate()?;
         Ok(spec)
     }
 
     fn validate(&self) -> Result<(), DescriptorError> {
         let bad = |msg: String| Err(DescriptorError::InvalidSpec(msg));
+        if !self.kind.is_spectral() && self.laplacian != LaplacianKind::Cotan {
+            return bad(format!(
+                "descriptor {} does not use a Laplacian (L={})",
+                self.kind.name(),
+                self.laplacian.as_str()
+            ));
+        }
         match (&self.kind, &self.params) {
             (
                 DescriptorKind::Td | DescriptorKind::TdPaper | DescriptorKind::TdMs,
@@ -323,7 +351,9 @@ impl DescriptorSpec {
     }
 
     /// The stable identifier: the name, the version, then every parameter, e.g.
-    /// `td/v1/unit/t=0.01/k=200/b=128`. [`DescriptorSpec::parse`] reads it back.
+    /// `td/v1/unit/t=0.01/k=200/b=128`, and last `/L=robust` for a spectral kind on the
+    /// robust Laplacian (no `L=` part means the cotan Laplacian). [`DescriptorSpec::parse`]
+    /// reads it back.
     pub fn id(&self) -> String {
         let mut s = format!("{}/{VERSION}", self.kind.name());
         match &self.params {
@@ -366,11 +396,18 @@ impl DescriptorSpec {
                 let _ = write!(s, "/m={}/b={DIM}", p.m);
             }
         }
+        // Written only when not the cotan Laplacian, so every id from before the choice
+        // existed keeps its meaning.
+        if self.laplacian != LaplacianKind::Cotan {
+            let _ = write!(s, "/L={}", self.laplacian.as_str());
+        }
         s
     }
 
     /// Parses a name (`"td"`, the kind's defaults) or an identifier as [`DescriptorSpec::id`]
     /// writes it. Parts may be left out (they keep the kind's defaults), so `td/t=0.003` works.
+    /// The Laplacian defaults to cotan (`L=cotan` or `L=robust` choose it), whatever
+    /// [`DescriptorSpec::default`] uses.
     pub fn parse(id_or_name: &str) -> Result<Self, DescriptorError> {
         let bad = |msg: String| DescriptorError::InvalidSpec(msg);
         let s = id_or_name.trim();
@@ -401,6 +438,11 @@ impl DescriptorSpec {
                 v.parse::<usize>().map_err(|_| bad(format!("{key}: {v:?} is not a count")))
             };
             match (&mut spec.params, key) {
+                (_, "L") if kind.is_spectral() => {
+                    spec.laplacian = LaplacianKind::parse(value).ok_or_else(|| {
+                        bad(format!("L: expected cotan or robust, got {value:?}"))
+                    })?;
+                }
                 (_, "b") => {
                     if int(value)? != DIM {
                         return Err(bad(format!("only b={DIM} bins are supported, got {value}")));
@@ -520,6 +562,25 @@ mod tests {
     }
 
     #[test]
+    fn laplacian_part_is_written_only_when_not_cotan() {
+        for kind in DescriptorKind::ALL.into_iter().filter(|k| k.is_spectral()) {
+            let cotan = DescriptorSpec::default_for(kind);
+            assert_eq!(cotan.laplacian(), LaplacianKind::Cotan);
+            assert!(!cotan.id().contains("L="), "{}", cotan.id());
+            let robust = cotan.clone().with_laplacian(LaplacianKind::Robust).unwrap();
+            assert_eq!(robust.id(), format!("{}/L=robust", cotan.id()));
+            assert_eq!(DescriptorSpec::parse(&robust.id()).unwrap(), robust);
+            let explicit = DescriptorSpec::parse(&format!("{}/L=cotan", cotan.id())).unwrap();
+            assert_eq!(explicit, cotan);
+        }
+        let s = DescriptorSpec::parse("shapedna/L=robust").unwrap();
+        assert_eq!(s.id(), "shapedna/v1/n=50/b=128/L=robust");
+        assert!(DescriptorSpec::default_for(DescriptorKind::D2)
+            .with_laplacian(LaplacianKind::Robust)
+            .is_err());
+    }
+
+    #[test]
     fn bad_ids_are_typed_errors() {
         for bad in [
             "",
@@ -539,6 +600,9 @@ mod tests {
             "shapedna/n=129",
             "evd/m=1",
             "td/unknown=1",
+            "td/L=igl",
+            "d2/L=robust",
+            "evd/L=cotan",
         ] {
             assert!(
                 matches!(DescriptorSpec::parse(bad), Err(DescriptorError::InvalidSpec(_))),

@@ -72,6 +72,20 @@ pub fn cotan_laplacian(mesh: &TriMesh) -> SparseColMat<usize, f64> {
             edges.push((i.min(j), i.max(j), 0.5 * cots[c]));
         }
     }
+    stiffness_from_edge_weights(n, edges, None)
+}
+
+/// Assembles the symmetric stiffness `W` (`n` by `n`) from per-edge weights `(lo, hi, w)`,
+/// `lo < hi`, one entry per triangle (or cover) edge in a fixed order: `W[lo][hi] = W[hi][lo]`
+/// is minus the sum of that pair's weights (summed in the given order, once for both
+/// directions, so `W` is exactly symmetric), and the diagonal is minus its column's
+/// off-diagonal sum, plus `extra_diag[c]` when given. The pattern is the diagonal plus both
+/// directions of every distinct pair, rows sorted in every column.
+pub(crate) fn stiffness_from_edge_weights(
+    n: usize,
+    mut edges: Vec<(u32, u32, f64)>,
+    extra_diag: Option<&[f64]>,
+) -> SparseColMat<usize, f64> {
     // Stable sort: contributions to one edge are summed in face order, once for both
     // directions, so the matrix is exactly symmetric.
     edges.sort_by_key(|e| (e.0, e.1));
@@ -124,7 +138,7 @@ pub fn cotan_laplacian(mesh: &TriMesh) -> SparseColMat<usize, f64> {
                 s += val[idx];
             }
         }
-        val[diag_pos[c]] = -s;
+        val[diag_pos[c]] = -s + extra_diag.map_or(0.0, |d| d[c]);
     }
     let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
     SparseColMat::new(symbolic, val)

@@ -40,6 +40,7 @@ mod heat;
 pub mod kernels;
 mod krylov;
 mod laplacian;
+mod robust;
 mod shift_invert;
 mod td;
 
@@ -51,6 +52,10 @@ pub use crate::{
     error::SpectralError,
     heat::{avg_temperature, heat_kernel_signature, heat_truncation_error, k_for_t, shape_dna},
     laplacian::{cotan_laplacian, vertex_lumped_mass, MassKind},
+    robust::{
+        build_laplacian, laplacian_spectrum, point_cloud_laplacian, robust_laplacian,
+        LaplacianKind, DEFAULT_MOLLIFY_FACTOR, DEFAULT_N_NEIGHBORS,
+    },
     td::{td_histogram, temperature_distribution, Scaling, Td, TdParams, DEFAULT_TRUNCATION_EPS},
 };
 
