@@ -83,7 +83,7 @@ pub fn robust_laplacian(
     mesh: &TriMesh,
     mollify_factor: f64,
 ) -> Result<(SparseColMat<usize, f64>, Vec<f64>), SpectralError> {
-    tufted::tufted_laplacian(mesh.positions(), mesh.faces(), mollify_factor)
+    tufted::tufted_laplacian(mesh.positions(), mesh.faces(), mollify_factor, 1.0)
 }
 
 /// The point-cloud Laplacian of Sharp & Crane 2020, as
@@ -95,7 +95,7 @@ pub fn robust_laplacian(
 /// point are collected over all points, and the tufted Laplacian of that soup, divided by 3
 /// (each triangle is usually found from each of its corners), is returned. Duplicate,
 /// coplanar and collinear points do not panic: a point without a local triangle is treated
-/// as a vertex no face uses. Time `O(N k^2)` plus the tufted Laplacian of `O(N k)` triangles;
+/// as a vertex no face uses (`W_ii = 1`, mass `1e-3` times the smallest other). Time `O(N k^2)` plus the tufted Laplacian of `O(N k)` triangles;
 /// memory `O(N k)`.
 ///
 /// Errors: [`SpectralError::Empty`] for no points, [`SpectralError::InvalidParameter`] for a
@@ -121,17 +121,7 @@ pub fn point_cloud_laplacian(
         });
     }
     let faces = point_cloud::local_triangles(points, n_neighbors);
-    let (w, mut mass) = tufted::tufted_laplacian(points, &faces, mollify_factor)?;
-    let w = scale(&w, 1.0 / 3.0);
-    for m in &mut mass {
-        *m /= 3.0;
-    }
-    Ok((w, mass))
-}
-
-fn scale(w: &SparseColMat<usize, f64>, s: f64) -> SparseColMat<usize, f64> {
-    let val: Vec<f64> = w.val().iter().map(|v| v * s).collect();
-    SparseColMat::new(w.symbolic().to_owned().expect("a copy of a valid pattern"), val)
+    tufted::tufted_laplacian(points, &faces, mollify_factor, 1.0 / 3.0)
 }
 
 /// The stiffness and lumped mass of the chosen kind: `(W, mass)`, `#V` by `#V` and `#V`.

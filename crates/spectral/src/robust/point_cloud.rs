@@ -1,14 +1,13 @@
 //! The point-cloud Laplacian of Sharp & Crane 2020: local Delaunay triangles at each point,
 //! their union as a triangle soup, then the tufted Laplacian of that soup, divided by 3.
 //!
-//! Per point: its `k` nearest neighbours (a kd-tree), the normal of the neighbourhood by PCA
-//! (the smallest principal direction of the neighbours relative to the point), the
-//! neighbourhood projected onto the tangent plane, and the 2D Delaunay triangles of that
-//! projection that contain the point, found as the point's Voronoi cell (half-plane
-//! clipping of the neighbourhood's bounding box): two consecutive cell edges owned by
-//! neighbours `a` and `b` meet at the circumcentre of the Delaunay triangle `(point, a, b)`.
-//! Each triangle is found by up to three of its corners, hence the division by 3 (as the
-//! package does). Time `O(N k^2)`, memory `O(N k)`.
+//! Per point, as `robust_laplacian` 1.1.0 (`point_cloud_utilities.cpp`): its `k` nearest
+//! neighbours (a kd-tree), the normal of the neighbourhood by PCA (the smallest principal
+//! direction about the neighbours' centroid), the neighbourhood projected onto the tangent
+//! plane, and the (nearly) Delaunay triangles of that projection at the point, found by an
+//! angular sweep with an empty-circumcircle test. Each triangle is usually found by its
+//! three corners, hence the division by 3. Time `O(N k^3)` at worst (`O(N k^2)` typical),
+//! memory `O(N k)`.
 
 use std::collections::BinaryHeap;
 
@@ -183,98 +182,159 @@ fn smallest_eigenvector(mut a: [[f64; 3]; 3]) -> [f64; 3] {
     }
 }
 
-/// The Delaunay triangles of the 2D points `q` (`q[0]` the centre, at the origin) that
-/// contain the centre, as `(a, b)` pairs of neighbour indices, counter-clockwise.
-fn centre_triangles(q: &[[f64; 2]], out: &mut Vec<(usize, usize)>) {
+fn cross2(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+fn norm2(a: [f64; 2]) -> f64 {
+    (a[0] * a[0] + a[1] * a[1]).sqrt()
+}
+
+/// `a` over its norm (non-finite for the zero vector).
+fn unit2(a: [f64; 2]) -> [f64; 2] {
+    let n = norm2(a);
+    [a[0] / n, a[1] / n]
+}
+
+/// The package's local triangulation: the triangles `(centre, a, b)` of the projected
+/// neighbours `q` (the centre is the origin and not in `q`), as `(a, b)` index pairs,
+/// counter-clockwise. The neighbours are sorted by angle (starting after the largest
+/// angular gap when it is at least pi, the boundary, else at the closest point) and walked
+/// around: from each start leg, the first later leg whose triangle has a (nearly) empty
+/// circumcircle closes a triangle and becomes the next start. Not exactly Delaunay in
+/// degenerate cases, but always some sane fan; `O(k^2)` tests of `O(k)` each.
+fn centre_triangles(coords: &[[f64; 2]], out: &mut Vec<(usize, usize)>) {
+    const PERTURB_THRESH: f64 = 1e-7;
+    const ANGLE_COLLINEAR_THRESH: f64 = 1e-5;
+    const OUTSIDE_EPS: f64 = 1e-4;
     out.clear();
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in q {
-        for d in 0..2 {
-            lo[d] = lo[d].min(p[d]);
-            hi[d] = hi[d].max(p[d]);
+    let n = coords.len();
+    let Some(&last) = coords.last() else {
+        return;
+    };
+    let len_scale = norm2(last);
+    if !len_scale.is_finite() || !(len_scale > 0.0) {
+        return;
+    }
+    // Neighbours (nearly) on top of the centre are pushed off it.
+    let mut q = coords.to_vec();
+    for (i, p) in q.iter_mut().enumerate() {
+        if norm2(*p) < len_scale * PERTURB_THRESH {
+            let mut dir = unit2(*p);
+            if !dir.iter().all(|x| x.is_finite()) {
+                let theta = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
+                dir = [theta.cos(), theta.sin()];
+            }
+            let len = (1.0 + i as f64 / n as f64) * len_scale * PERTURB_THRESH * 10.0;
+            *p = [len * dir[0], len * dir[1]];
         }
     }
-    if !(hi[0] > lo[0]) || !(hi[1] > lo[1]) {
-        return; // collinear (or coincident) neighbourhood: no triangle
-    }
-    // The cell as a polygon: (vertex, owner of the edge from it to the next vertex);
-    // usize::MAX marks the bounding box.
-    let box_edge = usize::MAX;
-    let mut poly: Vec<([f64; 2], usize)> = vec![
-        ([lo[0], lo[1]], box_edge),
-        ([hi[0], lo[1]], box_edge),
-        ([hi[0], hi[1]], box_edge),
-        ([lo[0], hi[1]], box_edge),
-    ];
-    let mut next_poly = Vec::with_capacity(q.len() + 4);
-    for (s, p) in q.iter().enumerate().skip(1) {
-        let r2 = 0.5 * (p[0] * p[0] + p[1] * p[1]);
-        if !(r2 > 0.0) {
-            continue;
+    let mut closest = 0;
+    let mut closest_dist = f64::INFINITY;
+    for (i, p) in q.iter().enumerate() {
+        let d = norm2(*p);
+        if d < closest_dist {
+            closest_dist = d;
+            closest = i;
         }
-        let f = |x: [f64; 2]| x[0] * p[0] + x[1] * p[1] - r2; // <= 0 inside
-        next_poly.clear();
-        let m = poly.len();
-        for i in 0..m {
-            let (a, ea) = poly[i];
-            let (b, _) = poly[(i + 1) % m];
-            let (fa, fb) = (f(a), f(b));
-            let cut = |fa: f64, fb: f64| {
-                let t = fa / (fa - fb);
-                [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]
-            };
-            match (fa <= 0.0, fb <= 0.0) {
-                (true, true) => next_poly.push((a, ea)),
-                (true, false) => {
-                    next_poly.push((a, ea));
-                    next_poly.push((cut(fa, fb), s));
+    }
+    let angle: Vec<f64> = q.iter().map(|p| p[1].atan2(p[0])).collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| angle[a].total_cmp(&angle[b]));
+    let mut largest_gap = -1.0;
+    let mut largest_gap_end = 0;
+    for i in 0..n {
+        let j = (i + 1) % n;
+        let (ai, aj) = (angle[order[i]], angle[order[j]]);
+        let gap = if i + 1 == n { aj - (ai + 2.0 * std::f64::consts::PI) } else { aj - ai };
+        if gap > largest_gap {
+            largest_gap = gap;
+            largest_gap_end = j;
+        }
+    }
+    let has_boundary = largest_gap > std::f64::consts::PI - ANGLE_COLLINEAR_THRESH;
+    let first = if has_boundary {
+        largest_gap_end
+    } else {
+        order.iter().position(|&i| i == closest).unwrap_or(0)
+    };
+    order.rotate_left(first);
+    let search_end = n + usize::from(!has_boundary);
+    let rot90 = |v: [f64; 2]| [-v[1], v[0]];
+    let mut start = 0;
+    while start < n {
+        let i_start = order[start];
+        let sp = q[i_start];
+        let mut found = false;
+        for end in start + 1..search_end {
+            let i_end = order[end % n];
+            let ep = q[i_end];
+            let (sd, ed) = (unit2(sp), unit2(ep));
+            if !(cross2(sd, ed).abs() >= ANGLE_COLLINEAR_THRESH) {
+                continue;
+            }
+            // Circumcentre: the bisectors of the two legs meet there.
+            let (o1, d1) = ([0.5 * sp[0], 0.5 * sp[1]], rot90(sd));
+            let (o2, d2) = ([0.5 * ep[0], 0.5 * ep[1]], {
+                let r = rot90(ed);
+                [-r[0], -r[1]]
+            });
+            let t1 = cross2([o2[0] - o1[0], o2[1] - o1[1]], d2) / cross2(d1, d2);
+            let cc = [o1[0] + t1 * d1[0], o1[1] + t1 * d1[1]];
+            let radius = norm2(cc);
+            let conservative = (radius - len_scale * OUTSIDE_EPS).powi(2);
+            let mut nearest_sq = f64::INFINITY;
+            for (t, p) in q.iter().enumerate() {
+                if t == i_start || t == i_end {
+                    continue;
                 }
-                (false, true) => next_poly.push((cut(fa, fb), ea)),
-                (false, false) => {}
+                let d = (cc[0] - p[0]).powi(2) + (cc[1] - p[1]).powi(2);
+                nearest_sq = nearest_sq.min(d);
+                if nearest_sq < conservative {
+                    break;
+                }
+            }
+            if nearest_sq.sqrt() + len_scale * OUTSIDE_EPS > radius {
+                out.push((i_start, i_end));
+                start = end;
+                found = true;
+                break;
             }
         }
-        std::mem::swap(&mut poly, &mut next_poly);
-        if poly.len() < 3 {
-            return;
-        }
-    }
-    let m = poly.len();
-    for i in 0..m {
-        let (ea, eb) = (poly[i].1, poly[(i + 1) % m].1);
-        if ea == box_edge || eb == box_edge || ea == eb {
-            continue;
-        }
-        let (pa, pb) = (q[ea], q[eb]);
-        let cross = pa[0] * pb[1] - pa[1] * pb[0];
-        let pair = if cross < 0.0 { (eb, ea) } else { (ea, eb) };
-        if !out.contains(&pair) {
-            out.push(pair);
+        if !found {
+            start += 1;
         }
     }
 }
 
-/// The triangle soup of the point-cloud Laplacian: every point's local Delaunay triangles,
-/// in global indices, point by point.
+/// The triangle soup of the point-cloud Laplacian: every point's local triangles, in
+/// global indices, point by point.
 pub(crate) fn local_triangles(points: &[[f64; 3]], n_neighbors: usize) -> Vec<[u32; 3]> {
     let n = points.len();
     let k = n_neighbors.min(n.saturating_sub(1));
     let tree = KdTree::new(points);
     let mut faces = Vec::with_capacity(n * 6);
-    let mut coords: Vec<[f64; 2]> = Vec::with_capacity(k + 1);
+    let mut coords: Vec<[f64; 2]> = Vec::with_capacity(k);
     let mut tris = Vec::new();
     for i in 0..n {
         let neigh = tree.k_nearest(i, k);
-        if neigh.len() < 2 {
+        if neigh.is_empty() {
             continue;
         }
-        let c = points[i];
-        let rel = |j: u32| {
+        // The normal: smallest principal direction of the neighbours about their centroid
+        // (the package divides their sum by k + 1).
+        let mut centroid = [0.0f64; 3];
+        for &j in &neigh {
             let p = points[j as usize];
-            [p[0] - c[0], p[1] - c[1], p[2] - c[2]]
-        };
+            for d in 0..3 {
+                centroid[d] += p[d];
+            }
+        }
+        let centroid = centroid.map(|x| x / (neigh.len() + 1) as f64);
         let mut cov = [[0.0f64; 3]; 3];
         for &j in &neigh {
-            let v = rel(j);
+            let p = points[j as usize];
+            let v = [p[0] - centroid[0], p[1] - centroid[1], p[2] - centroid[2]];
             for r in 0..3 {
                 for s in 0..3 {
                     cov[r][s] += v[r] * v[s];
@@ -283,10 +343,11 @@ pub(crate) fn local_triangles(points: &[[f64; 3]], n_neighbors: usize) -> Vec<[u
         }
         let normal = smallest_eigenvector(cov);
         let (bx, by) = super::tufted::tangent_basis(normal);
+        let c = points[i];
         coords.clear();
-        coords.push([0.0, 0.0]);
         for &j in &neigh {
-            let v = rel(j);
+            let p = points[j as usize];
+            let v = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
             let dn = v[0] * normal[0] + v[1] * normal[1] + v[2] * normal[2];
             let t = [v[0] - dn * normal[0], v[1] - dn * normal[1], v[2] - dn * normal[2]];
             coords.push([
@@ -294,20 +355,12 @@ pub(crate) fn local_triangles(points: &[[f64; 3]], n_neighbors: usize) -> Vec<[u
                 t[0] * by[0] + t[1] * by[1] + t[2] * by[2],
             ]);
         }
-        // As the package: a neighbour on top of the centre is nudged off it.
-        let last = coords[coords.len() - 1];
-        let len_scale = (last[0] * last[0] + last[1] * last[1]).sqrt();
-        for p in coords.iter_mut().skip(1) {
-            if (p[0] * p[0] + p[1] * p[1]).sqrt() < 1e-6 * len_scale {
-                p[0] += 1e-6 * len_scale;
-            }
-        }
         if !coords.iter().flatten().all(|x| x.is_finite()) {
             continue;
         }
         centre_triangles(&coords, &mut tris);
         for &(a, b) in &tris {
-            faces.push([i as u32, neigh[a - 1], neigh[b - 1]]);
+            faces.push([i as u32, neigh[a], neigh[b]]);
         }
     }
     faces

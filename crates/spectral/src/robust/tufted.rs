@@ -33,11 +33,14 @@ const ISOLATED_MASS_FACTOR: f64 = 1e-3;
 
 /// The robust Laplacian of a triangle soup: `(W, mass)` for `positions` (`#V` by 3) and
 /// `faces` (`#F` by 3, any orientation, non-manifold allowed). Faces with a repeated index are
-/// ignored. See [`crate::robust_laplacian`] for the contract.
+/// ignored. `W` and the mass of the used vertices are multiplied by `scale` (1/3 for point
+/// clouds) before the unused vertices get theirs. See [`crate::robust_laplacian`] for the
+/// contract.
 pub(crate) fn tufted_laplacian(
     positions: &[[f64; 3]],
     faces: &[[u32; 3]],
     mollify_factor: f64,
+    scale: f64,
 ) -> Result<(SparseColMat<usize, f64>, Vec<f64>), SpectralError> {
     let n = positions.len();
     if n == 0 {
@@ -64,7 +67,15 @@ pub(crate) fn tufted_laplacian(
         .collect();
     let mut cover = Cover::build(positions, &faces, mollify_factor);
     cover.flip_to_delaunay();
-    let (edges, mut mass) = cover.weights_and_mass(n);
+    let (mut edges, mut mass) = cover.weights_and_mass(n);
+    if scale != 1.0 {
+        for e in &mut edges {
+            e.2 *= scale;
+        }
+        for m in &mut mass {
+            *m *= scale;
+        }
+    }
 
     // Vertices no triangle uses.
     let min_mass = mass.iter().copied().filter(|m| *m > 0.0).fold(f64::INFINITY, f64::min);
