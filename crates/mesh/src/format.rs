@@ -11,20 +11,27 @@ pub enum Format {
     Obj,
     /// STL (stereolithography), binary or ASCII: a triangle soup, welded on reading.
     Stl,
+    /// glTF 2.0 JSON (`.gltf`), with its buffers embedded as `data:` URIs.
+    Gltf,
+    /// Binary glTF 2.0 (`.glb`): the JSON chunk and the embedded `BIN` chunk.
+    Glb,
 }
 
 impl Format {
     /// All formats, in detection order.
-    pub const ALL: [Format; 4] = [Format::Ply, Format::Off, Format::Obj, Format::Stl];
+    pub const ALL: [Format; 6] =
+        [Format::Ply, Format::Off, Format::Obj, Format::Stl, Format::Gltf, Format::Glb];
 
     /// The lower-case name, which is also the usual file extension: `"ply"`, `"off"`, `"obj"`,
-    /// `"stl"`.
+    /// `"stl"`, `"gltf"`, `"glb"`.
     pub fn as_str(self) -> &'static str {
         match self {
             Format::Ply => "ply",
             Format::Off => "off",
             Format::Obj => "obj",
             Format::Stl => "stl",
+            Format::Gltf => "gltf",
+            Format::Glb => "glb",
         }
     }
 
@@ -36,7 +43,8 @@ impl Format {
 
     /// The format of a MIME type, if known: `model/stl`, `application/sla`, `model/obj`,
     /// `text/plain` is not enough (`None`); `application/x-ply`, `model/x-ply`, `model/ply`,
-    /// `application/off`, `model/off`, ... Parameters (`; charset=...`) are ignored.
+    /// `application/off`, `model/off`, `model/gltf+json`, `model/gltf-binary`, ... Parameters
+    /// (`; charset=...`) are ignored.
     pub fn from_mime(mime: &str) -> Option<Format> {
         let essence = mime.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
         let sub = essence.split('/').nth(1)?;
@@ -47,17 +55,22 @@ impl Format {
             "off" | "geomview-off" => Some(Format::Off),
             "obj" | "wavefront-obj" | "tgif" => Some(Format::Obj),
             "stl" | "sla" | "ms-pki.stl" => Some(Format::Stl),
+            "gltf+json" | "gltf" => Some(Format::Gltf),
+            "gltf-binary" | "glb" => Some(Format::Glb),
             _ => None,
         }
     }
 
     /// Guesses the format from the content alone, or `None` if nothing matches:
     /// - PLY: starts with the line `ply`;
+    /// - GLB: starts with the magic `glTF` and the version 2;
     /// - binary STL: exactly `84 + 50 n` bytes long, `n` being the count at byte 80 (checked
     ///   first, since binary STL headers often begin with `solid` too);
     /// - ASCII STL: starts with `solid`;
+    /// - glTF JSON: starts with `{` (after blanks) and has an `"asset"` key somewhere;
     /// - OFF: the first line that is not blank or a `#` comment starts with `OFF`, `COFF`,
-    ///   `NOFF`, `STOFF`, `CNOFF`, `4OFF`, `nOFF`, ... ;
+    ///   `NOFF`, `STOFF`, `CNOFF`, `4OFF`, `nOFF`, ..., possibly with the first count glued
+    ///   to it (`OFF1234 5678 0`, as ModelNet writes);
     /// - OBJ: the first such line starts with an OBJ statement (`v`, `vt`, `vn`, `f`, `o`, `g`,
     ///   `s`, `mtllib`, `usemtl`, ...).
     pub fn detect(bytes: &[u8]) -> Option<Format> {
@@ -65,14 +78,21 @@ impl Format {
         if start.starts_with(b"ply\n") || start.starts_with(b"ply\r\n") || start == b"ply" {
             return Some(Format::Ply);
         }
+        if is_glb(bytes) {
+            return Some(Format::Glb);
+        }
         if binary_stl_size_matches(bytes) {
             return Some(Format::Stl);
         }
-        if trim_ascii_start(start).starts_with(b"solid") {
+        let text = trim_ascii_start(start);
+        if text.starts_with(b"solid") {
             return Some(Format::Stl);
         }
+        if text.starts_with(b"{") && text.windows(7).any(|w| w == b"\"asset\"") {
+            return Some(Format::Gltf);
+        }
         let first = first_content_token(start)?;
-        if is_off_keyword(first) {
+        if split_off_keyword(first).is_some() {
             return Some(Format::Off);
         }
         const OBJ: [&[u8]; 16] = [
@@ -110,12 +130,22 @@ pub(crate) fn binary_stl_size_matches(bytes: &[u8]) -> bool {
     84 + 50 * count == bytes.len() as u64
 }
 
-/// `[ST][C][N][4][n]OFF`, the OFF header keyword and its variants (any order of the
-/// prefixes is accepted).
-pub(crate) fn is_off_keyword(tok: &[u8]) -> bool {
-    let Some(prefix) = tok.strip_suffix(b"OFF") else { return false };
+/// True if `bytes` starts with a GLB header: the magic `glTF` and version 2.
+pub(crate) fn is_glb(bytes: &[u8]) -> bool {
+    bytes.len() >= 8 && bytes.starts_with(b"glTF") && bytes[4..8] == 2u32.to_le_bytes()
+}
+
+/// Splits a token that starts with the OFF header keyword, `[ST][C][N][4][n]OFF` (any order
+/// of the prefixes), into the keyword and what is glued after it: nothing, or the digits of
+/// the first count (`OFF3514` in ModelNet's `OFF3514 3546 0`). `None` if the token is not
+/// such a keyword.
+pub(crate) fn split_off_keyword(tok: &[u8]) -> Option<(&[u8], &[u8])> {
+    let at = tok.windows(3).position(|w| w == b"OFF")?;
+    let (keyword, glued) = tok.split_at(at + 3);
+    let prefix = &keyword[..at];
     let prefix = prefix.strip_prefix(b"ST").unwrap_or(prefix);
-    prefix.iter().all(|c| matches!(c, b'C' | b'N' | b'4' | b'n'))
+    let prefix_ok = prefix.iter().all(|c| matches!(c, b'C' | b'N' | b'4' | b'n'));
+    (prefix_ok && glued.iter().all(u8::is_ascii_digit)).then_some((keyword, glued))
 }
 
 /// The first whitespace-delimited token of the first line that is neither blank nor a `#`
@@ -154,6 +184,13 @@ mod tests {
         assert_eq!(Format::detect(b"hello world"), None);
         assert_eq!(Format::detect(b""), None);
         assert_eq!(Format::detect(b"OFFICE 1 2"), None);
+        assert_eq!(Format::detect(b"OFF3514 3546 0\n"), Some(Format::Off));
+        assert_eq!(Format::detect(b"COFF12 1 0\n"), Some(Format::Off));
+        assert_eq!(Format::detect(b"OFF12x 1 0\n"), None);
+        assert_eq!(Format::detect(b"glTF\x02\0\0\0\x0c\0\0\0"), Some(Format::Glb));
+        assert_eq!(Format::detect(b"glTF\x01\0\0\0"), None);
+        assert_eq!(Format::detect(b" {\"asset\": {\"version\": \"2.0\"}}"), Some(Format::Gltf));
+        assert_eq!(Format::detect(b"{\"nothing\": 1}"), None);
         assert_eq!(Format::detect(b"\xEF\xBB\xBFply\n"), Some(Format::Ply));
     }
 
@@ -168,6 +205,9 @@ mod tests {
         assert_eq!(Format::from_mime("application/x-ply; charset=binary"), Some(Format::Ply));
         assert_eq!(Format::from_mime("model/obj"), Some(Format::Obj));
         assert_eq!(Format::from_mime("text/plain"), None);
+        assert_eq!(Format::from_mime("model/gltf+json"), Some(Format::Gltf));
+        assert_eq!(Format::from_mime("model/gltf-binary"), Some(Format::Glb));
+        assert_eq!(Format::from_extension("scene.GLB"), Some(Format::Glb));
         for f in Format::ALL {
             assert_eq!(Format::from_extension(f.as_str()), Some(f));
         }

@@ -29,6 +29,7 @@
 mod error;
 mod format;
 mod nprandom;
+mod points;
 pub mod primitives;
 mod read;
 mod topology;
@@ -38,8 +39,14 @@ mod write;
 pub use crate::{
     error::{MeshError, MeshErrorKind},
     format::Format,
-    read::{read_mesh, read_mesh_as, Limits, LoadedMesh},
+    points::{Geometry, PointCloud},
+    read::{
+        read_geometry, read_geometry_as, read_mesh, read_mesh_as, Limits, LoadedGeometry,
+        LoadedMesh,
+    },
     topology::Components,
     trimesh::{CleanupReport, TriMesh},
-    write::{write_obj, write_off, write_ply, write_stl},
+    write::{
+        write_canonical_off, write_canonical_points_off, write_obj, write_off, write_ply, write_stl,
+    },
 };

@@ -94,24 +94,33 @@ impl TriMesh {
 
     /// The axis-aligned bounding box as `(min, max)` corners (zeros for an empty mesh).
     pub fn bounding_box(&self) -> ([f64; 3], [f64; 3]) {
-        let mut it = self.positions().iter();
-        let Some(first) = it.next() else { return ([0.0; 3], [0.0; 3]) };
-        let (mut lo, mut hi) = (*first, *first);
-        for p in it {
-            for d in 0..3 {
-                lo[d] = lo[d].min(p[d]);
-                hi[d] = hi[d].max(p[d]);
-            }
-        }
-        (lo, hi)
+        bounding_box_of(self.positions())
     }
 
     /// Length of the bounding box's diagonal (a scale for tolerances).
     pub fn bounding_box_diagonal(&self) -> f64 {
-        let (lo, hi) = self.bounding_box();
-        let d = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
-        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+        diagonal(self.bounding_box())
     }
+}
+
+/// The axis-aligned bounding box of `positions` as `(min, max)` (zeros if empty).
+pub(crate) fn bounding_box_of(positions: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
+    let mut it = positions.iter();
+    let Some(first) = it.next() else { return ([0.0; 3], [0.0; 3]) };
+    let (mut lo, mut hi) = (*first, *first);
+    for p in it {
+        for d in 0..3 {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+    }
+    (lo, hi)
+}
+
+/// The length of a box's diagonal.
+pub(crate) fn diagonal((lo, hi): ([f64; 3], [f64; 3])) -> f64 {
+    let d = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
 }
 
 #[cfg(test)]

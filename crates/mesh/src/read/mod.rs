@@ -1,5 +1,7 @@
-//! Reading mesh files: [`read_mesh`], [`Limits`], [`LoadedMesh`].
+//! Reading mesh files: [`read_mesh`], [`read_geometry`], [`Limits`], [`LoadedMesh`],
+//! [`LoadedGeometry`].
 
+mod gltf;
 mod obj;
 mod off;
 mod ply;
@@ -8,20 +10,23 @@ mod text;
 
 use crate::error::{err, MeshError};
 use crate::format::Format;
+use crate::points::{Geometry, PointCloud};
 use crate::trimesh::{CleanupReport, TriMesh};
 
-/// Upper bounds on what [`read_mesh`] accepts. Counts declared in headers (PLY elements, OFF
-/// counts, the binary STL triangle count) are checked against them before anything is
-/// allocated; formats without declared counts (OBJ, ASCII STL) are checked as they are read.
+/// Upper bounds on what [`read_mesh`] and [`read_geometry`] accept. Counts declared in headers
+/// (PLY elements, OFF counts, the binary STL triangle count, glTF accessor counts) are checked
+/// against them before anything is allocated; formats without declared counts (OBJ, ASCII
+/// STL) are checked as they are read. `max_vertices` bounds a point cloud's points too.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Limits {
     /// Largest input accepted, in bytes. Default 256 MiB.
     pub max_bytes: usize,
-    /// Most vertices accepted (as declared or read, before clean-up). Default 5,000,000;
-    /// values above `u32::MAX` act as `u32::MAX`.
+    /// Most vertices (or points of a point cloud) accepted, as declared or read, before
+    /// clean-up; for glTF, summed over every primitive of every node that draws it. Default
+    /// 5,000,000; values above `u32::MAX` act as `u32::MAX`.
     pub max_vertices: usize,
-    /// Most triangles accepted (after fan-triangulation of polygons, before clean-up).
-    /// Default 10,000,000.
+    /// Most triangles accepted (after fan-triangulation of polygons, or of glTF strips and
+    /// fans, before clean-up). Default 10,000,000.
     pub max_faces: usize,
 }
 
@@ -76,32 +81,98 @@ pub struct LoadedMesh {
     pub report: CleanupReport,
 }
 
+/// A mesh or a point cloud read from a file, the format it was read as, and what clean-up
+/// changed (for a point cloud only `input_vertices` and `welded_vertices` are non-zero).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoadedGeometry {
+    /// The validated mesh or point cloud.
+    pub geometry: Geometry,
+    /// The format the bytes were parsed as.
+    pub format: Format,
+    /// What was dropped, merged or triangulated on the way.
+    pub report: CleanupReport,
+}
+
+impl LoadedGeometry {
+    /// The mesh, or for a point cloud the [`Empty`](crate::MeshErrorKind::Empty) error
+    /// [`read_mesh`] gives for it.
+    pub fn into_mesh(self) -> Result<LoadedMesh, MeshError> {
+        match self.geometry {
+            Geometry::Mesh(mesh) => {
+                Ok(LoadedMesh { mesh, format: self.format, report: self.report })
+            }
+            Geometry::Points(p) => Err(point_cloud_is_not_a_mesh(p.n_points())),
+        }
+    }
+}
+
+fn point_cloud_is_not_a_mesh(n: usize) -> MeshError {
+    err!(
+        Empty,
+        "the file has {n} vertices and no faces: a point cloud, not a mesh (read_geometry reads point clouds)"
+    )
+}
+
 /// Parses `bytes` as a mesh file and validates it into a [`TriMesh`].
 ///
 /// The format is detected from the content ([`Format::detect`]); `hint` (for example from a
 /// file extension or a Content-Type) is used only when the content is not recognised. Polygons
 /// are fan-triangulated (corner 0 with each following pair of corners). Vertices with
 /// exactly equal coordinates are welded (every format: triangle soups and seam-split meshes
-/// are common). Then [`TriMesh::new`] validates and cleans the result.
+/// are common). Then [`TriMesh::new`] validates and cleans the result. A file with vertices
+/// and no faces (a point cloud) is an [`Empty`](crate::MeshErrorKind::Empty) error here:
+/// [`read_geometry`] reads those.
 ///
 /// Never panics, and allocates no more than a small multiple of `bytes.len()` whatever the
-/// header declares.
+/// header declares (glTF: a mesh drawn by many nodes is copied once per node, so there the
+/// bound is `limits`, which count every copy).
 pub fn read_mesh(
     bytes: &[u8],
     hint: Option<Format>,
     limits: &Limits,
 ) -> Result<LoadedMesh, MeshError> {
+    let format = detect(bytes, hint, limits)?;
+    read_as(bytes, format, limits)
+}
+
+/// Parses `bytes` as a mesh or a point cloud: like [`read_mesh`], except that a file whose
+/// vertices have no faces (a PLY without a `face` element, an OFF declaring 0 faces, an OBJ of
+/// `v` lines only, a glTF whose primitives are all in `POINTS` mode) is validated into a
+/// [`PointCloud`] ([`PointCloud::new`]: finite, exact duplicates merged, at least
+/// [`PointCloud::MIN_POINTS`] points) instead of being an error. A file with faces is a mesh
+/// (a glTF's `POINTS` primitives are then ignored).
+pub fn read_geometry(
+    bytes: &[u8],
+    hint: Option<Format>,
+    limits: &Limits,
+) -> Result<LoadedGeometry, MeshError> {
+    let format = detect(bytes, hint, limits)?;
+    read_geometry_of(bytes, format, limits)
+}
+
+/// [`read_geometry`] without detection: parses `bytes` as `format`. Checks
+/// `limits.max_bytes` too.
+pub fn read_geometry_as(
+    bytes: &[u8],
+    format: Format,
+    limits: &Limits,
+) -> Result<LoadedGeometry, MeshError> {
+    check_size(bytes, limits)?;
+    read_geometry_of(bytes, format, limits)
+}
+
+/// The byte limit, emptiness, then the format: detected, else the hint.
+fn detect(bytes: &[u8], hint: Option<Format>, limits: &Limits) -> Result<Format, MeshError> {
     check_size(bytes, limits)?;
     if bytes.is_empty() {
         return Err(err!(Empty, "the file is empty"));
     }
-    let Some(format) = Format::detect(bytes).or(hint) else {
-        return Err(err!(
+    Format::detect(bytes).or(hint).ok_or_else(|| {
+        err!(
             UnknownFormat,
-            "unrecognised mesh format: expected PLY, OFF, OBJ or STL (give the format or a file extension)"
-        ));
-    };
-    read_as(bytes, format, limits)
+            "unrecognised mesh format: expected PLY, OFF, OBJ, STL, glTF or GLB (give the format or a file extension)"
+        )
+    })
 }
 
 /// The byte limit, checked before anything is parsed.
@@ -128,13 +199,40 @@ pub fn read_mesh_as(
     read_as(bytes, format, limits)
 }
 
+fn read_raw(bytes: &[u8], format: Format, limits: &Limits) -> Result<RawMesh, MeshError> {
+    match format {
+        Format::Ply => ply::read(bytes, limits),
+        Format::Off => off::read(bytes, limits),
+        Format::Obj => obj::read(bytes, limits),
+        Format::Stl => stl::read(bytes, limits),
+        Format::Gltf | Format::Glb => gltf::read(bytes, limits),
+    }
+}
+
 fn read_as(bytes: &[u8], format: Format, limits: &Limits) -> Result<LoadedMesh, MeshError> {
-    let mut raw = match format {
-        Format::Ply => ply::read(bytes, limits)?,
-        Format::Off => off::read(bytes, limits)?,
-        Format::Obj => obj::read(bytes, limits)?,
-        Format::Stl => stl::read(bytes, limits)?,
-    };
+    let raw = read_raw(bytes, format, limits)?;
+    if raw.faces.is_empty() && !raw.positions.is_empty() {
+        return Err(point_cloud_is_not_a_mesh(raw.positions.len()));
+    }
+    mesh_from_raw(raw, format)
+}
+
+fn read_geometry_of(
+    bytes: &[u8],
+    format: Format,
+    limits: &Limits,
+) -> Result<LoadedGeometry, MeshError> {
+    let raw = read_raw(bytes, format, limits)?;
+    if raw.faces.is_empty() && !raw.positions.is_empty() {
+        let (points, report) = PointCloud::new(raw.positions)?;
+        return Ok(LoadedGeometry { geometry: Geometry::Points(points), format, report });
+    }
+    let LoadedMesh { mesh, format, report } = mesh_from_raw(raw, format)?;
+    Ok(LoadedGeometry { geometry: Geometry::Mesh(mesh), format, report })
+}
+
+/// Welds (every format but STL, whose reader welds as it goes) and validates.
+fn mesh_from_raw(mut raw: RawMesh, format: Format) -> Result<LoadedMesh, MeshError> {
     if format != Format::Stl {
         weld_exact(&mut raw);
     }

@@ -1,5 +1,5 @@
-//! OFF reader: `[ST][C][N][n]OFF` headers, `#` comments, counts on the keyword line or the
-//! next, one vertex per line (extra values such as normals, colours or texture coordinates
+//! OFF reader: `[ST][C][N][n]OFF` headers, `#` comments, counts on the keyword line (also
+//! glued to the keyword, `OFF3514 3546 0`, as ModelNet writes) or the next, one vertex per line (extra values such as normals, colours or texture coordinates
 //! ignored), polygon faces with optional colours after the indices.
 
 use super::text::{
@@ -8,7 +8,7 @@ use super::text::{
 };
 use super::{capped_capacity, Limits, RawMesh};
 use crate::error::{err, MeshError, MeshErrorKind};
-use crate::format::is_off_keyword;
+use crate::format::split_off_keyword;
 
 pub(crate) fn read(bytes: &[u8], limits: &Limits) -> Result<RawMesh, MeshError> {
     let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
@@ -24,9 +24,8 @@ pub(crate) fn read(bytes: &[u8], limits: &Limits) -> Result<RawMesh, MeshError> 
     // Header: the keyword, then (for nOFF) the dimension, then #vertices #faces [#edges].
     let (kw_line, first) = content.next().ok_or_else(|| err!(Empty, "the file has no content"))?;
     let mut head: Vec<&[u8]> = tokens(first).collect();
-    let keyword = head[0];
     let mut has_dim = false;
-    if is_off_keyword(keyword) {
+    if let Some((keyword, glued)) = split_off_keyword(head[0]) {
         let prefix = &keyword[..keyword.len() - 3];
         if prefix.contains(&b'4') {
             return Err(MeshError::at_line(
@@ -36,7 +35,11 @@ pub(crate) fn read(bytes: &[u8], limits: &Limits) -> Result<RawMesh, MeshError> 
             ));
         }
         has_dim = prefix.contains(&b'n');
-        head.remove(0);
+        if glued.is_empty() {
+            head.remove(0);
+        } else {
+            head[0] = glued;
+        }
         if head.first().is_some_and(|t| t.eq_ignore_ascii_case(b"BINARY")) {
             return Err(MeshError::at_line(
                 MeshErrorKind::Unsupported,
@@ -44,11 +47,11 @@ pub(crate) fn read(bytes: &[u8], limits: &Limits) -> Result<RawMesh, MeshError> 
                 "binary OFF is not supported",
             ));
         }
-    } else if parse_count(keyword, kw_line, "").is_err() {
+    } else if parse_count(head[0], kw_line, "").is_err() {
         return Err(MeshError::at_line(
             MeshErrorKind::Syntax,
             kw_line,
-            format!("expected the OFF header keyword, found '{}'", show(keyword)),
+            format!("expected the OFF header keyword, found '{}'", show(head[0])),
         ));
     }
     let needed = if has_dim { 3 } else { 2 };

@@ -1,7 +1,8 @@
 //! PLY reader on `ply-rs-bw`: ASCII, binary little and big endian, parsed straight into
 //! typed structs (never `DefaultElement`, which costs about 34 times the file size). Vertex
 //! `x`, `y`, `z` of any scalar type; faces from a `vertex_indices` (or `vertex_index`) list of
-//! any integer type, polygons fan-triangulated; other properties and elements are skipped.
+//! any integer type, polygons fan-triangulated; other properties and elements are skipped. A
+//! file without a `face` element is a point cloud (no faces).
 
 use ply_rs_bw::parser::{ParseError, Parser, Reader};
 use ply_rs_bw::ply::{
@@ -226,26 +227,25 @@ pub(crate) fn read(bytes: &[u8], limits: &Limits) -> Result<RawMesh, MeshError> 
             }
         }
     }
-    let Some(fdef) = header.elements.get("face") else {
-        return Err(err!(
-            Empty,
-            "PLY: the file has no 'face' element (a point cloud is not a mesh)"
-        ));
-    };
-    match fdef.properties.values().find(|p| Face::is_index_list(&p.name)).map(|p| &p.data_type) {
-        Some(PropertyType::List(_, ScalarType::Float | ScalarType::Double)) => {
-            return Err(err!(Unsupported, "PLY: face vertex indices are floating point"));
-        }
-        Some(PropertyType::List(..)) => {}
-        Some(PropertyType::Scalar(_)) => {
-            return Err(err!(Unsupported, "PLY: face 'vertex_indices' is not a list"))
-        }
-        None => {
-            return Err(err!(Unsupported, "PLY: the face element has no 'vertex_indices' list"))
+    // No `face` element: a point cloud (the caller decides whether that is acceptable).
+    let fdef = header.elements.get("face");
+    if let Some(fdef) = fdef {
+        match fdef.properties.values().find(|p| Face::is_index_list(&p.name)).map(|p| &p.data_type)
+        {
+            Some(PropertyType::List(_, ScalarType::Float | ScalarType::Double)) => {
+                return Err(err!(Unsupported, "PLY: face vertex indices are floating point"));
+            }
+            Some(PropertyType::List(..)) => {}
+            Some(PropertyType::Scalar(_)) => {
+                return Err(err!(Unsupported, "PLY: face 'vertex_indices' is not a list"))
+            }
+            None => {
+                return Err(err!(Unsupported, "PLY: the face element has no 'vertex_indices' list"))
+            }
         }
     }
     limits.check_vertices(vdef.count as u64)?;
-    limits.check_faces(fdef.count as u64)?;
+    limits.check_faces(fdef.map_or(0, |f| f.count) as u64)?;
     // Every element must fit in what is left of the file before anything is read.
     let mut needed: u128 = 0;
     for e in header.elements.values() {
