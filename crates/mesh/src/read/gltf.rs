@@ -162,10 +162,7 @@ fn u32_at(b: &[u8], at: usize) -> u32 {
 /// external file, a missing `BIN` chunk, data shorter than declared. Decoding is eager (at
 /// most about 3/4 of the input); errors are lazy, so an unused external buffer (animation
 /// data, say) does not stop the geometry from being read.
-fn decoded_buffers<'a>(
-    root: &Root,
-    bin: Option<&'a [u8]>,
-) -> Result<Vec<Buffer<'a>>, MeshError> {
+fn decoded_buffers<'a>(root: &Root, bin: Option<&'a [u8]>) -> Result<Vec<Buffer<'a>>, MeshError> {
     let engine = GeneralPurpose::new(
         &base64::alphabet::STANDARD,
         GeneralPurposeConfig::new().with_decode_padding_mode(DecodePaddingMode::Indifferent),
