@@ -1,29 +1,37 @@
-//! Reads every mesh of `../shared/data` (relative to the repository root; academic-use TOSCA
-//! meshes, never copied into the repository) and compares counts, boundary and non-manifold
-//! edges, area and bounding-box diagonal with `tosca5k/mesh_stats.csv`. When the directory is
-//! absent the test says so and checks nothing else.
+//! Reads the academic-use meshes of `../shared/data` (next to the repository; never copied
+//! into it): TOSCA against its published statistics, the perf meshes, and every PSB training
+//! mesh through `read_geometry`. These tests are `#[ignore]`d (scripts/test.sh runs them with
+//! `--ignored`) and a missing directory or file is a failure, never a silent pass.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
-use tdsearch_mesh::{read_mesh, Format, Limits};
+use tdsearch_mesh::{read_geometry, read_mesh, Format, Geometry, Limits};
 
-fn data_dir() -> Option<PathBuf> {
-    let d = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"));
-    d.is_dir().then_some(d)
+/// `<workspace root>/../shared/data/<rel>`, which must exist.
+fn data(rel: &str) -> PathBuf {
+    let d = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")).join(rel);
+    assert!(
+        d.exists(),
+        "{} is missing: these tests need the shared academic data next to the repository",
+        d.display()
+    );
+    d
+}
+
+fn read(path: &std::path::Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 #[test]
-fn tosca5k_meshes_match_their_published_statistics() {
-    let Some(dir) = data_dir() else {
-        eprintln!("../shared/data is absent: skipping the TOSCA comparison");
-        return;
-    };
-    let stats = std::fs::read_to_string(dir.join("tosca5k/mesh_stats.csv")).unwrap();
+#[ignore = "reads ../shared/data (academic-use meshes); scripts/test.sh runs it"]
+fn shared_data_tosca5k_meshes_match_their_published_statistics() {
+    let dir = data("tosca5k");
+    let stats = std::fs::read_to_string(dir.join("mesh_stats.csv")).unwrap();
     let mut n = 0;
     for line in stats.lines().skip(1) {
         let c: Vec<&str> = line.split(',').collect();
-        let bytes = std::fs::read(dir.join("tosca5k").join(c[0])).unwrap();
+        let bytes = read(&dir.join(c[0]));
         let loaded = read_mesh(&bytes, Format::from_extension(c[0]), &Limits::default())
             .unwrap_or_else(|e| panic!("{}: {e}", c[0]));
         let m = &loaded.mesh;
@@ -41,16 +49,15 @@ fn tosca5k_meshes_match_their_published_statistics() {
 }
 
 #[test]
-fn perf_meshes_load_quickly() {
-    let Some(dir) = data_dir() else {
-        eprintln!("../shared/data is absent: skipping the perf meshes");
-        return;
-    };
-    for entry in std::fs::read_dir(dir.join("perf")).unwrap() {
+#[ignore = "reads ../shared/data (academic-use meshes); scripts/test.sh runs it"]
+fn shared_data_perf_meshes_load() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(data("perf")).unwrap() {
         let path = entry.unwrap().path();
-        let bytes = std::fs::read(&path).unwrap();
+        let bytes = read(&path);
         let start = Instant::now();
-        let loaded = read_mesh(&bytes, None, &Limits::default()).unwrap();
+        let loaded = read_mesh(&bytes, None, &Limits::default())
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let took = start.elapsed();
         let c = loaded.mesh.connected_components();
         eprintln!(
@@ -63,5 +70,52 @@ fn perf_meshes_load_quickly() {
             took.as_secs_f64() * 1e3,
             loaded.report
         );
+        assert!(loaded.mesh.n_faces() > 10_000, "{}", path.display());
+        n += 1;
     }
+    assert!(n >= 5, "only {n} perf meshes");
+}
+
+/// Every PSB training mesh (messy web/CAD OFF files: polygons, degenerate faces, seams)
+/// parses through `read_geometry` as a mesh, with the vertex count of its header before
+/// welding and clean-up (`mesh_stats.csv`).
+#[test]
+#[ignore = "reads ../shared/data (academic-use meshes); scripts/test.sh runs it"]
+fn shared_data_psb_train_every_mesh_parses() {
+    let dir = data("psb_train");
+    let stats = std::fs::read_to_string(dir.join("mesh_stats.csv")).unwrap();
+    let mut header = stats.lines().next().unwrap().split(',');
+    let col = |name: &str| {
+        header.clone().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"))
+    };
+    let (file_col, v_col) = (col("file"), col("vertices"));
+    let _ = header.next();
+    let mut failures = Vec::new();
+    let mut n = 0;
+    for line in stats.lines().skip(1) {
+        let c: Vec<&str> = line.split(',').collect();
+        let bytes = read(&dir.join(c[file_col]));
+        n += 1;
+        match read_geometry(&bytes, Format::from_extension(c[file_col]), &Limits::default()) {
+            Ok(g) => {
+                let Geometry::Mesh(m) = &g.geometry else {
+                    failures.push(format!("{}: read as {}", c[file_col], g.geometry.kind_str()));
+                    continue;
+                };
+                let declared: usize = c[v_col].parse().unwrap();
+                if g.report.input_vertices + g.report.welded_vertices != declared
+                    || m.n_faces() == 0
+                {
+                    failures.push(format!(
+                        "{}: {declared} declared vertices, {:?}",
+                        c[file_col], g.report
+                    ));
+                }
+            }
+            Err(e) => failures.push(format!("{}: {}: {e}", c[file_col], e.kind())),
+        }
+    }
+    eprintln!("psb_train: {n} meshes, {} failures", failures.len());
+    assert_eq!(n, 151, "mesh_stats.csv lists {n} meshes");
+    assert!(failures.is_empty(), "{} of {n} failed:\n{}", failures.len(), failures.join("\n"));
 }
