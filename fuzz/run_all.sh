@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 secs=${1:-120}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -eq 0 ] && targets=(read_ply read_off read_obj read_stl read_any)
+[ ${#targets[@]} -eq 0 ] && targets=(read_ply read_off read_obj read_stl read_gltf read_geometry read_any)
 mkdir -p fuzz/artifacts
 for t in "${targets[@]}"; do
   mkdir -p "fuzz/corpus/$t"
