@@ -151,6 +151,18 @@ def gzip_bomb(uncompressed_bytes):
     return b"".join(parts)
 
 
+def mesh_corpus():
+    """crates/mesh/tests/corpus/make_corpus.py as a module: its glTF builders (gltf_doc, glb,
+    gltf_json) and gltf_cases(), so the service sees the same hostile files the reader's own
+    corpus test reads."""
+    import importlib.util
+    path = os.path.join(H.REPO, "crates", "mesh", "tests", "corpus", "make_corpus.py")
+    spec = importlib.util.spec_from_file_location("make_corpus", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 # ------------------------------------------------------------------ raw socket requests
 
 def raw_exchange(port, head, chunks=(), delay=0.0, timeout=40.0, half_close=False):
@@ -391,6 +403,65 @@ def cases():
        note="classic detection pitfall: a valid binary STL")
     up("STL ascii with 2 vertices in a facet", stl_ascii(tt).replace(b"vertex 0 0 0\n", b"", 1),
        "stl", M4XX)
+    # glTF 2.0 / GLB (builders shared with crates/mesh/tests/corpus/make_corpus.py)
+    mc = mesh_corpus()
+    flat = [i for f in sf for i in f]
+    sphere_doc = mc.gltf_doc(sv, flat)
+    up("control: valid sphere GLB", mc.glb(*sphere_doc), "glb", ACCEPT, note="must become ready")
+    up("control: valid sphere glTF, data: URI buffer", mc.gltf_json(*sphere_doc), "gltf", ACCEPT)
+    corpus = dict(mc.gltf_cases())
+    for name, exp in [("glb_truncated_header.glb", M4XX), ("glb_truncated_in_bin.glb", M4XX),
+                      ("glb_total_length_below_header.glb", M4XX),
+                      ("glb_version_1.glb", {400, 415}),
+                      ("glb_accessor_count_2pow40.glb", BIG),
+                      ("glb_accessor_count_beyond_view.glb", M4XX),
+                      ("glb_view_offset_2pow64.glb", M4XX),
+                      ("gltf_data_uri_shorter_than_byte_length.gltf", M4XX),
+                      ("gltf_external_uri.gltf", {400, 415}),
+                      ("glb_node_cycle.glb", M4XX), ("glb_index_out_of_range.glb", M4XX),
+                      ("glb_requires_draco.glb", {400, 415})]:
+        up(f"glTF corpus {name}", corpus[name], name.rsplit(".", 1)[1], exp)
+    full = mc.glb(*sphere_doc)
+    up("GLB total length 0xFFFFFFFF", full[:8] + struct.pack("<I", 0xFFFFFFFF) + full[12:], "glb",
+       M4XX)
+    up("GLB JSON chunk length 0xFFFFFFFF", full[:12] + struct.pack("<I", 0xFFFFFFFF) + full[16:],
+       "glb", M4XX)
+    d, b = mc.gltf_doc(sv, flat)
+    d["accessors"][1]["count"] = 3 * 10**9
+    up("GLB index count 3e9 (faces over the limit)", mc.glb(d, b), "glb", BIG)
+    d, b = mc.gltf_doc(sv, flat)
+    d["buffers"][0]["byteLength"] = 2**62
+    up("glTF data: URI of the wrong length (byteLength 2^62)", mc.gltf_json(d, b), "gltf", M4XX)
+    up("glTF data: URI of 8 MB that is not base64",
+       mc.gltf_json(*sphere_doc, uri="data:application/octet-stream;base64," + "!" * (8 << 20)),
+       "gltf", M4XX, bound=15)
+    chain = [{"translation": [0.001, 0, 0], "children": [k + 1]} for k in range(99_999)]
+    up("GLB 100,000-node chain (deep hierarchy)",
+       mc.glb(*mc.gltf_doc(sv, flat, nodes=chain + [{"mesh": 0}])), "glb", ACCEPT, bound=15,
+       note="iterative walk: no stack overflow")
+    fanout = [{"children": list(range(1, 40_001))}] + [{"mesh": 0}] * 40_000
+    up("GLB 40,000 nodes instancing one sphere (vertex limit summed over copies)",
+       mc.glb(*mc.gltf_doc(sv, flat, nodes=fanout)), "glb", BIG, bound=15,
+       note=f"{40_000 * len(sv)} vertices drawn from a small file")
+    deep = b'{"asset":{"version":"2.0","extras":' + b"[" * 100_000 + b"]" * 100_000 + b"}}"
+    deep += b" " * (-len(deep) % 4)
+    up("GLB JSON nested 100k deep in asset.extras",
+       b"glTF" + struct.pack("<III", 2, 20 + len(deep), len(deep)) + b"JSON" + deep, "glb", M4XX,
+       note="serde_json recursion limit")
+    up("GLB points only (a point cloud of the sphere's vertices)",
+       mc.glb(*mc.gltf_doc(sv, None, mode=0)), "glb", {400, 202},
+       note="400 from read_mesh; a point cloud once the server reads geometry")
+    # OFF headers glued to the keyword (ModelNet), point clouds
+    up("OFF counts glued to the keyword (ModelNet 'OFF3514 3546 0')",
+       H.off_text(sv, sf).replace(b"OFF\n", b"OFF", 1), "off", ACCEPT)
+    up("OFF glued count 2^31", off(tv, tf, header="").replace(b"OFF\n\n", b"OFF2147483648 4 0\n"),
+       "off", BIG)
+    up("OFF glued count 2^64+1",
+       off(tv, tf, header="").replace(b"OFF\n\n", b"OFF18446744073709551617 4 0\n"), "off", BIG)
+    up("OFF glued count with garbage 'OFF12x 4 0'",
+       off(tv, tf, header="").replace(b"OFF\n\n", b"OFF12x 4 0\n"), "off", M4XX)
+    up("OFF point cloud (sphere vertices, 0 faces)", off(sv, []), "off", {400, 202},
+       note="400 from read_mesh; a point cloud once the server reads geometry")
     # format declaration
     # tdsearch_mesh::read_mesh: the content is detected first; the declared format is a hint
     # used only for content it does not recognise.

@@ -175,7 +175,104 @@ put("ply_missing_z.ply",
 put("ply_no_vertex_element.ply",
     b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n3 0 1 2\n")
 
-for name, data in FILES.items():
-    with open(os.path.join(HERE, name), "wb") as f:
-        f.write(data)
-print(len(FILES), "files")
+# --- glTF 2.0 / GLB ---------------------------------------------------------------------------------
+def gltf_doc(verts, idx=None, mode=4, nodes=None, extra=None):
+    """(json dict, bin bytes): FLOAT VEC3 positions, optional UNSIGNED_INT indices, one mesh;
+    `nodes` replaces the default single root node drawing mesh 0."""
+    import json  # noqa: F401 (used by the callers through glb / gltf_json)
+    pos = b"".join(struct.pack("<3f", *v) for v in verts)
+    views = [{"buffer": 0, "byteOffset": 0, "byteLength": len(pos)}]
+    accs = [{"bufferView": 0, "componentType": 5126, "type": "VEC3", "count": len(verts),
+             "min": [0, 0, 0], "max": [1, 1, 1]}]
+    prim = {"attributes": {"POSITION": 0}, "mode": mode}
+    binary = pos
+    if idx is not None:
+        ib = struct.pack(f"<{len(idx)}I", *idx)
+        views.append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(ib)})
+        accs.append({"bufferView": 1, "componentType": 5125, "type": "SCALAR", "count": len(idx)})
+        prim["indices"] = 1
+        binary += ib
+    doc = {"asset": {"version": "2.0"}, "buffers": [{"byteLength": len(binary)}],
+           "bufferViews": views, "accessors": accs, "meshes": [{"primitives": [prim]}],
+           "nodes": nodes if nodes is not None else [{"mesh": 0}], "scenes": [{"nodes": [0]}],
+           "scene": 0}
+    doc.update(extra or {})
+    return doc, binary
+
+
+def glb(doc, binary, version=2, length=None):
+    import json
+    j = json.dumps(doc, separators=(",", ":")).encode()
+    j += b" " * (-len(j) % 4)
+    b = binary + b"\0" * (-len(binary) % 4)
+    body = struct.pack("<I", len(j)) + b"JSON" + j
+    if b:
+        body += struct.pack("<I", len(b)) + b"BIN\0" + b
+    total = 12 + len(body) if length is None else length
+    return b"glTF" + struct.pack("<II", version, total) + body
+
+
+def gltf_json(doc, binary, uri=None):
+    import base64
+    import json
+    d = json.loads(json.dumps(doc))
+    d["buffers"][0]["uri"] = uri if uri is not None else \
+        "data:application/octet-stream;base64," + base64.b64encode(binary).decode()
+    return json.dumps(d, separators=(",", ":")).encode()
+
+
+def gltf_cases():
+    """(name, bytes) of the glTF corpus; hostile.py sends some of these too."""
+    out = []
+    tri = gltf_doc(list(TRI), [0, 1, 2])
+    out.append(("ok_single_triangle.glb", glb(*tri)))
+    out.append(("ok_single_triangle_data_uri.gltf", gltf_json(*tri)))
+    # a 2,000-node chain (each node translates by 1): deep, not recursive
+    chain = [{"translation": [1, 0, 0], "children": [k + 1]} for k in range(1999)] + [{"mesh": 0}]
+    out.append(("ok_glb_deep_hierarchy_2000.glb", glb(*gltf_doc(list(TRI), None, nodes=chain))))
+    full = glb(*tri)
+    out.append(("glb_truncated_header.glb", full[:10]))
+    out.append(("glb_truncated_in_bin.glb", full[:-6]))
+    out.append(("glb_total_length_below_header.glb", full[:8] + struct.pack("<I", 8) + full[12:]))
+    out.append(("glb_version_1.glb", glb(*tri, version=1)))
+    d, b = gltf_doc(list(TRI), [0, 1, 2])
+    d["accessors"][0]["count"] = 2 ** 40
+    out.append(("glb_accessor_count_2pow40.glb", glb(d, b)))
+    d, b = gltf_doc(list(TRI), [0, 1, 2])
+    d["accessors"][0]["count"] = 1000000
+    out.append(("glb_accessor_count_beyond_view.glb", glb(d, b)))
+    d, b = gltf_doc(list(TRI), [0, 1, 2])
+    d["bufferViews"][0]["byteOffset"] = 2 ** 64 - 8
+    out.append(("glb_view_offset_2pow64.glb", glb(d, b)))
+    d, b = gltf_doc(list(TRI), [0, 1, 2])
+    d["buffers"][0]["byteLength"] = len(b) + 4
+    out.append(("gltf_data_uri_shorter_than_byte_length.gltf", gltf_json(d, b)))
+    out.append(("gltf_external_uri.gltf", gltf_json(*tri, uri="triangle.bin")))
+    out.append(("glb_node_cycle.glb", glb(*gltf_doc(list(TRI), [0, 1, 2], nodes=[
+        {"mesh": 0, "children": [1]}, {"children": [0]}]))))
+    out.append(("glb_index_out_of_range.glb", glb(*gltf_doc(list(TRI), [0, 1, 7]))))
+    out.append(("glb_points_only.glb", glb(*gltf_doc(list(TRI), None, mode=0))))
+    out.append(("glb_requires_draco.glb", glb(*gltf_doc(list(TRI), [0, 1, 2], extra={
+        "extensionsRequired": ["KHR_draco_mesh_compression"],
+        "extensionsUsed": ["KHR_draco_mesh_compression"]}))))
+    return out
+
+
+for _name, _data in gltf_cases():
+    put(_name, _data)
+
+# --- OFF headers glued to the keyword (ModelNet), point clouds ---------------------------------------
+put("ok_off_counts_glued_to_keyword.off", "OFF3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+put("off_glued_count_2pow31.off", "OFF2147483648 1 0\n0 0 0\n")
+put("off_glued_count_2pow64_overflows.off", "OFF18446744073709551616 1 0\n")
+put("off_points_zero_faces.off", "OFF\n3 0 0\n0 0 0\n1 0 0\n0 1 0\n")
+put("ply_points_no_face_element.ply",
+    b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+    b"end_header\n0 0 0\n1 0 0\n0 1 0\n")
+
+
+if __name__ == "__main__":
+    for name, data in FILES.items():
+        with open(os.path.join(HERE, name), "wb") as f:
+            f.write(data)
+    print(len(FILES), "files")
