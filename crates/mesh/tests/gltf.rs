@@ -503,3 +503,24 @@ fn other_refusals_are_typed() {
     bin_first[16..20].copy_from_slice(b"BIN\0");
     assert_eq!(kind(&bin_first), MeshErrorKind::Syntax);
 }
+
+#[test]
+fn many_cheap_draws_are_bounded_and_messages_cut_on_char_boundaries() {
+    // 1,000 empty primitives drawn by 10,000 nodes: 10^7 draws from a small file.
+    let mut g = Gltf::new();
+    let p = g.positions(&[[0.0; 3]]);
+    g.json["accessors"][p]["count"] = json!(0);
+    let m = g.mesh(&vec![(p, None, 4); 1000]);
+    let nodes: Vec<serde_json::Value> = (0..10_000).map(|_| json!({"mesh": m})).collect();
+    g.json["nodes"] = json!(nodes);
+    g.json["scenes"] = json!([{"nodes": (0..10_000).collect::<Vec<u32>>()}]);
+    let start = Instant::now();
+    let e = read(&g.glb()).unwrap_err();
+    assert_eq!(e.kind(), MeshErrorKind::LimitExceeded, "{e}");
+    assert!(start.elapsed() < Duration::from_secs(3), "{:?}", start.elapsed());
+    // serde quotes the offending string; a long non-ASCII one must not be cut mid-character.
+    let mut g = triangle();
+    g.json["meshes"][0]["primitives"][0]["mode"] = json!(format!("x{}", "é".repeat(400)));
+    let e = read(&g.glb()).unwrap_err();
+    assert_eq!(e.kind(), MeshErrorKind::Syntax, "{e}");
+}

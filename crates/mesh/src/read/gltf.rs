@@ -59,8 +59,8 @@ pub(crate) fn read(bytes: &[u8], limits: &Limits) -> Result<RawMesh, MeshError> 
     let (json, bin) = if bytes.starts_with(b"glTF") { split_glb(bytes)? } else { (bytes, None) };
     let json = json.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(json);
     let root: Root = gltf::json::deserialize::from_slice(json).map_err(|e| {
-        let mut msg = e.to_string();
-        msg.truncate(300);
+        // serde quotes the input in its messages: cut on a character boundary.
+        let msg: String = e.to_string().chars().take(300).collect();
         err!(Syntax, "glTF: the JSON does not parse as glTF 2.0: {msg}")
     })?;
     if !root.asset.version.starts_with("2.") {
@@ -384,6 +384,19 @@ impl Elements<'_> {
     }
 }
 
+/// What an accessor is used as, for messages: `(attribute, mesh, primitive)`, formatted
+/// only when an error is made.
+type Use<'s> = (&'s str, usize, usize);
+
+struct What<'s>(Use<'s>);
+
+impl std::fmt::Display for What<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (attribute, mesh, prim) = self.0;
+        write!(f, "the {attribute} of mesh {mesh} primitive {prim}")
+    }
+}
+
 /// Resolves accessor `a` (used as `what`) to its bytes, checking that every element lies
 /// inside its buffer view and the view inside its buffer. `ty` is the only type accepted;
 /// `index` selects the index rules (unsigned integer components, no stride).
@@ -391,10 +404,11 @@ fn elements<'a>(
     root: &Root,
     buffers: &'a [Buffer<'_>],
     a: usize,
-    what: &str,
+    used_as: Use<'_>,
     ty: Type,
     index: bool,
 ) -> Result<Elements<'a>, MeshError> {
+    let what = What(used_as);
     let acc = root.accessors.get(a).ok_or_else(|| {
         err!(
             IndexOutOfRange,
@@ -493,6 +507,8 @@ struct Output {
     /// Vertices of `POINTS` primitives.
     points: Vec<[f64; 3]>,
     skipped_lines: usize,
+    /// Primitives drawn so far (each node drawing a mesh draws all its primitives).
+    draws: usize,
 }
 
 impl Output {
@@ -517,7 +533,15 @@ impl Output {
             self.skipped_lines += 1;
             return Ok(());
         }
-        let what = format!("the POSITION of mesh {mesh} primitive {p}");
+        self.draws += 1;
+        if self.draws > limits.vertex_cap() {
+            return Err(err!(
+                LimitExceeded,
+                "glTF: the scene draws more than {} primitives; the limit is {} (the vertex limit)",
+                limits.vertex_cap(),
+                limits.vertex_cap()
+            ));
+        }
         let Some(pos) = prim.attributes.get(&Checked::Valid(Semantic::Positions)) else {
             return Err(err!(Syntax, "glTF: mesh {mesh} primitive {p} has no POSITION attribute"));
         };
@@ -533,7 +557,7 @@ impl Output {
                 limits.vertex_cap()
             ));
         }
-        let el = elements(root, buffers, pos, &what, Type::Vec3, false)?;
+        let el = elements(root, buffers, pos, ("POSITION", mesh, p), Type::Vec3, false)?;
         let base = self.mesh.positions.len();
         let target = if mode == Mode::Points { &mut self.points } else { &mut self.mesh.positions };
         target.reserve(el.count);
@@ -556,9 +580,7 @@ impl Output {
         let nv = el.count;
         let indices = match prim.indices {
             Some(i) => {
-                let i = i.value();
-                let what = format!("the indices of mesh {mesh} primitive {p}");
-                Some(elements(root, buffers, i, &what, Type::Scalar, true)?)
+                Some(elements(root, buffers, i.value(), ("indices", mesh, p), Type::Scalar, true)?)
             }
             None => None,
         };
