@@ -5,7 +5,7 @@ use std::collections::HashSet;
 
 use crate::error::{err, MeshError};
 use crate::read::weld_key;
-use crate::topology::{bounding_box_of, diagonal};
+use crate::topology::{bounding_box_of, centroid_of, diagonal};
 use crate::trimesh::{CleanupReport, TriMesh};
 
 /// A set of points whose invariants have been checked: every coordinate is finite, no two
@@ -80,14 +80,7 @@ impl PointCloud {
 
     /// The mean of the points.
     pub fn centroid(&self) -> [f64; 3] {
-        let n = self.positions.len().max(1) as f64;
-        let mut c = [0.0; 3];
-        for p in &self.positions {
-            for d in 0..3 {
-                c[d] += p[d];
-            }
-        }
-        c.map(|x| x / n)
+        centroid_of(&self.positions)
     }
 
     /// The axis-aligned bounding box as `(min, max)` corners.

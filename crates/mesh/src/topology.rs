@@ -117,6 +117,18 @@ pub(crate) fn bounding_box_of(positions: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
     (lo, hi)
 }
 
+/// The mean of `positions` (zeros if empty).
+pub(crate) fn centroid_of(positions: &[[f64; 3]]) -> [f64; 3] {
+    let n = positions.len().max(1) as f64;
+    let mut c = [0.0; 3];
+    for p in positions {
+        for d in 0..3 {
+            c[d] += p[d];
+        }
+    }
+    c.map(|x| x / n)
+}
+
 /// The length of a box's diagonal.
 pub(crate) fn diagonal((lo, hi): ([f64; 3], [f64; 3])) -> f64 {
     let d = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];

@@ -206,14 +206,7 @@ impl TriMesh {
 
     /// The mean of the vertex positions.
     pub fn vertex_centroid(&self) -> [f64; 3] {
-        let n = self.positions.len().max(1) as f64;
-        let mut c = [0.0; 3];
-        for p in &self.positions {
-            for d in 0..3 {
-                c[d] += p[d];
-            }
-        }
-        c.map(|x| x / n)
+        crate::topology::centroid_of(&self.positions)
     }
 
     /// A copy translated so the vertex centroid is at the origin and scaled so the total
