@@ -31,6 +31,7 @@ mod format;
 mod nprandom;
 pub mod primitives;
 mod read;
+mod simplify;
 mod topology;
 mod trimesh;
 mod write;
@@ -39,6 +40,9 @@ pub use crate::{
     error::{MeshError, MeshErrorKind},
     format::Format,
     read::{read_mesh, read_mesh_as, Limits, LoadedMesh},
+    simplify::{
+        simplify_to_budget, vertex_transfer, SimplifyMethod, SimplifyReport, MIN_VERTEX_BUDGET,
+    },
     topology::Components,
     trimesh::{CleanupReport, TriMesh},
     write::{write_obj, write_off, write_ply, write_stl},

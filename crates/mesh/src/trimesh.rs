@@ -240,7 +240,7 @@ impl TriMesh {
 }
 
 /// A repeated corner, or corners collinear to rounding: `|u x v| <= 4 eps |u| |v|`.
-fn is_degenerate(positions: &[[f64; 3]], f: &[u32; 3]) -> bool {
+pub(crate) fn is_degenerate(positions: &[[f64; 3]], f: &[u32; 3]) -> bool {
     if f[0] == f[1] || f[1] == f[2] || f[0] == f[2] {
         return true;
     }
