@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use tdsearch_mesh::TriMesh;
+use tdsearch_mesh::{simplify_to_budget, vertex_transfer, TriMesh};
 use tdsearch_spectral::{
     laplace_beltrami_spectrum, shape_dna, vertex_lumped_mass, EigenConfig, MassKind, Spectrum,
 };
@@ -43,16 +43,28 @@ pub struct Descriptor {
     pub timings: Vec<(&'static str, f64)>,
 }
 
+/// The default [`ComputeOptions::max_spectral_vertices`] (docs/HUGE_MESHES.md: the
+/// descriptors of the TOSCA scans move by a few percent of a typical inter-shape distance at
+/// this budget, and an 840k-vertex scan is described in seconds instead of minutes).
+pub const DEFAULT_SPECTRAL_VERTEX_BUDGET: usize = 20_000;
+
 /// How [`compute_many`] runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ComputeOptions {
     /// Let the eigensolver use two threads (turn off when meshes are computed in parallel).
     pub parallel_eigen: bool,
+    /// Vertex budget of the spectral kinds: a mesh with more vertices is first simplified to
+    /// at most this many ([`tdsearch_mesh::simplify_to_budget`], quadric edge collapse) and
+    /// its denoising, eigensolve and TD field run on the simplified mesh (the field is carried
+    /// back to every input vertex by [`tdsearch_mesh::vertex_transfer`]). D2 and EVD always see
+    /// the input mesh. `0` turns simplification off. Default
+    /// [`DEFAULT_SPECTRAL_VERTEX_BUDGET`].
+    pub max_spectral_vertices: usize,
 }
 
 impl Default for ComputeOptions {
     fn default() -> Self {
-        Self { parallel_eigen: true }
+        Self { parallel_eigen: true, max_spectral_vertices: DEFAULT_SPECTRAL_VERTEX_BUDGET }
     }
 }
 
@@ -86,6 +98,17 @@ pub fn compute_many(
             }
         }
     }
+    // Huge meshes: the spectrum of a simplified copy (docs/HUGE_MESHES.md).
+    let t_simplify = Instant::now();
+    let budget = opts.max_spectral_vertices;
+    let simplified = (!groups.is_empty() && budget > 0 && mesh.n_vertices() > budget).then(|| {
+        let (m, report) = simplify_to_budget(mesh, budget);
+        let transfer = vertex_transfer(mesh, &report);
+        (m, transfer)
+    });
+    let simplify_s = t_simplify.elapsed().as_secs_f64();
+    let full = mesh;
+    let mesh = simplified.as_ref().map_or(full, |s| &s.0);
     let mut shared: Vec<Shared> = Vec::with_capacity(groups.len());
     for (key, k) in groups {
         let t0 = Instant::now();
@@ -102,6 +125,9 @@ pub fn compute_many(
             });
         }
         let mut timings = Vec::new();
+        if simplified.is_some() {
+            timings.push(("simplify", simplify_s));
+        }
         let denoised;
         let source = match key {
             Some((start, stop)) => {
@@ -140,6 +166,10 @@ pub fn compute_many(
                     timings.extend_from_slice(&g.timings);
                     let u = UnitSpectrum { spectrum: &g.spectrum, mass: &g.mass, area: g.area };
                     let (v, f) = td(&u, p);
+                    let f = match &simplified {
+                        Some((_, transfer)) => transfer.iter().map(|&j| f[j as usize]).collect(),
+                        None => f,
+                    };
                     (v, Some(f), "td")
                 }
                 DescriptorParams::ShapeDna(p) => {
@@ -157,8 +187,8 @@ pub fn compute_many(
                     v.resize(DIM, 0.0);
                     (v, None, "shapedna")
                 }
-                DescriptorParams::D2(p) => (crate::d2::d2(mesh, p)?, None, "d2"),
-                DescriptorParams::Evd(p) => (crate::evd::evd(mesh, p)?, None, "evd"),
+                DescriptorParams::D2(p) => (crate::d2::d2(full, p)?, None, "d2"),
+                DescriptorParams::Evd(p) => (crate::evd::evd(full, p)?, None, "evd"),
             };
             timings.push((stage, t0.elapsed().as_secs_f64()));
             debug_assert_eq!(values.len(), DIM);

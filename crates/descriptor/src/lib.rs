@@ -35,7 +35,9 @@ mod symeig;
 mod td;
 
 pub use crate::{
-    compute::{compute, compute_many, distance, ComputeOptions, Descriptor},
+    compute::{
+        compute, compute_many, distance, ComputeOptions, Descriptor, DEFAULT_SPECTRAL_VERTEX_BUDGET,
+    },
     error::DescriptorError,
     spec::{
         D2Spec, Denoise, DescriptorKind, DescriptorParams, DescriptorSpec, EvdSpec, ShapeDnaSpec,

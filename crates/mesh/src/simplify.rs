@@ -10,7 +10,7 @@
 
 use meshopt::{SimplifyOptions, VertexDataAdapter};
 
-use crate::trimesh::{is_degenerate, TriMesh};
+use crate::trimesh::{cross, dot, is_degenerate, TriMesh};
 
 /// Which algorithm produced the simplified mesh.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -64,6 +64,11 @@ pub struct SimplifyReport {
     pub source_vertices: Vec<u32>,
 }
 
+/// Options of the edge collapses: `Regularize` trades a little geometric error for rounder
+/// triangles, which the cotangent Laplacian needs (on the 840k-vertex michael11 subdivided
+/// twice, simplified to 20k: 2 faces with a corner under 0.1 degree instead of 61).
+const EDGE_COLLAPSE_OPTIONS: SimplifyOptions = SimplifyOptions::Regularize;
+
 /// Smallest budget [`simplify_to_budget`] accepts; smaller budgets are raised to it (a
 /// tetrahedron has 4 vertices).
 pub const MIN_VERTEX_BUDGET: usize = 4;
@@ -80,12 +85,13 @@ const TARGET_SLACK: f64 = 0.97;
 /// unchanged (a clone), with [`SimplifyMethod::Unchanged`]. Otherwise, in order:
 /// 1. vertices with equal single-precision positions are welded;
 /// 2. quadric edge collapse (meshoptimizer, no error limit: the budget is the only goal)
-///    aims at `3 F max_vertices / V` indices and is retried from the input with a retargeted
+///    (with meshoptimizer's `Regularize`, for rounder triangles) aims at `3 F max_vertices / V` indices and is retried from the input with a retargeted
 ///    index count while the vertex count is above the budget, up to four times;
 /// 3. if it stalls above the budget (the index count it reaches is well above its target),
 ///    vertex clustering is tried the same way;
 /// 4. degenerate faces (a repeated vertex, or collinear corners, as [`TriMesh::new`] defines
-///    them) and duplicate faces are dropped and the unused vertices removed, so the result is
+///    them), slivers (a corner angle under about 0.06 degrees, whose cotangent weight breaks
+///    the Laplacian's factorisation) and duplicate faces are dropped and the unused vertices removed, so the result is
 ///    a valid `TriMesh` that [`TriMesh::new`] would leave as it is.
 ///
 /// Vertex positions are copied from the input (never moved), in the input's order. If every
@@ -156,7 +162,7 @@ fn simplify_with(
                     &adapter,
                     target,
                     1.0,
-                    SimplifyOptions::None,
+                    EDGE_COLLAPSE_OPTIONS,
                     Some(&mut err),
                 ),
                 _ => meshopt::simplify_sloppy(&indices, &adapter, target, 1.0, Some(&mut err)),
@@ -338,7 +344,7 @@ fn compact(mesh: &TriMesh, indices: &[u32]) -> Option<(TriMesh, Vec<u32>)> {
     let mut faces: Vec<[u32; 3]> = indices
         .chunks_exact(3)
         .map(|c| [c[0], c[1], c[2]])
-        .filter(|f| !is_degenerate(p, f))
+        .filter(|f| !is_degenerate(p, f) && !is_sliver(p, f))
         .collect();
     let mut keyed: Vec<([u32; 3], usize)> = faces
         .iter()
@@ -380,6 +386,22 @@ fn compact(mesh: &TriMesh, indices: &[u32]) -> Option<(TriMesh, Vec<u32>)> {
     let positions = source.iter().map(|&i| p[i as usize]).collect();
     let faces = faces.into_iter().map(|f| f.map(|i| new_index[i as usize])).collect();
     TriMesh::from_raw(positions, faces).map(|m| (m, source))
+}
+
+/// Smallest sine of a corner angle kept in a simplified mesh (about 0.06 degrees).
+const MIN_CORNER_SINE: f64 = 1e-3;
+
+/// A triangle with a corner angle whose sine is below [`MIN_CORNER_SINE`]: nearly collinear
+/// corners that edge collapse can create (between vertices that were collinear in the input,
+/// e.g. edge midpoints). Its cotangent weight is huge and the Laplacian's factorisation fails.
+fn is_sliver(p: &[[f64; 3]], f: &[u32; 3]) -> bool {
+    let [a, b, c] = f.map(|i| p[i as usize]);
+    let sub = |x: [f64; 3], y: [f64; 3]| [x[0] - y[0], x[1] - y[1], x[2] - y[2]];
+    let norm = |x: [f64; 3]| dot(x, x).sqrt();
+    let n = norm(cross(sub(b, a), sub(c, a)));
+    let (ab, bc, ca) = (norm(sub(b, a)), norm(sub(c, b)), norm(sub(a, c)));
+    // |cross| = |e1| |e2| sin(corner) for the two edges at each corner.
+    [ab * ca, ab * bc, bc * ca].iter().any(|&l| n <= MIN_CORNER_SINE * l)
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use serde_json::json;
-use tdsearch_mesh::write_ply;
+use tdsearch_mesh::{simplify_to_budget, vertex_transfer, write_ply};
 use tdsearch_spectral::{temperature_distribution, Scaling, TdParams};
 
 use super::eigen::{load_mesh, stats_json};
@@ -45,6 +45,11 @@ pub(crate) struct Args {
     /// Write the mesh with AVG_t as a vertex scalar `avg_t` and a blue-to-red colour (PLY).
     #[arg(long, value_name = "OUT.ply")]
     field: Option<PathBuf>,
+    /// Simplify a mesh with more vertices than this (quadric edge collapse) and compute the
+    /// spectrum on the simplified copy; 0 = full resolution. The field is still written on the
+    /// input mesh. docs/HUGE_MESHES.md has the measurements.
+    #[arg(long, value_name = "N", default_value_t = tdsearch_descriptor::DEFAULT_SPECTRAL_VERTEX_BUDGET)]
+    max_vertices: usize,
 }
 
 /// Blue (low) to red (high) through white, for `x` in `[0, 1]`.
@@ -61,7 +66,7 @@ fn blue_to_red(x: f64) -> [u8; 3] {
 }
 
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    let Args { mesh: path, t, k, mode, bins, json, field } = args;
+    let Args { mesh: path, t, k, mode, bins, json, field, max_vertices } = args;
     let t0 = Instant::now();
     let mesh = load_mesh(&path)?;
     let load_s = t0.elapsed().as_secs_f64();
@@ -79,8 +84,17 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         params.k = k;
     }
     params.bins = bins;
-    let td = temperature_distribution(&mesh, &params)
+    let t1 = Instant::now();
+    let simplified = (max_vertices > 0 && mesh.n_vertices() > max_vertices)
+        .then(|| simplify_to_budget(&mesh, max_vertices));
+    let simplify_s = t1.elapsed().as_secs_f64();
+    let spectral_mesh = simplified.as_ref().map_or(&mesh, |s| &s.0);
+    let mut td = temperature_distribution(spectral_mesh, &params)
         .with_context(|| format!("describing {}", path.display()))?;
+    if let (Some((_, report)), Some(_)) = (&simplified, &field) {
+        let map = vertex_transfer(&mesh, report);
+        td.avg_temperature = map.iter().map(|&j| td.avg_temperature[j as usize]).collect();
+    }
     if let Some(out) = &field {
         let lo = td.avg_temperature.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = td.avg_temperature.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -99,6 +113,13 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         let out = json!({
             "mesh": path.display().to_string(),
             "n_vertices": mesh.n_vertices(),
+            "spectral_vertices": spectral_mesh.n_vertices(),
+            "simplify": simplified.as_ref().map(|(_, r)| json!({
+                "method": r.method.as_str(),
+                "passes": r.passes,
+                "welded_vertices": r.welded_vertices,
+                "relative_error": r.relative_error,
+            })),
             "descriptor": td.histogram,
             "params": {
                 "id": params.id(),
@@ -115,6 +136,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             "avg_t_max": td.avg_temperature.iter().copied().fold(f64::NEG_INFINITY, f64::max),
             "timings": {
                 "load_s": load_s,
+                "simplify_s": simplify_s,
                 "laplacian_s": s.assemble_s,
                 "factorize_s": s.factorize_s,
                 "iterate_s": s.iterate_s,
@@ -130,9 +152,14 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     }
     writeln!(
         stdout,
-        "{}: {} vertices, {} ({} eigenpairs used, heat-trace truncation {:.1e}, residual {:.1e})",
+        "{}: {} vertices{}, {} ({} eigenpairs used, heat-trace truncation {:.1e}, residual {:.1e})",
         path.display(),
         mesh.n_vertices(),
+        if simplified.is_some() {
+            format!(" (spectrum on {} after simplification)", spectral_mesh.n_vertices())
+        } else {
+            String::new()
+        },
         params.id(),
         td.k_used,
         td.truncation_error,

@@ -23,7 +23,9 @@ use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::{json, Value};
-use tdsearch_descriptor::{compute_many, ComputeOptions, DescriptorParams, DescriptorSpec};
+use tdsearch_descriptor::{
+    compute_many, ComputeOptions, DescriptorParams, DescriptorSpec, DEFAULT_SPECTRAL_VERTEX_BUDGET,
+};
 use tdsearch_eval::{
     add_noise, class_overlays, distance_heatmap, distance_matrix, evaluate, line_chart, noise_seed,
     pr_chart, top_k_table, Evaluation, Metrics, Series,
@@ -66,6 +68,10 @@ pub(crate) struct Args {
     /// Worker threads (default: all cores).
     #[arg(long)]
     jobs: Option<usize>,
+    /// Vertex budget of the spectral step (0 = full resolution), for docs/HUGE_MESHES.md. Not
+    /// part of the cache key: give each budget its own --cache.
+    #[arg(long, hide = true, default_value_t = DEFAULT_SPECTRAL_VERTEX_BUDGET)]
+    max_spectral_vertices: usize,
 }
 
 /// One item of the ranking: a mesh file at one noise level.
@@ -160,6 +166,7 @@ fn describe_all(
     items: &[Item],
     specs: &[DescriptorSpec],
     cache: &Path,
+    max_spectral_vertices: usize,
 ) -> anyhow::Result<(Vec<Vec<Vec<f32>>>, Timing)> {
     let timing = std::sync::Mutex::new(vec![(0.0f64, 0usize); specs.len()]);
     let ids: Vec<String> = specs.iter().map(DescriptorSpec::id).collect();
@@ -172,7 +179,7 @@ fn describe_all(
         .progress_chars("=> "),
     );
     let computed = AtomicUsize::new(0);
-    let opts = ComputeOptions { parallel_eigen: false };
+    let opts = ComputeOptions { parallel_eigen: false, max_spectral_vertices };
     let out: anyhow::Result<Vec<Vec<Vec<f32>>>> = items
         .par_iter()
         .map(|item| {
@@ -260,7 +267,18 @@ fn slug(s: &str) -> String {
 }
 
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    let Args { dataset, labels, descriptors, noise, mix, out, cache, heldout, jobs } = args;
+    let Args {
+        dataset,
+        labels,
+        descriptors,
+        noise,
+        mix,
+        out,
+        cache,
+        heldout,
+        jobs,
+        max_spectral_vertices,
+    } = args;
     let t0 = Instant::now();
     if let Some(j) = jobs {
         rayon::ThreadPoolBuilder::new().num_threads(j).build_global().ok();
@@ -298,7 +316,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         items.len(),
         specs.len()
     );
-    let (vectors, timing) = describe_all(&items, &specs, &cache)?;
+    let (vectors, timing) = describe_all(&items, &specs, &cache, max_spectral_vertices)?;
 
     // Order by class (then name) for the pictures.
     let mut order: Vec<usize> = (0..items.len()).collect();
