@@ -50,6 +50,7 @@ mod nprandom;
 mod points;
 pub mod primitives;
 mod read;
+mod simplify;
 mod topology;
 mod trimesh;
 mod write;
@@ -61,6 +62,9 @@ pub use crate::{
     read::{
         read_geometry, read_geometry_as, read_mesh, read_mesh_as, Limits, LoadedGeometry,
         LoadedMesh,
+    },
+    simplify::{
+        simplify_to_budget, vertex_transfer, SimplifyMethod, SimplifyReport, MIN_VERTEX_BUDGET,
     },
     topology::Components,
     trimesh::{CleanupReport, TriMesh},
