@@ -22,11 +22,11 @@ struct Cli {
 enum Command {
     /// The k smallest eigenpairs of the cotangent Laplace-Beltrami pencil of a mesh.
     Eigen(cmd::eigen::Args),
-    /// Compute a shape descriptor (TD by default) of a mesh.
+    /// Compute a shape descriptor of a mesh (by default the service's default descriptor).
     Describe(cmd::describe::Args),
     /// Perturb a mesh's vertices with the paper's anisotropic Gaussian noise.
     Noise(cmd::noise::Args),
-    /// Evaluate retrieval quality of a descriptor on a labelled dataset.
+    /// Evaluate retrieval quality of descriptors on a labelled dataset (failures count as misses).
     Eval(cmd::eval::Args),
     /// Run the HTTP retrieval service.
     Serve(cmd::serve::Args),

@@ -1,8 +1,10 @@
 //! Retrieval evaluation for tdsearch: the Princeton Shape Benchmark / SHREC metrics
 //! ([`evaluate`] gives an [`Evaluation`] of [`Metrics`]: NN, FT, ST, E, DCG, mAP and the
-//! precision-recall curve), the paper's noise model ([`add_noise`], Eq. 9), and the pictures
-//! of an experiment as SVG strings ([`pr_chart`], [`distance_heatmap`], [`class_overlays`],
-//! [`line_chart`]) and the top-k table ([`top_k_table`]).
+//! precision-recall curve; [`evaluate_queries`] scores shapes without a descriptor as misses
+//! and restricts the queries, not the database, to a subset), the paper's noise model
+//! ([`add_noise`], Eq. 9), and the pictures of an experiment as SVG strings ([`pr_chart`],
+//! [`distance_heatmap`], [`class_overlays`], [`line_chart`]) and the top-k table
+//! ([`top_k_table`]).
 //!
 //! Everything here is a pure function of its inputs: reading datasets, caching and writing
 //! files is the command line's job (`tdsearch eval`).
@@ -24,7 +26,8 @@ mod table;
 
 pub use crate::{
     metrics::{
-        distance_matrix, evaluate, query_metrics, query_pr, ranking, Evaluation, Metrics, PR_LEVELS,
+        distance_matrix, evaluate, evaluate_queries, query_metrics, query_pr, ranking,
+        ranking_with_missing, submatrix, Evaluation, Metrics, PR_LEVELS,
     },
     noise::{add_noise, noise_seed, vertex_covariance, NoiseError},
     plots::{class_overlays, distance_heatmap, line_chart, pr_chart, PlotError, Series},

@@ -29,12 +29,12 @@ pub struct Evaluation {
     /// Mean over the queries that have at least one other member of their class (`mAP` is
     /// `mean.ap`).
     pub mean: Metrics,
-    /// Per query (`None` for a query alone in its class).
+    /// Per item (`None` for an item alone in its class or not a query).
     pub per_query: Vec<Option<Metrics>>,
     /// Mean interpolated precision at recall `(j + 1) / PR_LEVELS`, `j = 0..PR_LEVELS`:
     /// for each query, the largest precision at any recall at least that level.
     pub pr: Vec<(f64, f64)>,
-    /// Queries that counted (had a class mate).
+    /// Queries that counted (had a class mate), including those without a descriptor.
     pub queries: usize,
 }
 
@@ -98,15 +98,70 @@ pub fn query_pr(relevant: &[bool], k: usize) -> Vec<f64> {
 /// If `dist.len() != labels.len()^2`.
 pub fn evaluate<L: PartialEq>(dist: &[f32], labels: &[L]) -> Evaluation {
     let n = labels.len();
+    evaluate_queries(dist, labels, &vec![false; n], &vec![true; n])
+}
+
+/// The ranked list of the present item `q` when some items have no descriptor
+/// (`missing[i]`): the present others by ascending distance (ties by index), then the missing
+/// ones, those outside `q`'s class first and its missing class mates last (the worst place a
+/// shape that was never found can take). `dist_row`'s entries of missing items are ignored.
+pub fn ranking_with_missing<L: PartialEq>(
+    dist_row: &[f32],
+    q: usize,
+    missing: &[bool],
+    labels: &[L],
+) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..dist_row.len())
+        .filter(|&i| i != q && !missing.get(i).copied().unwrap_or(false))
+        .collect();
+    idx.sort_by(|&a, &b| dist_row[a].total_cmp(&dist_row[b]).then(a.cmp(&b)));
+    let absent = |i: usize| i != q && missing.get(i).copied().unwrap_or(false);
+    idx.extend((0..dist_row.len()).filter(|&i| absent(i) && labels[i] != labels[q]));
+    idx.extend((0..dist_row.len()).filter(|&i| absent(i) && labels[i] == labels[q]));
+    idx
+}
+
+/// [`evaluate`] with items that have no descriptor and a chosen set of queries.
+///
+/// Every item is in the database; `missing[i]` says item `i` has no descriptor (its rows and
+/// columns of `dist` are ignored). A missing item counts as a miss everywhere: it is ranked
+/// below every present item in every list (see [`ranking_with_missing`]), still counts in its
+/// class size `K`, and as a query it retrieves nothing relevant (every metric 0). Only the
+/// items with `is_query[i]` are queries (the others stay in the database);
+/// [`Evaluation::per_query`] is `None` for the rest. Restricting the queries to some classes
+/// therefore scores them against the whole database, not a smaller one.
+///
+/// # Panics
+/// If `dist.len() != n^2` or `missing` or `is_query` is not `n` long (`n = labels.len()`).
+pub fn evaluate_queries<L: PartialEq>(
+    dist: &[f32],
+    labels: &[L],
+    missing: &[bool],
+    is_query: &[bool],
+) -> Evaluation {
+    let n = labels.len();
     assert_eq!(dist.len(), n * n, "distance matrix must be n x n");
+    assert_eq!(missing.len(), n, "missing must have one flag per item");
+    assert_eq!(is_query.len(), n, "is_query must have one flag per item");
     let mut per_query = Vec::with_capacity(n);
     let mut sum = Metrics::default();
     let mut pr_sum = [0.0; PR_LEVELS];
     let mut queries = 0usize;
     for q in 0..n {
-        let order = ranking(&dist[q * n..(q + 1) * n], q);
-        let relevant: Vec<bool> = order.iter().map(|&i| labels[i] == labels[q]).collect();
-        let k = relevant.iter().filter(|&&r| r).count();
+        if !is_query[q] {
+            per_query.push(None);
+            continue;
+        }
+        let k = (0..n).filter(|&i| i != q && labels[i] == labels[q]).count();
+        // A query without a descriptor finds nothing: a list of n - 1 misses.
+        let relevant: Vec<bool> = if missing[q] {
+            vec![false; n.saturating_sub(1)]
+        } else {
+            ranking_with_missing(&dist[q * n..(q + 1) * n], q, missing, labels)
+                .iter()
+                .map(|&i| labels[i] == labels[q])
+                .collect()
+        };
         let m = query_metrics(&relevant, k);
         if let Some(m) = m {
             queries += 1;
@@ -137,6 +192,23 @@ pub fn evaluate<L: PartialEq>(dist: &[f32], labels: &[L]) -> Evaluation {
         .map(|(j, s)| ((j + 1) as f64 / PR_LEVELS as f64, s / d))
         .collect();
     Evaluation { mean, per_query, pr, queries }
+}
+
+/// The rows and columns `idx` of the `n x n` row-major matrix `dist`, as an
+/// `idx.len() x idx.len()` matrix (a smaller database made of those items alone).
+///
+/// # Panics
+/// If `dist.len() != n^2` or an index is out of range.
+pub fn submatrix(dist: &[f32], n: usize, idx: &[usize]) -> Vec<f32> {
+    assert_eq!(dist.len(), n * n, "distance matrix must be n x n");
+    let m = idx.len();
+    let mut d = vec![0f32; m * m];
+    for (a, &i) in idx.iter().enumerate() {
+        for (b, &j) in idx.iter().enumerate() {
+            d[a * m + b] = dist[i * n + j];
+        }
+    }
+    d
 }
 
 /// The `n x n` L2 distance matrix of `vectors` (row-major).
@@ -238,6 +310,87 @@ mod tests {
                            // Ranked: items 1, 2, 3, 4 (the mate, rank 4), 5.
         close(q0.ap, 1.0 / 4.0);
         close(q0.dcg, 1.0 / 4f64.log2());
+    }
+
+    /// Three `a` shapes (one without a descriptor) and three `b` shapes, far apart on a line.
+    fn with_one_missing() -> (Vec<f32>, [char; 6], [bool; 6]) {
+        let xs = [0.0f32, 0.1, f32::NAN, 10.0, 10.1, 10.2];
+        let n = xs.len();
+        let d: Vec<f32> = (0..n * n).map(|i| (xs[i / n] - xs[i % n]).abs()).collect();
+        (d, ['a', 'a', 'a', 'b', 'b', 'b'], [false, false, true, false, false, false])
+    }
+
+    #[test]
+    fn missing_items_rank_last_and_their_mates_last_of_all() {
+        let (d, labels, missing) = with_one_missing();
+        let n = labels.len();
+        // Item 0: its present mate, the three b's, then its missing mate 2.
+        assert_eq!(ranking_with_missing(&d[0..n], 0, &missing, &labels), vec![1, 3, 4, 5, 2]);
+        // Item 3: its mates, the present a's by distance, then the missing a.
+        assert_eq!(
+            ranking_with_missing(&d[3 * n..4 * n], 3, &missing, &labels),
+            vec![4, 5, 1, 0, 2]
+        );
+    }
+
+    /// Hand-computed: a missing shape costs its class mates (it is their last hit) and scores 0
+    /// as a query.
+    #[test]
+    fn missing_shape_is_a_miss_in_every_ranking() {
+        let (d, labels, missing) = with_one_missing();
+        let ev = evaluate_queries(&d, &labels, &missing, &[true; 6]);
+        assert_eq!(ev.queries, 6);
+        // Items 0 and 1: relevance R N N N R (K = 2).
+        let a = ev.per_query[0].unwrap();
+        close(a.nn, 1.0);
+        close(a.ft, 0.5);
+        close(a.st, 0.5); // top 4: one hit
+        close(a.e, 2.0 * 2.0 / 34.0);
+        close(a.dcg, (1.0 + 1.0 / 5f64.log2()) / 2.0);
+        close(a.ap, (1.0 + 2.0 / 5.0) / 2.0);
+        assert_eq!(ev.per_query[1], ev.per_query[0]);
+        // The missing query retrieves nothing.
+        assert_eq!(ev.per_query[2], Some(Metrics::default()));
+        // b's: perfect (K = 2).
+        let b = ev.per_query[3].unwrap();
+        for v in [b.nn, b.ft, b.st, b.dcg, b.ap] {
+            close(v, 1.0);
+        }
+        close(ev.mean.nn, 5.0 / 6.0);
+        close(ev.mean.ft, (0.5 + 0.5 + 0.0 + 3.0) / 6.0);
+        close(ev.mean.ap, (2.0 * 0.7 + 3.0) / 6.0);
+        // PR of item 0: hits at recall 1/2 (precision 1) and 1 (precision 2/5).
+        close(ev.pr[9].1, (2.0 * 1.0 + 3.0) / 6.0); // recall 0.50
+        close(ev.pr[19].1, (2.0 * 0.4 + 3.0) / 6.0); // recall 1.00
+    }
+
+    /// Queries restricted to one class are still ranked against every item.
+    #[test]
+    fn query_subset_keeps_the_whole_database() {
+        let labels = [0, 0, 1, 1];
+        // Item 0's mate is farther than item 2 (class 1); among class 0 alone it would be first.
+        let xs = [0.0f32, 2.0, 1.0, 5.0];
+        let n = xs.len();
+        let d: Vec<f32> = (0..n * n).map(|i| (xs[i / n] - xs[i % n]).abs()).collect();
+        let ev = evaluate_queries(&d, &labels, &[false; 4], &[true, true, false, false]);
+        assert_eq!(ev.queries, 2);
+        assert!(ev.per_query[2].is_none() && ev.per_query[3].is_none());
+        // Item 0 ranks 2, 1, 3 and item 1 ranks 2, 0, 3: NN 0, the mate second (ST 1).
+        close(ev.mean.nn, 0.0);
+        close(ev.mean.st, 1.0);
+        let alone = evaluate(&submatrix(&d, n, &[0, 1]), &labels[..2]);
+        close(alone.mean.nn, 1.0);
+    }
+
+    #[test]
+    fn no_missing_and_all_queries_is_evaluate() {
+        let labels = [0, 1, 1, 1, 0, 2];
+        let xs = [0.0f32, 1.0, 1.1, 1.2, 9.0, 100.0];
+        let n = xs.len();
+        let d: Vec<f32> = (0..n * n).map(|i| (xs[i / n] - xs[i % n]).abs()).collect();
+        let ev = evaluate_queries(&d, &labels, &[false; 6], &[true; 6]);
+        assert_eq!(ev, evaluate(&d, &labels));
+        assert_eq!(ev.per_query[0].unwrap().nn, 0.0);
     }
 
     #[test]

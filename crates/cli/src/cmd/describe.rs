@@ -1,23 +1,32 @@
-//! `tdsearch describe`: the Temperature Distribution descriptor of a mesh file, optionally
-//! with the `AVG_t` field written as a coloured PLY.
+//! `tdsearch describe`: one descriptor of a mesh file, by default the service's
+//! (`DescriptorSpec::default()`, so a vector printed here can be sent to `POST /v1/search`
+//! and compared with the stored ones), optionally with the TD field written as a coloured PLY.
+//!
+//! `--t`, `--k` and `--mode` adjust a TD kind (`td`, `td-paper`, `td-ms`): they replace the
+//! heat times, the eigenpair count and the scaling of the chosen spec, exactly as the id parts
+//! `t=`, `k=` and `unit`/`orig` do (the printed id says what was computed). They are refused
+//! for the other kinds, whose parameters are set in their id (`shapedna/n=30`).
 
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Context;
-use serde_json::json;
+use anyhow::{bail, Context};
+use serde_json::{json, Value};
+use tdsearch_descriptor::{
+    compute, DescriptorKind, DescriptorParams, DescriptorSpec, TdScaling, TdSpec,
+};
 use tdsearch_mesh::write_ply;
-use tdsearch_spectral::{temperature_distribution, Scaling, TdParams};
 
-use super::eigen::{load_mesh, stats_json};
+use super::eigen::load_mesh;
 
-/// How the shape is scaled.
+/// The scaling of a TD kind.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub(crate) enum Mode {
-    /// Normalise to unit area; t in those units (default t = 0.01).
+    /// Normalise to unit area before diffusion; t in those units (id part `unit`).
     UnitArea,
-    /// The paper's setting: original scale, t = 0.8, k = 200.
+    /// The paper's setting: the mesh's original scale (id part `orig`). Without
+    /// `--descriptor` it selects `td-paper` (t = 0.8, k = 200).
     Paper,
 }
 
@@ -26,23 +35,25 @@ pub(crate) enum Mode {
 pub(crate) struct Args {
     /// Mesh file (PLY, OFF, OBJ or STL).
     mesh: PathBuf,
-    /// Heat diffusion time (default 0.01 in unit-area mode, 0.8 in paper mode).
+    /// Descriptor name (`td-ms`, `td`, `td-paper`, `shapedna`, `d2`, `evd`) or id
+    /// (`td/t=0.003`). Default: the service's default descriptor.
+    #[arg(long, short = 'd', value_name = "NAME_OR_ID")]
+    descriptor: Option<String>,
+    /// Heat diffusion time of a TD kind (replaces its heat times; id part `t=`).
     #[arg(long)]
     t: Option<f64>,
-    /// Eigenpairs (default: chosen from t for a 1e-4 heat-trace truncation error in unit-area
-    /// mode, 200 in paper mode).
+    /// Eigenpairs of a TD kind (id part `k=`).
     #[arg(short, long)]
     k: Option<usize>,
-    /// Scale normalisation.
-    #[arg(long, value_enum, default_value_t = Mode::UnitArea)]
-    mode: Mode,
-    /// Histogram bins.
-    #[arg(long, default_value_t = 128)]
-    bins: usize,
-    /// Print JSON instead of a summary.
+    /// Scaling of a TD kind; `paper` without `--descriptor` means `td-paper`.
+    #[arg(long, value_enum)]
+    mode: Option<Mode>,
+    /// Print JSON instead of a summary (`descriptor` and `descriptor_id` are the body of a
+    /// `POST /v1/search`).
     #[arg(long)]
     json: bool,
-    /// Write the mesh with AVG_t as a vertex scalar `avg_t` and a blue-to-red colour (PLY).
+    /// Write the mesh with the TD field of a TD kind (its per-vertex quantity mapped to
+    /// `[0, 1]`) as the vertex scalar `td_field` and a blue-to-red colour (PLY).
     #[arg(long, value_name = "OUT.ply")]
     field: Option<PathBuf>,
 }
@@ -60,88 +71,152 @@ fn blue_to_red(x: f64) -> [u8; 3] {
     }
 }
 
+/// The spec `--descriptor`, `--t`, `--k` and `--mode` select.
+fn select_spec(
+    descriptor: Option<&str>,
+    t: Option<f64>,
+    k: Option<usize>,
+    mode: Option<Mode>,
+) -> anyhow::Result<DescriptorSpec> {
+    let base = match (descriptor, mode) {
+        (Some(d), _) => DescriptorSpec::parse(d).with_context(|| format!("--descriptor {d}"))?,
+        (None, Some(Mode::Paper)) => DescriptorSpec::default_for(DescriptorKind::TdPaper),
+        (None, _) => DescriptorSpec::default(),
+    };
+    if t.is_none() && k.is_none() && mode.is_none() {
+        return Ok(base);
+    }
+    let DescriptorParams::Td(p) = base.params() else {
+        bail!(
+            "--t, --k and --mode apply to the TD kinds (td, td-paper, td-ms), not {}; set its \
+             parameters in the id instead (e.g. {})",
+            base.name(),
+            base.id()
+        );
+    };
+    let mut p: TdSpec = p.clone();
+    if let Some(t) = t {
+        p.times = vec![t];
+    }
+    if let Some(k) = k {
+        p.k = k;
+    }
+    match mode {
+        Some(Mode::UnitArea) => p.scaling = TdScaling::UnitArea,
+        Some(Mode::Paper) => p.scaling = TdScaling::Original,
+        None => {}
+    }
+    DescriptorSpec::new(base.kind(), DescriptorParams::Td(p))
+        .context("--t, --k and --mode give invalid parameters")
+}
+
+/// The TD parameters as JSON (`null` for the other kinds).
+fn td_params_json(spec: &DescriptorSpec) -> Value {
+    match spec.params() {
+        DescriptorParams::Td(p) => json!({
+            "k": p.k,
+            "t": p.times,
+            "scaling": match p.scaling { TdScaling::UnitArea => "unit-area", TdScaling::Original => "original" },
+        }),
+        _ => Value::Null,
+    }
+}
+
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    let Args { mesh: path, t, k, mode, bins, json, field } = args;
+    let Args { mesh: path, descriptor, t, k, mode, json, field } = args;
+    let spec = select_spec(descriptor.as_deref(), t, k, mode)?;
+    if field.is_some() && !matches!(spec.params(), DescriptorParams::Td(_)) {
+        bail!(
+            "--field needs a TD kind (td, td-paper, td-ms); {} has no per-vertex field",
+            spec.id()
+        );
+    }
     let t0 = Instant::now();
     let mesh = load_mesh(&path)?;
     let load_s = t0.elapsed().as_secs_f64();
-    let mut params = match mode {
-        Mode::UnitArea => TdParams::unit_area(t.unwrap_or(0.01)),
-        Mode::Paper => {
-            let mut p = TdParams::paper();
-            if let Some(t) = t {
-                p.t = t;
-            }
-            p
-        }
-    };
-    if let Some(k) = k {
-        params.k = k;
-    }
-    params.bins = bins;
-    let td = temperature_distribution(&mesh, &params)
-        .with_context(|| format!("describing {}", path.display()))?;
+    let id = spec.id();
+    let d = compute(&mesh, &spec)
+        .with_context(|| format!("describing {} with {id}", path.display()))?;
     if let Some(out) = &field {
-        let lo = td.avg_temperature.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = td.avg_temperature.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let colors: Vec<[u8; 3]> = td
-            .avg_temperature
-            .iter()
-            .map(|&a| blue_to_red(if hi > lo { (a - lo) / (hi - lo) } else { 0.0 }))
-            .collect();
-        let bytes = write_ply(&mesh, &[("avg_t", &td.avg_temperature)], Some(&colors));
+        let values = d.field.as_deref().unwrap_or_default();
+        if values.len() != mesh.n_vertices() {
+            bail!("the TD field has {} values for {} vertices", values.len(), mesh.n_vertices());
+        }
+        let scalar: Vec<f64> = values.iter().map(|&v| f64::from(v)).collect();
+        let colors: Vec<[u8; 3]> = scalar.iter().map(|&v| blue_to_red(v)).collect();
+        let bytes = write_ply(&mesh, &[("td_field", &scalar)], Some(&colors));
         std::fs::write(out, bytes).with_context(|| format!("writing {}", out.display()))?;
     }
-    let s = &td.stats;
     let stdout = std::io::stdout();
     let mut stdout = stdout.lock();
     if json {
+        let mut timings = serde_json::Map::new();
+        timings.insert("load_s".into(), json!(load_s));
+        for (stage, s) in &d.timings {
+            timings.insert(format!("{stage}_s"), json!(s));
+        }
+        timings.insert("total_s".into(), json!(t0.elapsed().as_secs_f64()));
         let out = json!({
             "mesh": path.display().to_string(),
             "n_vertices": mesh.n_vertices(),
-            "descriptor": td.histogram,
-            "params": {
-                "id": params.id(),
-                "k": params.k,
-                "k_used": td.k_used,
-                "t": params.t,
-                "bins": params.bins,
-                "scaling": match params.scaling { Scaling::UnitArea => "unit-area", Scaling::Original => "original" },
-            },
-            "input_area": td.area,
-            "truncation_error": td.truncation_error,
-            "max_rel_residual": s.max_rel_residual,
-            "avg_t_min": td.avg_temperature.iter().copied().fold(f64::INFINITY, f64::min),
-            "avg_t_max": td.avg_temperature.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-            "timings": {
-                "load_s": load_s,
-                "laplacian_s": s.assemble_s,
-                "factorize_s": s.factorize_s,
-                "iterate_s": s.iterate_s,
-                "verify_s": s.verify_s,
-                "eigensolve_s": s.factorize_s + s.iterate_s + s.verify_s,
-                "descriptor_s": td.descriptor_s,
-                "total_s": t0.elapsed().as_secs_f64(),
-            },
-            "solver": stats_json(s),
+            "descriptor_id": id,
+            "service_default": spec == DescriptorSpec::default(),
+            "descriptor": d.values,
+            "params": td_params_json(&spec),
+            "timings": timings,
         });
         writeln!(stdout, "{}", serde_json::to_string(&out)?)?;
         return Ok(());
     }
+    let default = if spec == DescriptorSpec::default() { " (the service default)" } else { "" };
     writeln!(
         stdout,
-        "{}: {} vertices, {} ({} eigenpairs used, heat-trace truncation {:.1e}, residual {:.1e})",
+        "{}: {} vertices, {id}{default}, {:.2} s",
         path.display(),
         mesh.n_vertices(),
-        params.id(),
-        td.k_used,
-        td.truncation_error,
-        s.max_rel_residual
+        t0.elapsed().as_secs_f64()
     )?;
-    let line: Vec<String> = td.histogram.iter().map(|v| format!("{v:.6}")).collect();
+    let line: Vec<String> = d.values.iter().map(|v| format!("{v:.6}")).collect();
     writeln!(stdout, "{}", line.join(" "))?;
     if let Some(out) = &field {
-        writeln!(stdout, "AVG_t field written to {}", out.display())?;
+        writeln!(stdout, "TD field written to {}", out.display())?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_the_service_default() {
+        assert_eq!(select_spec(None, None, None, None).unwrap(), DescriptorSpec::default());
+        assert_eq!(
+            select_spec(None, None, None, Some(Mode::Paper)).unwrap(),
+            DescriptorSpec::default_for(DescriptorKind::TdPaper)
+        );
+    }
+
+    #[test]
+    fn t_k_mode_adjust_the_chosen_td_kind() {
+        let s = select_spec(Some("td"), Some(0.05), Some(100), None).unwrap();
+        assert_eq!(s.id(), "td/v1/unit/t=0.05/k=100/b=128");
+        let s = select_spec(None, Some(0.2), None, None).unwrap();
+        assert_eq!(s.kind(), DescriptorKind::TdMs);
+        assert_eq!(s, DescriptorSpec::parse("td-ms/t=0.2").unwrap());
+        let s = select_spec(Some("td"), None, None, Some(Mode::Paper)).unwrap();
+        assert_eq!(s.id(), "td/v1/orig/t=0.01/k=200/b=128");
+        let s = select_spec(None, Some(1.5), None, Some(Mode::Paper)).unwrap();
+        assert_eq!(s.id(), "td-paper/v1/orig/t=1.5/k=200/b=128");
+    }
+
+    #[test]
+    fn t_k_mode_are_refused_for_other_kinds_and_bad_values() {
+        let e = select_spec(Some("shapedna"), Some(0.1), None, None).unwrap_err();
+        assert!(format!("{e:#}").contains("TD kinds"), "{e:#}");
+        assert!(select_spec(Some("d2"), None, None, Some(Mode::UnitArea)).is_err());
+        assert!(select_spec(None, Some(-1.0), None, None).is_err());
+        assert!(select_spec(None, None, Some(1), None).is_err());
+        assert!(select_spec(Some("nope"), None, None, None).is_err());
+    }
 }

@@ -1,32 +1,42 @@
 //! `tdsearch eval`: retrieval quality of descriptors on a labelled dataset.
 //!
 //! Reads `DIR/labels.csv` (`file,class`, paths relative to DIR), computes every requested
-//! descriptor of every mesh (and of its noisy copies with `--noise`) in parallel, cached by
-//! mesh hash and descriptor id, ranks every shape against all others (the query left out),
-//! and writes into OUT:
+//! descriptor (default: the service's, `DescriptorSpec::default()`) of every mesh (and of its
+//! noisy copies with `--noise`) in parallel, cached by mesh hash and descriptor id, ranks
+//! every shape against all others (the query left out), and writes into OUT:
 //! - `metrics.json`: every run so far (a run is one descriptor in one setting; a new run
 //!   replaces the run with the same descriptor id and setting), with NN, FT, ST, E, DCG,
-//!   mAP, the PR curve, and the same on the `--heldout` classes and the rest;
-//! - `summary.md`: those runs as one table;
+//!   mAP, the PR curve, every shape whose descriptor failed and why, and the scopes of
+//!   `SCOPES`: all shapes (failures count as misses), the described shapes alone, and with
+//!   `--heldout` the held-out classes' and the other classes' queries against the whole
+//!   database (and the held-out shapes ranked among themselves alone, for comparison);
+//! - `summary.md`: those runs as one table, then the failures;
 //! - `pr-<setting>.svg`: the precision-recall curves of every run of a setting (Figure 7);
 //! - `t-sensitivity-<setting>.svg`: NN/FT/ST/DCG against t for single-time TD runs that
 //!   differ only in t;
 //! - `runs/<setting>/<descriptor>/`: `distances.svg` (Figure 6), `classes.svg` (Figure 2),
-//!   `top5.md` (Figure 5).
+//!   `top5.md` (Figure 5), over the described shapes.
+//!
+//! A mesh that cannot be read or described never stops the run: it is listed with its reason
+//! and scored as a miss (`tdsearch_eval::evaluate_queries`). A `metrics.json` that is not
+//! the JSON this command writes is an error naming the file (nothing is computed), so earlier
+//! runs are never silently discarded.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use anyhow::{bail, Context};
+use anyhow::{anyhow, bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::{json, Value};
-use tdsearch_descriptor::{compute_many, ComputeOptions, DescriptorParams, DescriptorSpec};
+use tdsearch_descriptor::{
+    compute_many, ComputeOptions, Descriptor, DescriptorParams, DescriptorSpec, DIM,
+};
 use tdsearch_eval::{
-    add_noise, class_overlays, distance_heatmap, distance_matrix, evaluate, line_chart, noise_seed,
-    pr_chart, top_k_table, Evaluation, Metrics, Series,
+    add_noise, class_overlays, distance_heatmap, distance_matrix, evaluate, evaluate_queries,
+    line_chart, noise_seed, pr_chart, submatrix, top_k_table, Evaluation, Metrics, Series,
 };
 use tdsearch_mesh::TriMesh;
 
@@ -43,8 +53,9 @@ pub(crate) struct Args {
     #[arg(long, default_value = "labels.csv")]
     labels: String,
     /// Descriptor name (`td`, `td-paper`, `td-ms`, `shapedna`, `d2`, `evd`) or id
-    /// (`td/t=0.003`); repeat for several (they share one eigensolve per mesh).
-    #[arg(long = "descriptor", short = 'd', required = true)]
+    /// (`td/t=0.003`); repeat for several (they share one eigensolve per mesh). Default: the
+    /// service's default descriptor.
+    #[arg(long = "descriptor", short = 'd')]
     descriptors: Vec<String>,
     /// Noise ratio of the noisy copies (repeatable). Without `--mix` only the noisy copies are
     /// ranked; with it, the clean shapes and every noisy level together.
@@ -59,11 +70,12 @@ pub(crate) struct Args {
     /// Descriptor cache directory (default OUT/cache).
     #[arg(long)]
     cache: Option<PathBuf>,
-    /// Classes held out from parameter choices: metrics are also reported on them alone and
-    /// on the remaining classes alone (comma-separated).
+    /// Classes held out from parameter choices (comma-separated): metrics are also reported
+    /// for their shapes as queries against the whole database, and for the other classes'
+    /// shapes as queries against the whole database.
     #[arg(long, value_delimiter = ',')]
     heldout: Vec<String>,
-    /// Worker threads (default: all cores).
+    /// Worker threads of this run's own pool (default: all cores).
     #[arg(long)]
     jobs: Option<usize>,
 }
@@ -155,12 +167,103 @@ fn cache_put(path: &Path, id: &str, values: &[f32]) -> anyhow::Result<()> {
 /// that used it) and the number of meshes it was computed for (not cached).
 type Timing = Vec<(f64, usize)>;
 
-/// Every spec's vector for every item, computing only what the cache lacks.
+/// Every spec's vector for one item, or why it could not be computed.
+type ItemVectors = Vec<Result<Vec<f32>, String>>;
+
+/// The text of a panic payload.
+fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| (*s).to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into())
+}
+
+/// `compute_many`, with a panic turned into an error (a bug, but one bad mesh must not stop
+/// an evaluation of hundreds).
+fn compute_caught(
+    mesh: &TriMesh,
+    specs: &[DescriptorSpec],
+    opts: &ComputeOptions,
+) -> Result<Vec<Descriptor>, String> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| compute_many(mesh, specs, opts)))
+    {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(e)) => Err(e.to_string()),
+        Err(p) => Err(format!("panicked: {}", panic_text(p.as_ref()))),
+    }
+}
+
+/// The eigensolve a spec shares with others in `compute_many`: spectral specs by their
+/// denoising setting (ShapeDNA with the undenoised TD kinds); `None` for the others (each is
+/// computed on its own).
+fn eigen_group(spec: &DescriptorSpec) -> Option<Option<(u64, u64)>> {
+    match spec.params() {
+        DescriptorParams::Td(p) => Some(p.denoise.map(|d| (d.start.to_bits(), d.stop.to_bits()))),
+        DescriptorParams::ShapeDna(_) => Some(None),
+        _ => None,
+    }
+}
+
+/// Every spec of `specs` for `mesh`: all together (shared eigensolves), and when that fails,
+/// each eigensolve group and every other spec on its own, so a failed spectrum does not take
+/// D2 or EVD with it and each failure carries its own reason. The groups are those
+/// `compute_many` forms, so a spec's vector is the same either way.
+fn compute_each(
+    mesh: &TriMesh,
+    specs: &[DescriptorSpec],
+    opts: &ComputeOptions,
+) -> Vec<Result<Descriptor, String>> {
+    let err = match compute_caught(mesh, specs, opts) {
+        Ok(v) => return v.into_iter().map(Ok).collect(),
+        Err(e) => e,
+    };
+    if specs.len() == 1 {
+        return vec![Err(err)];
+    }
+    let keys: Vec<_> = specs.iter().map(eigen_group).collect();
+    let mut out: Vec<Option<Result<Descriptor, String>>> = vec![None; specs.len()];
+    for i in 0..specs.len() {
+        if out[i].is_some() {
+            continue;
+        }
+        let members: Vec<usize> = match keys[i] {
+            Some(key) => (i..specs.len()).filter(|&j| keys[j] == Some(key)).collect(),
+            None => vec![i],
+        };
+        let group: Vec<DescriptorSpec> = members.iter().map(|&j| specs[j].clone()).collect();
+        match compute_caught(mesh, &group, opts) {
+            Ok(v) => {
+                for (&j, d) in members.iter().zip(v) {
+                    out[j] = Some(Ok(d));
+                }
+            }
+            Err(e) => {
+                for &j in &members {
+                    out[j] = Some(Err(e.clone()));
+                }
+            }
+        }
+    }
+    out.into_iter().map(|r| r.unwrap_or_else(|| Err(err.clone()))).collect()
+}
+
+/// The mesh of one item: read, then perturbed for a noisy copy.
+fn item_mesh(item: &Item) -> anyhow::Result<TriMesh> {
+    let clean = load_mesh(&item.file)?;
+    if item.nr > 0.0 {
+        Ok(add_noise(&clean, item.nr, noise_seed(&seed_name(&item.file), item.nr))?)
+    } else {
+        Ok(clean)
+    }
+}
+
+/// Every spec's vector for every item (or why it failed), computing only what the cache lacks.
+/// Failures are not cached: they are computed again by the next run.
 fn describe_all(
     items: &[Item],
     specs: &[DescriptorSpec],
     cache: &Path,
-) -> anyhow::Result<(Vec<Vec<Vec<f32>>>, Timing)> {
+) -> anyhow::Result<(Vec<ItemVectors>, Timing)> {
     let timing = std::sync::Mutex::new(vec![(0.0f64, 0usize); specs.len()]);
     let ids: Vec<String> = specs.iter().map(DescriptorSpec::id).collect();
     let pb = ProgressBar::new(items.len() as u64);
@@ -172,45 +275,62 @@ fn describe_all(
         .progress_chars("=> "),
     );
     let computed = AtomicUsize::new(0);
+    let failed = AtomicUsize::new(0);
     let opts = ComputeOptions { parallel_eigen: false };
-    let out: anyhow::Result<Vec<Vec<Vec<f32>>>> = items
+    let out: anyhow::Result<Vec<ItemVectors>> = items
         .par_iter()
         .map(|item| {
-            let clean = load_mesh(&item.file)?;
-            let mesh = if item.nr > 0.0 {
-                add_noise(&clean, item.nr, noise_seed(&seed_name(&item.file), item.nr))?
-            } else {
-                clean
+            pb.set_message(item.name.clone());
+            let mesh = match item_mesh(item) {
+                Ok(m) => m,
+                Err(e) => {
+                    let reason = format!("{e:#}");
+                    pb.println(format!("{}: {reason} (every descriptor)", item.name));
+                    failed.fetch_add(specs.len(), Ordering::Relaxed);
+                    pb.inc(1);
+                    return Ok(vec![Err(reason); specs.len()]);
+                }
             };
             let h = mesh_hash(&mesh);
-            let mut values: Vec<Option<Vec<f32>>> =
-                ids.iter().map(|id| cache_get(&cache_path(cache, h, id), id)).collect();
+            let mut values: Vec<Option<Result<Vec<f32>, String>>> =
+                ids.iter().map(|id| cache_get(&cache_path(cache, h, id), id).map(Ok)).collect();
             let missing: Vec<usize> = (0..specs.len()).filter(|&i| values[i].is_none()).collect();
             if !missing.is_empty() {
                 let todo: Vec<DescriptorSpec> = missing.iter().map(|&i| specs[i].clone()).collect();
-                let got = compute_many(&mesh, &todo, &opts)
-                    .with_context(|| format!("describing {}", item.name))?;
+                let got = compute_each(&mesh, &todo, &opts);
                 for (&i, d) in missing.iter().zip(got) {
-                    if let Ok(mut t) = timing.lock() {
-                        t[i].0 += d.timings.iter().map(|x| x.1).sum::<f64>();
-                        t[i].1 += 1;
+                    match d {
+                        Ok(d) => {
+                            if let Ok(mut t) = timing.lock() {
+                                t[i].0 += d.timings.iter().map(|x| x.1).sum::<f64>();
+                                t[i].1 += 1;
+                            }
+                            cache_put(&cache_path(cache, h, &ids[i]), &ids[i], &d.values)?;
+                            values[i] = Some(Ok(d.values));
+                        }
+                        Err(reason) => {
+                            pb.println(format!("{}: {} failed: {reason}", item.name, ids[i]));
+                            failed.fetch_add(1, Ordering::Relaxed);
+                            values[i] = Some(Err(reason));
+                        }
                     }
-                    cache_put(&cache_path(cache, h, &ids[i]), &ids[i], &d.values)?;
-                    values[i] = Some(d.values);
                 }
                 computed.fetch_add(missing.len(), Ordering::Relaxed);
             }
-            pb.set_message(item.name.clone());
             pb.inc(1);
-            Ok(values.into_iter().map(|v| v.unwrap_or_default()).collect())
+            Ok(values
+                .into_iter()
+                .map(|v| v.unwrap_or_else(|| Err("not computed".into())))
+                .collect())
         })
         .collect();
     pb.finish_and_clear();
     eprintln!(
-        "described {} items x {} descriptors ({} computed, the rest cached)",
+        "described {} items x {} descriptors ({} computed, the rest cached; {} failed)",
         items.len(),
         specs.len(),
-        computed.load(Ordering::Relaxed)
+        computed.load(Ordering::Relaxed),
+        failed.load(Ordering::Relaxed)
     );
     Ok((out?, timing.into_inner().unwrap_or_default()))
 }
@@ -227,22 +347,54 @@ fn eval_json(ev: &Evaluation) -> Value {
     })
 }
 
-/// The evaluation restricted to the items whose class satisfies `keep`.
-fn sub_eval(dist: &[f32], labels: &[String], keep: impl Fn(&str) -> bool) -> Option<Evaluation> {
-    let n = labels.len();
-    let idx: Vec<usize> = (0..n).filter(|&i| keep(&labels[i])).collect();
-    if idx.is_empty() {
-        return None;
+/// What each entry of a run's `classes` measures (written into `metrics.json` as `scopes`).
+const SCOPES: [(&str, &str); 5] = [
+    (
+        "all",
+        "every shape is a query against every other; a shape without a descriptor is a miss: \
+         ranked below every described shape in every list and, as a query, it finds nothing",
+    ),
+    ("described", "the shapes with a descriptor alone (queries and database)"),
+    (
+        "heldout_queries",
+        "the --heldout classes' shapes as queries against the whole database (every shape, \
+         failures as misses)",
+    ),
+    (
+        "train_queries",
+        "the other classes' shapes as queries against the whole database (every shape, failures \
+         as misses)",
+    ),
+    (
+        "heldout_alone",
+        "the --heldout classes' shapes ranked among themselves only (a smaller, easier \
+         database; not comparable with `all`)",
+    ),
+];
+
+/// Version of the `metrics.json` layout: 2 added failures, `described` and the held-out
+/// scopes against the whole database (version 1 had `heldout` and `train`, each ranked
+/// among its own classes only).
+const METRICS_VERSION: u64 = 2;
+
+/// The runs of an existing `metrics.json`, or none when there is no such file. Anything else
+/// (unreadable, not JSON, not `{"runs": [...]}`) is an error, so that earlier runs are never
+/// silently replaced.
+fn read_runs(path: &Path) -> anyhow::Result<Vec<Value>> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let how = "it holds the earlier runs of this output directory: repair it, move it away \
+               (e.g. `mv metrics.json metrics.json.bad`) to start a new record, or choose \
+               another --out";
+    let v: Value = serde_json::from_slice(&bytes)
+        .map_err(|e| anyhow!("{} is not valid JSON ({e}); {how}", path.display()))?;
+    match v.get("runs").and_then(Value::as_array) {
+        Some(runs) => Ok(runs.clone()),
+        None => bail!("{} has no `runs` array; {how}", path.display()),
     }
-    let m = idx.len();
-    let mut d = vec![0f32; m * m];
-    for (a, &i) in idx.iter().enumerate() {
-        for (b, &j) in idx.iter().enumerate() {
-            d[a * m + b] = dist[i * n + j];
-        }
-    }
-    let l: Vec<&String> = idx.iter().map(|&i| &labels[i]).collect();
-    Some(evaluate(&d, &l))
 }
 
 fn setting_name(noise: &[f64], mix: bool) -> String {
@@ -259,18 +411,46 @@ fn slug(s: &str) -> String {
         .collect()
 }
 
-pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    let Args { dataset, labels, descriptors, noise, mix, out, cache, heldout, jobs } = args;
-    let t0 = Instant::now();
-    if let Some(j) = jobs {
-        rayon::ThreadPoolBuilder::new().num_threads(j).build_global().ok();
+/// The specs of `--descriptor`, or the service default.
+fn parse_specs(names: &[String]) -> anyhow::Result<Vec<DescriptorSpec>> {
+    if names.is_empty() {
+        return Ok(vec![DescriptorSpec::default()]);
     }
-    let specs: Vec<DescriptorSpec> =
-        descriptors.iter().map(|d| DescriptorSpec::parse(d)).collect::<Result<_, _>>()?;
+    names
+        .iter()
+        .map(|d| DescriptorSpec::parse(d).with_context(|| format!("--descriptor {d}")))
+        .collect()
+}
+
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
+    match args.jobs {
+        Some(0) => bail!("--jobs must be at least 1"),
+        Some(j) => {
+            // Our own pool: the global one may already exist (then `build_global` fails and
+            // the count would be ignored).
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(j)
+                .build()
+                .context("building the --jobs thread pool")?;
+            pool.install(|| run_in_pool(args))
+        }
+        None => run_in_pool(args),
+    }
+}
+
+fn run_in_pool(args: Args) -> anyhow::Result<()> {
+    let Args { dataset, labels, descriptors, noise, mix, out, cache, heldout, jobs: _ } = args;
+    let t0 = Instant::now();
+    let specs = parse_specs(&descriptors)?;
     if let Some(nr) = noise.iter().find(|n| !(n.is_finite() && **n > 0.0)) {
         bail!("--noise must be positive, got {nr}");
     }
     let labels = read_labels(&dataset, &labels)?;
+    if let Some(h) = heldout.iter().find(|h| !labels.iter().any(|(_, c)| c == *h)) {
+        bail!("--heldout class {h:?} is not in the labels of {}", dataset.display());
+    }
+    let metrics_path = out.join("metrics.json");
+    let mut runs = read_runs(&metrics_path)?;
     let mut levels: Vec<f64> = Vec::new();
     if noise.is_empty() || mix {
         levels.push(0.0);
@@ -305,24 +485,57 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     order.sort_by(|&a, &b| {
         items[a].class.cmp(&items[b].class).then(items[a].name.cmp(&items[b].name))
     });
-    let names: Vec<String> = order.iter().map(|&i| items[i].name.clone()).collect();
     let classes: Vec<String> = order.iter().map(|&i| items[i].class.clone()).collect();
-    let boundaries: Vec<usize> =
-        (1..classes.len()).filter(|&i| classes[i] != classes[i - 1]).collect();
+    let is_heldout: Vec<bool> = classes.iter().map(|c| heldout.contains(c)).collect();
+    let is_train: Vec<bool> = is_heldout.iter().map(|h| !h).collect();
     let setting = setting_name(&noise, mix);
-
-    let metrics_path = out.join("metrics.json");
-    let mut all: Value = std::fs::read(&metrics_path)
-        .ok()
-        .and_then(|b| serde_json::from_slice(&b).ok())
-        .unwrap_or_else(|| json!({ "runs": [] }));
-    let mut runs: Vec<Value> = all["runs"].as_array().cloned().unwrap_or_default();
+    let n = order.len();
 
     for (s, spec) in specs.iter().enumerate() {
         let id = spec.id();
-        let vecs: Vec<Vec<f32>> = order.iter().map(|&i| vectors[i][s].clone()).collect();
+        let missing: Vec<bool> = order.iter().map(|&i| vectors[i][s].is_err()).collect();
+        let vecs: Vec<Vec<f32>> = order
+            .iter()
+            .map(|&i| vectors[i][s].as_ref().map_or_else(|_| vec![0.0; DIM], Clone::clone))
+            .collect();
+        let failures: Vec<Value> = order
+            .iter()
+            .filter_map(|&i| {
+                let reason = vectors[i][s].as_ref().err()?;
+                let it = &items[i];
+                Some(json!({
+                    "item": it.name,
+                    "class": it.class,
+                    "file": it.file.display().to_string(),
+                    "noise": it.nr,
+                    "reason": reason,
+                }))
+            })
+            .collect();
         let dist = distance_matrix(&vecs);
-        let ev = evaluate(&dist, &classes);
+        let ev = evaluate_queries(&dist, &classes, &missing, &vec![true; n]);
+        let present: Vec<usize> = (0..n).filter(|&i| !missing[i]).collect();
+        let p_dist = submatrix(&dist, n, &present);
+        let p_classes: Vec<String> = present.iter().map(|&i| classes[i].clone()).collect();
+        let p_names: Vec<String> = present.iter().map(|&i| items[order[i]].name.clone()).collect();
+        let described = evaluate(&p_dist, &p_classes);
+        let mut scopes = json!({ "all": eval_json(&ev), "described": eval_json(&described) });
+        if !heldout.is_empty() {
+            let h = evaluate_queries(&dist, &classes, &missing, &is_heldout);
+            let t = evaluate_queries(&dist, &classes, &missing, &is_train);
+            let idx: Vec<usize> = (0..n).filter(|&i| is_heldout[i]).collect();
+            let sub_missing: Vec<bool> = idx.iter().map(|&i| missing[i]).collect();
+            let sub_classes: Vec<&String> = idx.iter().map(|&i| &classes[i]).collect();
+            let alone = evaluate_queries(
+                &submatrix(&dist, n, &idx),
+                &sub_classes,
+                &sub_missing,
+                &vec![true; idx.len()],
+            );
+            scopes["heldout_queries"] = eval_json(&h);
+            scopes["train_queries"] = eval_json(&t);
+            scopes["heldout_alone"] = eval_json(&alone);
+        }
         let mut run = json!({
             "descriptor": id,
             "name": spec.name(),
@@ -330,35 +543,54 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             "noise": noise,
             "mix": mix,
             "dataset": dataset.display().to_string(),
-            "items": items.len(),
+            "items": n,
+            "described": present.len(),
+            "failed": failures.len(),
+            "failures": failures,
             "seconds_per_mesh": timing.get(s).filter(|t| t.1 > 0).map(|t| t.0 / t.1 as f64),
             "meshes_computed": timing.get(s).map_or(0, |t| t.1),
-            "classes": { "all": eval_json(&ev) },
+            "classes": scopes,
         });
         if !heldout.is_empty() {
-            if let Some(e) = sub_eval(&dist, &classes, |c| heldout.iter().any(|h| h == c)) {
-                run["classes"]["heldout"] = eval_json(&e);
-            }
-            if let Some(e) = sub_eval(&dist, &classes, |c| !heldout.iter().any(|h| h == c)) {
-                run["classes"]["train"] = eval_json(&e);
-            }
             run["heldout_classes"] = json!(heldout);
         }
-        let m = ev.mean;
+        let (m, d) = (ev.mean, described.mean);
         eprintln!(
-            "{setting:>24} {id:50} NN {:.3} FT {:.3} ST {:.3} E {:.3} DCG {:.3} mAP {:.3}",
-            m.nn, m.ft, m.st, m.e, m.dcg, m.ap
+            "{setting:>24} {id:50} NN {:.3} FT {:.3} ST {:.3} E {:.3} DCG {:.3} mAP {:.3} \
+             ({} of {n} failed, counted as misses; described alone: NN {:.3} FT {:.3})",
+            m.nn,
+            m.ft,
+            m.st,
+            m.e,
+            m.dcg,
+            m.ap,
+            n - present.len(),
+            d.nn,
+            d.ft
         );
-        // Pictures of this run.
+        if !heldout.is_empty() {
+            let f = |k: &str| run["classes"][k]["mean"]["ft"].as_f64().unwrap_or(f64::NAN);
+            eprintln!(
+                "{:>24} FT of the held-out queries against all {n}: {:.3}, of the other \
+                 queries: {:.3} (held-out shapes ranked among themselves: {:.3})",
+                "",
+                f("heldout_queries"),
+                f("train_queries"),
+                f("heldout_alone")
+            );
+        }
+        // Pictures of this run, over the described shapes.
+        let boundaries: Vec<usize> =
+            (1..p_classes.len()).filter(|&i| p_classes[i] != p_classes[i - 1]).collect();
         let dir = out.join("runs").join(slug(&setting)).join(slug(&id));
         std::fs::create_dir_all(&dir)?;
         std::fs::write(
             dir.join("distances.svg"),
-            distance_heatmap(&format!("{id} ({setting})"), &dist, vecs.len(), &boundaries)?,
+            distance_heatmap(&format!("{id} ({setting})"), &p_dist, present.len(), &boundaries)?,
         )?;
         let mut by_class: BTreeMap<String, Vec<Vec<f32>>> = BTreeMap::new();
-        for (v, c) in vecs.iter().zip(&classes) {
-            by_class.entry(c.clone()).or_default().push(v.clone());
+        for &i in &present {
+            by_class.entry(classes[i].clone()).or_default().push(vecs[i].clone());
         }
         let by_class: Vec<(String, Vec<Vec<f32>>)> = by_class.into_iter().collect();
         std::fs::write(
@@ -368,15 +600,23 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         std::fs::write(
             dir.join("top5.md"),
             format!(
-                "# Top 5 of every query: {id} ({setting})\n\nBold: same class.\n\n{}",
-                top_k_table(&names, &classes, &dist, 5)
+                "# Top 5 of every query: {id} ({setting})\n\nBold: same class. Shapes without \
+                 a descriptor ({}) are left out.\n\n{}",
+                n - present.len(),
+                top_k_table(&p_names, &p_classes, &p_dist, 5)
             ),
         )?;
         runs.retain(|r| !(r["descriptor"] == json!(id) && r["setting"] == json!(setting)));
         runs.push(run);
     }
-    all["runs"] = Value::Array(runs.clone());
-    std::fs::write(&metrics_path, serde_json::to_vec_pretty(&all)?)?;
+    let scopes: serde_json::Map<String, Value> =
+        SCOPES.iter().map(|(k, v)| ((*k).to_string(), json!(v))).collect();
+    let all = json!({ "version": METRICS_VERSION, "scopes": scopes, "runs": runs });
+    let tmp = metrics_path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_vec_pretty(&all)?)
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, &metrics_path)
+        .with_context(|| format!("writing {}", metrics_path.display()))?;
     write_summary(&out, &runs)?;
     write_plots(&out, &runs)?;
     eprintln!("wrote {} ({:.1} s)", metrics_path.display(), t0.elapsed().as_secs_f64());
@@ -385,24 +625,50 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
 
 fn write_summary(out: &Path, runs: &[Value]) -> anyhow::Result<()> {
     let mut s = String::from(
-        "| setting | descriptor | NN | FT | ST | E | DCG | mAP | FT train | FT held-out |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "Metrics over all shapes: a shape without a descriptor is a miss in every ranking. \
+         `FT described`: the described shapes alone. `FT held-out` / `FT train`: the held-out \
+         classes' / the other classes' shapes as queries against the whole database.\n\n\
+         | setting | descriptor | shapes | failed | NN | FT | ST | E | DCG | mAP | FT described | FT train | FT held-out |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let f = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.3}"));
+    let int = |v: &Value| v.as_u64().map_or("-".to_string(), |x| x.to_string());
     for r in runs {
         let m = &r["classes"]["all"]["mean"];
         s.push_str(&format!(
-            "| {} | `{}` | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | `{}` | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r["setting"].as_str().unwrap_or("?"),
             r["descriptor"].as_str().unwrap_or("?"),
+            int(&r["items"]),
+            int(&r["failed"]),
             f(&m["nn"]),
             f(&m["ft"]),
             f(&m["st"]),
             f(&m["e"]),
             f(&m["dcg"]),
             f(&m["map"]),
-            f(&r["classes"]["train"]["mean"]["ft"]),
-            f(&r["classes"]["heldout"]["mean"]["ft"]),
+            f(&r["classes"]["described"]["mean"]["ft"]),
+            f(&r["classes"]["train_queries"]["mean"]["ft"]),
+            f(&r["classes"]["heldout_queries"]["mean"]["ft"]),
         ));
+    }
+    let failed: Vec<&Value> =
+        runs.iter().filter(|r| r["failures"].as_array().is_some_and(|a| !a.is_empty())).collect();
+    if !failed.is_empty() {
+        s.push_str(
+            "\n## Failures\n\n| setting | descriptor | shape | reason |\n|---|---|---|---|\n",
+        );
+        for r in failed {
+            for x in r["failures"].as_array().into_iter().flatten() {
+                s.push_str(&format!(
+                    "| {} | `{}` | {} | {} |\n",
+                    r["setting"].as_str().unwrap_or("?"),
+                    r["descriptor"].as_str().unwrap_or("?"),
+                    x["item"].as_str().unwrap_or("?"),
+                    x["reason"].as_str().unwrap_or("?").replace('|', "\\|").replace('\n', " "),
+                ));
+            }
+        }
     }
     std::fs::write(out.join("summary.md"), s)?;
     Ok(())
@@ -468,12 +734,13 @@ fn write_plots(out: &Path, runs: &[Value]) -> anyhow::Result<()> {
             };
             let mut series: Vec<Series> =
                 ["nn", "ft", "st", "dcg"].iter().map(|k| (k.to_uppercase(), metric(k))).collect();
-            if pts.iter().all(|(_, r)| r["classes"].get("heldout").is_some()) {
+            if pts.iter().all(|(_, r)| r["classes"].get("heldout_queries").is_some()) {
                 series.push((
-                    "FT held-out".into(),
+                    "FT held-out queries".into(),
                     pts.iter()
                         .map(|(t, r)| {
-                            (*t, r["classes"]["heldout"]["mean"]["ft"].as_f64().unwrap_or(0.0))
+                            let ft = &r["classes"]["heldout_queries"]["mean"]["ft"];
+                            (*t, ft.as_f64().unwrap_or(0.0))
                         })
                         .collect(),
                 ));

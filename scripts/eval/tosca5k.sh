@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The evaluation of docs/EVALUATION.md: every descriptor on ../shared/data/tosca5k, clean and
-# the paper's three noisy tests. Reads ../shared/data (academic-use TOSCA meshes, not in this
-# repository); writes eval-out/ (metrics.json, summary.md, the SVG plots). Descriptors are
-# cached in eval-out/cache, so a rerun only computes what changed.
+# the paper's three noisy tests, with the held-out classes as queries against the whole
+# database. Reads ../shared/data (academic-use TOSCA meshes, not in this repository); writes
+# eval-out/ (metrics.json, summary.md, the SVG plots). Descriptors are cached in
+# eval-out/cache, so a rerun only computes what changed. Tables: scripts/eval/tables.py.
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 DATA=${DATA:-../shared/data/tosca5k}
 OUT=${OUT:-eval-out}
 BIN=${BIN:-target/release/tdsearch}
