@@ -10,7 +10,7 @@ pub struct PreparedMesh {
     pub mesh: TriMesh,
     /// The format it was read as.
     pub format: Format,
-    /// The canonical bytes ([`canonical_off`]) that are stored and hashed.
+    /// The canonical bytes ([`tdsearch_mesh::write_canonical_off`]) that are stored and hashed.
     pub canonical: Vec<u8>,
     /// blake3 of `canonical`.
     pub hash: ContentHash,
@@ -26,7 +26,7 @@ pub fn prepare_mesh(
     limits: &Limits,
 ) -> Result<PreparedMesh, MeshError> {
     let loaded = tdsearch_mesh::read_mesh(bytes, hint, limits)?;
-    let canonical = canonical_off(&loaded.mesh);
+    let canonical = tdsearch_mesh::write_canonical_off(&loaded.mesh);
     let hash = ContentHash::of(&canonical);
     Ok(PreparedMesh { mesh: loaded.mesh, format: loaded.format, canonical, hash })
 }
@@ -36,20 +36,4 @@ pub fn prepare_mesh(
 pub fn read_canonical(bytes: &[u8], limits: &Limits) -> Result<TriMesh, MeshError> {
     let limits = Limits { max_bytes: usize::MAX, ..*limits };
     tdsearch_mesh::read_mesh_as(bytes, Format::Off, &limits).map(|l| l.mesh)
-}
-
-/// Writes the canonical form of a cleaned mesh: OFF text, coordinates printed with Rust's
-/// shortest round-trip formatting. Equal geometry gives equal bytes, whatever the upload
-/// format, so the blake3 of these bytes identifies the shape. Frozen: stored hashes depend on it.
-fn canonical_off(mesh: &TriMesh) -> Vec<u8> {
-    use std::fmt::Write as _;
-    let mut s = String::with_capacity(32 + mesh.n_vertices() * 48 + mesh.n_faces() * 24);
-    let _ = writeln!(s, "OFF\n{} {} 0", mesh.n_vertices(), mesh.n_faces());
-    for p in mesh.positions() {
-        let _ = writeln!(s, "{} {} {}", p[0], p[1], p[2]);
-    }
-    for f in mesh.faces() {
-        let _ = writeln!(s, "3 {} {} {}", f[0], f[1], f[2]);
-    }
-    s.into_bytes()
 }

@@ -224,42 +224,6 @@ mod tests {
         assert_eq!(write_off(&plain), write_canonical_off(&plain));
     }
 
-    /// `crates/server/src/engine.rs`'s `canonical_off` as it stands (copied verbatim), the
-    /// function `write_canonical_off` replaces.
-    fn server_canonical_off(mesh: &TriMesh) -> Vec<u8> {
-        use std::fmt::Write as _;
-        let mut s = String::with_capacity(32 + mesh.n_vertices() * 48 + mesh.n_faces() * 24);
-        let _ = writeln!(s, "OFF\n{} {} 0", mesh.n_vertices(), mesh.n_faces());
-        for p in mesh.positions() {
-            let _ = writeln!(s, "{} {} {}", p[0], p[1], p[2]);
-        }
-        for f in mesh.faces() {
-            let _ = writeln!(s, "3 {} {} {}", f[0], f[1], f[2]);
-        }
-        s.into_bytes()
-    }
-
-    #[test]
-    fn canonical_off_equals_the_servers_canonical_off() {
-        let mut meshes = vec![awkward(), crate::primitives::torus(24, 12)];
-        let s = crate::primitives::geodesic_sphere(3);
-        // Coordinates of every magnitude and sign, from a fixed bit pattern.
-        let p = s
-            .positions()
-            .iter()
-            .enumerate()
-            .map(|(i, p)| {
-                p.map(|c| {
-                    c * 10f64.powi((i % 61) as i32 - 30) * if i % 2 == 0 { 1.0 } else { -1.0 }
-                })
-            })
-            .collect();
-        meshes.push(s.with_positions(p).unwrap());
-        for m in &meshes {
-            assert_eq!(write_canonical_off(m), server_canonical_off(m));
-        }
-    }
-
     #[test]
     fn canonical_points_off_bytes_are_pinned() {
         let mut p: Vec<[f64; 3]> = (0..32).map(|i| [f64::from(i), 0.5, -0.0]).collect();

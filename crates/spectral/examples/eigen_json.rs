@@ -1,4 +1,4 @@
-//! Solve one mesh file and print one JSON object (the fields `scripts/bench_eigen.py`
+//! Solve one mesh file and print one JSON object (the fields `scripts/bench/eigen.py`
 //! reads, the shape of `tdsearch eigen --json`), plus the vector level that ran and the
 //! eigenvalues' bit patterns (to compare runs bitwise).
 //!

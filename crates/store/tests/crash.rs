@@ -109,20 +109,29 @@ fn run_child(dir: &std::path::Path, round: u64, ms: u64, noflush: bool) -> Vec<S
 }
 
 /// The negative control: the harness must see losses when acknowledgements do not wait for a
-/// flush, or its passing runs above prove nothing.
+/// flush, or its passing runs above prove nothing. sled flushes on its own every 500 ms, so a
+/// kill that happens to follow such a flush loses nothing: up to five rounds (each on a fresh
+/// directory, killed at a different moment) must show a loss at least once.
 #[test]
 fn harness_catches_acks_without_flush() {
-    let dir = tempfile::tempdir().unwrap();
-    let lines = run_child(dir.path(), 0, 300, true);
-    let acked: Vec<ShapeId> = lines
-        .iter()
-        .filter_map(|l| l.strip_prefix("ACK "))
-        .map(|r| r.split_whitespace().next().unwrap().parse().unwrap())
-        .collect();
-    let store = Store::open(dir.path()).unwrap();
-    let lost = acked.iter().filter(|id| store.shape(**id).unwrap().is_none()).count();
-    eprintln!("{} acknowledged without flush, {lost} lost", acked.len());
-    assert!(lost > 0, "without flush a SIGKILL should lose the last acknowledged writes");
+    let mut seen = Vec::new();
+    for round in 0..5u64 {
+        let dir = tempfile::tempdir().unwrap();
+        let lines = run_child(dir.path(), round, 170 + 110 * round, true);
+        let acked: Vec<ShapeId> = lines
+            .iter()
+            .filter_map(|l| l.strip_prefix("ACK "))
+            .map(|r| r.split_whitespace().next().unwrap().parse().unwrap())
+            .collect();
+        let store = Store::open(dir.path()).unwrap();
+        let lost = acked.iter().filter(|id| store.shape(**id).unwrap().is_none()).count();
+        eprintln!("round {round}: {} acknowledged without flush, {lost} lost", acked.len());
+        seen.push((acked.len(), lost));
+        if lost > 0 {
+            return;
+        }
+    }
+    panic!("without flush a SIGKILL should lose the last acknowledged writes: {seen:?}");
 }
 
 #[test]

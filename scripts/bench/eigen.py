@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Runs our eigensolver (the `eigen_json` example, or BIN: `tdsearch eigen --json` takes the
-same arguments) and `ref_td.py` side by side (see bench_eigen.sh) and prints the CPU model,
+same arguments) and `ref_td.py` side by side (see bench/eigen.sh) and prints the CPU model,
 then one markdown table per vector level (TDSEARCH_SIMD): N, k, our eigensolve seconds, the
 reference's, their ratio, peak RSS of both, largest relative residual of both, the largest
 relative eigenvalue difference, the vector level that ran, and the fitted exponent of cost

@@ -5,8 +5,8 @@
 # on the same meshes and k, each run under /usr/bin/time -v. Prints the CPU model, then one
 # markdown table per vector level with the ratio per row and the level that ran.
 #
-#   scripts/bench_eigen.sh                 # TOSCA perf meshes + perf spheres, k = 50 100 200
-#   KS="200" MESHES="michael11 victoria21" scripts/bench_eigen.sh
+#   scripts/bench/eigen.sh                 # TOSCA perf meshes + perf spheres, k = 50 100 200
+#   KS="200" MESHES="michael11 victoria21" scripts/bench/eigen.sh
 #   RUNS="michael11:200 cat1:64" ...       # (mesh, k) pairs instead of MESHES x KS
 #   SPHERES="5k 25k 50k 100k 200k" ...     # which perf spheres (default: all five)
 #   REPEAT=3 ...                           # best of 3 interleaved runs of each side
@@ -14,13 +14,13 @@
 #
 # The issue #13 measurement:
 #   REPEAT=3 SIMD_LEVELS="avx2 avx512" \
-#     RUNS="michael11:200 victoria21:200 cat1:64 horse6:64" scripts/bench_eigen.sh
+#     RUNS="michael11:200 victoria21:200 cat1:64 horse6:64" scripts/bench/eigen.sh
 #
 # Meshes: ../shared/data/perf/*.off (academic-use TOSCA data, read in place, never copied;
 # skipped with a note when absent) and the perf spheres of make_meshes.py, generated into
 # bench-out/eigen/meshes (gitignored). Results: bench-out/eigen/results.jsonl + the table.
 set -euo pipefail
-ROOT=$(cd "$(dirname "$0")/.." && pwd)
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 SHARED=${SHARED:-$ROOT/../shared}
 OUT=${OUT:-$ROOT/bench-out/eigen}
 if [ -z "${PY:-}" ]; then
@@ -31,4 +31,4 @@ mkdir -p "$OUT"
 if [ -z "${NO_BUILD:-}" ]; then
     (cd "$ROOT" && cargo build --profile ci -p tdsearch-spectral --example eigen_json)
 fi
-exec "$PY" "$ROOT/scripts/bench_eigen.py" --root "$ROOT" --shared "$SHARED" --out "$OUT" "$@"
+exec "$PY" "$ROOT/scripts/bench/eigen.py" --root "$ROOT" --shared "$SHARED" --out "$OUT" "$@"
