@@ -224,8 +224,8 @@ pub enum ServerExe {
 
 /// The `tdsearch` binary next to the test executable's profile directory
 /// (`target/<profile>/tdsearch`, built by `cargo build -p tdsearch`, as `scripts/test.sh`
-/// does), or `$TDSEARCH_BIN`, when it is at least as new as every source file of the
-/// workspace (`crates/`, `config/`, `web/`). Otherwise, or when `$TDSEARCH_E2E_SELF_EXEC` is
+/// does), or `$TDSEARCH_BIN`, when it is at least as new as every file it is built from
+/// (`crates/*/src`, `config/`, `web/`). Otherwise, or when `$TDSEARCH_E2E_SELF_EXEC` is
 /// set, the test executable itself serves (see [`child_server_main`]): it was built from the
 /// current sources by definition.
 pub fn server_exe() -> ServerExe {
@@ -256,8 +256,15 @@ pub fn tdsearch_binary() -> Result<PathBuf, String> {
         format!("{}: {e} (build it: cargo build --profile ci -p tdsearch)", bin.display())
     })?;
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    for dir in ["crates", "config", "web", "Cargo.lock"] {
-        if let Some(newer) = newest_file(&root.join(dir)).filter(|(t, _)| *t > built) {
+    // What the binary is built from (a change there makes cargo relink it): every crate's
+    // `src/`, the embedded config and web page. Tests, benches and examples are not in it.
+    let crates = std::fs::read_dir(root.join("crates"))
+        .map_err(|e| format!("crates/: {e}"))?
+        .flatten()
+        .map(|c| c.path().join("src"));
+    let sources: Vec<PathBuf> = crates.chain([root.join("config"), root.join("web")]).collect();
+    for dir in sources {
+        if let Some(newer) = newest_file(&dir).filter(|(t, _)| *t > built) {
             return Err(format!(
                 "{} is older than {} (rebuild: cargo build --profile ci -p tdsearch)",
                 bin.display(),

@@ -45,9 +45,7 @@ fn shared_data_psb_train_every_mesh_becomes_ready() {
         let bytes = std::fs::read(shared(&format!("psb_train/{file}"))).expect("read mesh");
         let (s, v) = upload(&c, &server.base, &format!("?label={class}"), "model/x-off", bytes);
         match s {
-            200 | 201 | 202 => {
-                ids.push((file.clone(), v["shape_id"].as_str().unwrap().to_string()))
-            }
+            200..=202 => ids.push((file.clone(), v["shape_id"].as_str().unwrap().to_string())),
             _ => refused.push(format!("{file}: {s} {v}")),
         }
     }

@@ -337,7 +337,7 @@ impl Engine {
     /// [`tdsearch_queue::run_once`]); `None` when the queue is empty. On a store error the job
     /// stays in flight and recovery requeues it at the next start.
     pub fn process_next(&self) -> Result<Option<Processed>, EngineError> {
-        let mut ran: Option<(ShapeId, String, Result<(Vec<f32>, f64), String>)> = None;
+        let mut ran: Option<Ran> = None;
         let outcome = run_once(&self.inner.queue, |shape, bytes| {
             let shape_id = shape.id;
             let descriptor_id = shape.descriptor_id.clone();
@@ -562,6 +562,10 @@ impl Engine {
         Ok((done, failed))
     }
 }
+
+/// What the compute step of one job did: the shape, the descriptor id, and the vector with
+/// its seconds or the failure reason.
+type Ran = (ShapeId, String, Result<(Vec<f32>, f64), String>);
 
 fn unknown_descriptor(descriptor_id: &str) -> EngineError {
     let shown: String = descriptor_id.chars().take(80).collect();

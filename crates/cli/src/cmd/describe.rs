@@ -14,7 +14,8 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use serde_json::{json, Value};
 use tdsearch_descriptor::{
-    compute_many, ComputeOptions, DescriptorKind, DescriptorParams, DescriptorSpec, TdScaling, TdSpec,
+    compute_many, ComputeOptions, DescriptorKind, DescriptorParams, DescriptorSpec, TdScaling,
+    TdSpec,
 };
 use tdsearch_mesh::write_ply;
 
