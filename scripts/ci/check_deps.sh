@@ -2,15 +2,15 @@
 # The dependency arrow of ARCHITECTURE.md, checked on the resolved graph (Cargo.lock):
 #   cli -> server -> engine -> queue/store/index -> descriptor -> spectral -> mesh
 # No crate below `server` may depend (directly or not) on axum, hyper or tower-http; the
-# numerical crates (mesh, spectral, descriptor, index) may not depend on sled, serde_json,
-# tokio or any HTTP/NATS client either. Exits non-zero and names the offending path.
+# numerical crates (mesh, spectral, descriptor, index) may not depend on sled, tokio or any
+# HTTP/NATS client either, nor (directly) on serde/serde_json. Exits non-zero and names the offending path.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 fail=0
 check() {
-  local crate=$1 pattern=$2
+  local crate=$1 pattern=$2 depth=${3:-}
   local hits
-  hits=$(cargo tree --locked -q -p "$crate" -e normal --prefix none 2>/dev/null \
+  hits=$(cargo tree --locked -q -p "$crate" -e normal --prefix none ${depth:+--depth $depth} 2>/dev/null \
     | sed 's/ .*//' | sort -u | grep -E "^($pattern)$" || true)
   if [ -n "$hits" ]; then
     echo "FAIL: $crate depends on: $(echo "$hits" | tr '\n' ' ')"
@@ -25,7 +25,13 @@ for c in tdsearch-engine tdsearch-queue tdsearch-store tdsearch-index tdsearch-e
   check "$c" "$http"
 done
 for c in tdsearch-mesh tdsearch-spectral tdsearch-descriptor tdsearch-index; do
-  check "$c" 'sled|serde_json|tokio|async-nats|reqwest'
+  check "$c" 'sled|tokio|async-nats|reqwest'
+done
+# JSON as a wire format: not in the numerical crates' own dependencies. (The mesh reader parses
+# glTF, whose container is JSON, through gltf-json from the bytes it is given; the crates above
+# it see serde_json only through that reader.)
+for c in tdsearch-spectral tdsearch-descriptor tdsearch-index; do
+  check "$c" 'serde|serde_json' 1
 done
 # The arrow itself: no crate depends on one above it.
 order=(tdsearch-mesh tdsearch-spectral tdsearch-descriptor tdsearch-index tdsearch-store tdsearch-queue tdsearch-engine tdsearch-server tdsearch)
