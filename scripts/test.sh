@@ -8,7 +8,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/ci/check_deps.sh
-cargo build --profile ci --locked -p tdsearch
+# Builds target/ci/tdsearch too (crates/cli has integration tests), with the same features as
+# the tests, so the binary the end-to-end and browser tests run is not a second build.
 cargo test --profile ci --locked --workspace
 # Tests named shared_data_* read ../shared/data (not in this repository: academic-use data).
 # They are #[ignore]d with that reason, so a plain `cargo test` lists them as ignored; here

@@ -375,3 +375,23 @@ fn corrupt_blob_is_detected() {
     std::fs::remove_file(&path).unwrap();
     assert!(matches!(store.mesh_blob(&hash).unwrap_err(), StoreError::BlobMissing(_)));
 }
+
+/// A stored blob of the right length whose bytes no longer hash to its name (a torn or
+/// corrupted file) is replaced by the next put of the same mesh, not trusted for its length.
+#[test]
+fn a_corrupt_blob_of_the_same_length_is_replaced_on_put() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let bytes = common::mesh_bytes(4);
+    let hash = ContentHash::of(&bytes);
+    store.put_mesh_blob(&hash, &bytes).unwrap();
+    let hex = hash.to_string();
+    let path = dir.path().join("meshes").join(&hex[..2]).join(&hex);
+    let mut torn = bytes.clone();
+    let last = torn.len() - 2;
+    torn[last] ^= 0x01;
+    std::fs::write(&path, &torn).unwrap();
+    assert!(store.mesh_blob(&hash).unwrap_err().is_corruption());
+    store.put_mesh_blob(&hash, &bytes).unwrap();
+    assert_eq!(store.mesh_blob(&hash).unwrap(), bytes, "the put repaired the file");
+}
