@@ -10,8 +10,13 @@ fail=0
 check() {
   local crate=$1 pattern=$2 depth=${3:-}
   local hits
-  hits=$(cargo tree --locked -q -p "$crate" -e normal --prefix none ${depth:+--depth $depth} 2>/dev/null \
-    | sed 's/ .*//' | sort -u | grep -E "^($pattern)$" || true)
+  local tree
+  if ! tree=$(cargo tree --locked -q -p "$crate" -e normal --prefix none ${depth:+--depth $depth}); then
+    echo "FAIL: cargo tree -p $crate failed"
+    fail=1
+    return
+  fi
+  hits=$(echo "$tree" | sed 's/ .*//' | sort -u | grep -E "^($pattern)$" || true)
   if [ -n "$hits" ]; then
     echo "FAIL: $crate depends on: $(echo "$hits" | tr '\n' ' ')"
     fail=1
