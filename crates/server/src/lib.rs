@@ -26,7 +26,7 @@ pub use crate::dto::{
     SimilarResponse, UploadResponse,
 };
 pub use crate::error::{ApiError, ErrorBody, ErrorDetail};
-pub use crate::routes::openapi::ApiDoc;
+pub use crate::routes::openapi::{document as openapi_document, ApiDoc};
 pub use crate::routes::router;
 pub use crate::startup::{Application, ShutdownHandle};
 pub use crate::state::AppState;

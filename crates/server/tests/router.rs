@@ -118,3 +118,45 @@ async fn writes_need_a_key_when_keys_are_configured() {
         .unwrap();
     assert_eq!(call(&app, req).await.0, StatusCode::UNAUTHORIZED);
 }
+
+/// The document is assembled from the routes themselves (utoipa-axum), so it lists exactly the
+/// routes and methods the router serves.
+#[tokio::test]
+async fn openapi_lists_every_route_and_method() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(dir.path(), |_| {});
+    let (s, v) = call(&app, get("/v1/openapi.json")).await;
+    assert_eq!(s, StatusCode::OK);
+    let mut listed: Vec<String> = v["paths"]
+        .as_object()
+        .expect("paths")
+        .iter()
+        .flat_map(|(p, ops)| {
+            ops.as_object().expect("operations").keys().map(move |m| format!("{m} {p}"))
+        })
+        .collect();
+    listed.sort();
+    let expected = [
+        "delete /v1/shapes/{id}",
+        "get /healthz",
+        "get /metrics",
+        "get /readyz",
+        "get /v1/jobs/{id}",
+        "get /v1/openapi.json",
+        "get /v1/shapes",
+        "get /v1/shapes/{id}",
+        "get /v1/shapes/{id}/field",
+        "get /v1/shapes/{id}/similar",
+        "post /v1/search",
+        "post /v1/shapes",
+    ];
+    assert_eq!(listed, expected);
+    for route in expected {
+        let (method, path) = route.split_once(' ').unwrap();
+        let probe = path.replace("{id}", "ffffffffffffffffffffffffffffffff");
+        let req = Request::builder().method(method.to_uppercase().as_str()).uri(&probe);
+        let (s, v) = call(&app, req.body(Body::empty()).unwrap()).await;
+        assert_ne!(s, StatusCode::METHOD_NOT_ALLOWED, "{route} is documented but not routed");
+        assert_ne!(v["error"]["message"], "no such route", "{route} is documented but not routed");
+    }
+}

@@ -1,8 +1,9 @@
 //! `GET /v1/jobs/{id}`.
 
 use axum::extract::State;
-use axum::routing::get;
-use axum::{Json, Router};
+use axum::Json;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 use tdsearch_queue::JobId;
 
 use crate::dto::{job_status_of, JobView};
@@ -11,8 +12,8 @@ use crate::routes::extract::blocking;
 use crate::state::AppState;
 
 /// The routes of this module.
-pub(crate) fn router() -> Router<AppState> {
-    Router::new().route("/v1/jobs/{id}", get(get_job))
+pub(crate) fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new().routes(routes!(get_job))
 }
 
 /// A descriptor job: `pending`, `running`, `done` or `failed` with the reason.

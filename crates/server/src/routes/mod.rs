@@ -53,12 +53,12 @@ pub fn router(state: AppState) -> Router {
             .expose_headers([axum::http::header::LOCATION, request_id.clone()])
             .max_age(Duration::from_secs(600))
     });
-    let api = Router::new()
-        .merge(shapes::router())
-        .merge(search::router())
-        .merge(jobs::router())
-        .merge(health::router())
-        .merge(openapi::router())
+    let (api, mut doc) = openapi::api_routes().split_for_parts();
+    if !cfg.base_path.is_empty() {
+        doc.servers = Some(vec![utoipa::openapi::Server::new(cfg.base_path.clone())]);
+    }
+    let api = api
+        .layer(axum::Extension(openapi::ServedDocument(std::sync::Arc::new(doc))))
         .layer(
             ServiceBuilder::new()
                 .layer(axum::middleware::from_fn(crate::metrics::track_requests))

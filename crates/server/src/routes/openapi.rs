@@ -1,30 +1,20 @@
 //! `GET /v1/openapi.json`: the OpenAPI 3.1 document of this API (utoipa).
 
-use axum::extract::State;
-use axum::routing::get;
-use axum::{Json, Router};
+use std::sync::Arc;
+
+use axum::{Extension, Json};
 use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use crate::state::AppState;
 
-/// The OpenAPI document, generated from the handlers' annotations.
+/// The document's frame: info, shared schemas and tags. The paths are not listed here: each
+/// route module registers its handlers with `routes!` where it declares them, so the document
+/// cannot drift from the router ([`document`]).
 #[derive(OpenApi)]
 #[openapi(
     info(title = "tdsearch", description = "Temperature Distribution shape descriptors and similar-shape retrieval"),
-    paths(
-        crate::routes::shapes::upload,
-        crate::routes::shapes::list_shapes,
-        crate::routes::shapes::get_shape,
-        crate::routes::shapes::delete_shape,
-        crate::routes::shapes::similar,
-        crate::routes::shapes::field,
-        crate::routes::search::search,
-        crate::routes::jobs::get_job,
-        crate::routes::health::healthz,
-        crate::routes::health::readyz,
-        crate::routes::health::metrics_text,
-        openapi_json,
-    ),
     components(schemas(
         crate::dto::ShapeView, crate::dto::DescriptorView, crate::dto::UploadResponse,
         crate::dto::ShapeList, crate::dto::Hit, crate::dto::SimilarResponse,
@@ -40,20 +30,32 @@ use crate::state::AppState;
 )]
 pub struct ApiDoc;
 
-/// The routes of this module.
-pub(crate) fn router() -> Router<AppState> {
-    Router::new().route("/v1/openapi.json", get(openapi_json))
+/// Every API route with its OpenAPI path, under the document's frame.
+pub(crate) fn api_routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .merge(crate::routes::shapes::router())
+        .merge(crate::routes::search::router())
+        .merge(crate::routes::jobs::router())
+        .merge(crate::routes::health::router())
+        .routes(routes!(openapi_json))
 }
+
+/// The OpenAPI document of every route the server serves (without a base path).
+#[must_use]
+pub fn document() -> utoipa::openapi::OpenApi {
+    api_routes().split_for_parts().1
+}
+
+/// The document served by `GET /v1/openapi.json`, built once with the router.
+#[derive(Clone)]
+pub(crate) struct ServedDocument(pub(crate) Arc<utoipa::openapi::OpenApi>);
 
 /// This document.
 #[utoipa::path(get, path = "/v1/openapi.json", tag = "health",
     responses((status = 200, description = "OpenAPI 3.1 document", content_type = "application/json")))]
 #[allow(clippy::unused_async)] // an axum handler
-pub(crate) async fn openapi_json(State(state): State<AppState>) -> Json<utoipa::openapi::OpenApi> {
-    let mut doc = ApiDoc::openapi();
-    let base = &state.config().server.base_path;
-    if !base.is_empty() {
-        doc.servers = Some(vec![utoipa::openapi::Server::new(base.clone())]);
-    }
-    Json(doc)
+pub(crate) async fn openapi_json(
+    Extension(ServedDocument(doc)): Extension<ServedDocument>,
+) -> Json<utoipa::openapi::OpenApi> {
+    Json((*doc).clone())
 }

@@ -2,8 +2,9 @@
 
 use axum::extract::{FromRequest, Request, State};
 use axum::http::{header, HeaderMap};
-use axum::routing::post;
-use axum::{Json, Router};
+use axum::Json;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use tdsearch_engine::prepare_mesh;
 
@@ -13,8 +14,8 @@ use crate::routes::extract::{blocking, check_k, read_mesh_body, MeshUpload};
 use crate::state::AppState;
 
 /// The routes of this module.
-pub(crate) fn router() -> Router<AppState> {
-    Router::new().route("/v1/search", post(search))
+pub(crate) fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new().routes(routes!(search))
 }
 
 /// The k nearest stored shapes of a query that is not stored: a mesh body (computed with the

@@ -5,8 +5,9 @@ use std::time::Duration;
 use axum::extract::{Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
-use axum::routing::get;
-use axum::{Json, Router};
+use axum::Json;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 use tdsearch_store::{ShapeId, ShapeRecord, ShapeStatus};
 
 use tdsearch_engine::{prepare_mesh, read_canonical, Engine, Ingested};
@@ -27,12 +28,12 @@ const MAX_PAGE: usize = 500;
 const DEFAULT_PAGE: usize = 50;
 
 /// The routes of this module.
-pub(crate) fn router() -> Router<AppState> {
-    Router::new()
-        .route("/v1/shapes", get(list_shapes).post(upload))
-        .route("/v1/shapes/{id}", get(get_shape).delete(delete_shape))
-        .route("/v1/shapes/{id}/similar", get(similar))
-        .route("/v1/shapes/{id}/field", get(field))
+pub(crate) fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(list_shapes, upload))
+        .routes(routes!(get_shape, delete_shape))
+        .routes(routes!(similar))
+        .routes(routes!(field))
 }
 
 fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
