@@ -4,13 +4,13 @@ use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use tdsearch_descriptor::DescriptorSpec;
 use tdsearch_index::{AnyIndex, VectorIndex};
 use tdsearch_mesh::Limits;
 use tdsearch_queue::{run_once, JobId, JobQueue, Outcome, SledQueue, Submitted};
-use tdsearch_store::{ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor};
+use tdsearch_store::{now_ms, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor};
 
 use crate::error::EngineError;
 use crate::prepare::{read_canonical, PreparedMesh};
@@ -147,11 +147,6 @@ impl std::fmt::Debug for Engine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Engine").field("spec_id", &self.inner.spec_id).finish_non_exhaustive()
     }
-}
-
-/// Milliseconds since the Unix epoch.
-fn now_ms() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
 }
 
 fn open_store(dir: &Path) -> Result<Store, EngineError> {

@@ -69,6 +69,6 @@ pub use crate::{
         Claimed, Finish, JobRecord, JobState, Metadata, Recovered, ShapeRecord, ShapeStatus,
         StoredDescriptor, Submitted,
     },
-    store::Store,
+    store::{now_ms, Store},
     upgrade::SCHEMA_VERSION,
 };

@@ -63,7 +63,9 @@ pub(crate) fn tx_err(e: TransactionError<StoreError>) -> StoreError {
     }
 }
 
-pub(crate) fn now_ms() -> u64 {
+/// Milliseconds since the Unix epoch: the clock of every timestamp in the records
+/// (`created_ms`, `updated_ms`, ...). A clock before 1970 reads 0.
+pub fn now_ms() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_millis() as u64)

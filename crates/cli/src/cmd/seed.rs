@@ -20,7 +20,7 @@ use std::time::Instant;
 use anyhow::Context as _;
 use tdsearch_descriptor::{DescriptorSpec, DIM};
 use tdsearch_store::{
-    ContentHash, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor, Submitted,
+    now_ms, ContentHash, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor, Submitted,
 };
 
 /// Arguments of `tdsearch seed`.
@@ -135,13 +135,6 @@ fn mesh_bytes(rng: &mut Rng) -> Vec<u8> {
     }
     s.push_str("3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n");
     s.into_bytes()
-}
-
-fn now_ms() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_millis() as u64)
-        .unwrap_or(0)
 }
 
 /// Outcome of adding one shape.

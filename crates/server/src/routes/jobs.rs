@@ -2,9 +2,9 @@
 
 use axum::extract::State;
 use axum::Json;
+use tdsearch_queue::JobId;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
-use tdsearch_queue::JobId;
 
 use crate::dto::{job_status_of, JobView};
 use crate::error::{ApiError, ApiPath, ErrorBody};

@@ -6,9 +6,9 @@ use axum::extract::{Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
+use tdsearch_store::{ShapeId, ShapeRecord, ShapeStatus};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
-use tdsearch_store::{ShapeId, ShapeRecord, ShapeStatus};
 
 use tdsearch_engine::{prepare_mesh, read_canonical, Engine, Ingested};
 

@@ -1,0 +1,86 @@
+//! Descriptor ids: parsing, formatting and their round trip.
+use super::*;
+
+#[test]
+fn ids_round_trip_for_every_kind() {
+    for kind in DescriptorKind::ALL {
+        let spec = DescriptorSpec::default_for(kind);
+        let id = spec.id();
+        assert!(id.starts_with(&format!("{}/v1", kind.name())), "{id}");
+        assert_eq!(DescriptorSpec::parse(&id).unwrap(), spec, "{id}");
+        assert_eq!(DescriptorSpec::parse(kind.name()).unwrap(), spec);
+    }
+}
+
+#[test]
+fn td_id_is_the_documented_string() {
+    assert_eq!(
+        DescriptorSpec::default_for(DescriptorKind::Td).id(),
+        "td/v1/unit/t=0.01/k=200/b=128"
+    );
+    assert_eq!(
+        DescriptorSpec::default_for(DescriptorKind::TdPaper).id(),
+        "td-paper/v1/orig/t=0.8/k=200/b=128"
+    );
+}
+
+#[test]
+fn partial_ids_override_defaults() {
+    let s = DescriptorSpec::parse("td/t=0.003,0.03/w=area/r=p1").unwrap();
+    let DescriptorParams::Td(p) = s.params() else { panic!("not td") };
+    assert_eq!(p.times, vec![0.003, 0.03]);
+    assert_eq!(p.weights, TdWeights::Area);
+    assert_eq!(p.range, TdRange::Percentile(1.0));
+    assert_eq!(s.id(), "td/v1/unit/t=0.003,0.03/k=200/b=128/w=area/r=p1");
+    assert_eq!(DescriptorSpec::parse(&s.id()).unwrap(), s);
+}
+
+#[test]
+fn laplacian_part_is_written_only_when_not_cotan() {
+    for kind in DescriptorKind::ALL.into_iter().filter(|k| k.is_spectral()) {
+        let cotan = DescriptorSpec::default_for(kind);
+        assert_eq!(cotan.laplacian(), LaplacianKind::Cotan);
+        assert!(!cotan.id().contains("L="), "{}", cotan.id());
+        let robust = cotan.clone().with_laplacian(LaplacianKind::Robust).unwrap();
+        assert_eq!(robust.id(), format!("{}/L=robust", cotan.id()));
+        assert_eq!(DescriptorSpec::parse(&robust.id()).unwrap(), robust);
+        let explicit = DescriptorSpec::parse(&format!("{}/L=cotan", cotan.id())).unwrap();
+        assert_eq!(explicit, cotan);
+    }
+    let s = DescriptorSpec::parse("shapedna/L=robust").unwrap();
+    assert_eq!(s.id(), "shapedna/v1/n=50/b=128/L=robust");
+    assert!(DescriptorSpec::default_for(DescriptorKind::D2)
+        .with_laplacian(LaplacianKind::Robust)
+        .is_err());
+}
+
+#[test]
+fn bad_ids_are_typed_errors() {
+    for bad in [
+        "",
+        "nope",
+        "td/t=-1",
+        "td/t=abc",
+        "td/k=1",
+        "td/b=64",
+        "td/v2",
+        "td/r=3:1",
+        "td/r=q0.5",
+        "td/dn=0",
+        "td/dn=1",
+        "td/dn=0.01:0.1",
+        "d2/t=0.1",
+        "shapedna/n=0",
+        "shapedna/n=129",
+        "evd/m=1",
+        "td/unknown=1",
+        "td/L=igl",
+        "d2/L=robust",
+        "evd/L=cotan",
+    ] {
+        assert!(
+            matches!(DescriptorSpec::parse(bad), Err(DescriptorError::InvalidSpec(_))),
+            "{bad:?} should be rejected"
+        );
+    }
+}
