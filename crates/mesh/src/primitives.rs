@@ -357,15 +357,7 @@ mod tests {
         for (m, chi) in
             [(geodesic_sphere(4), 2), (torus(12, 7), 0), (cylinder(9, 4), 0), (grid_rect(5, 3), 1)]
         {
-            let mut edges: Vec<(u32, u32)> = m
-                .faces()
-                .iter()
-                .flat_map(|f| [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])])
-                .map(|(a, b)| (a.min(b), a.max(b)))
-                .collect();
-            edges.sort_unstable();
-            edges.dedup();
-            let chi_m = m.n_vertices() as i64 - edges.len() as i64 + m.n_faces() as i64;
+            let chi_m = m.n_vertices() as i64 - m.edge_count() as i64 + m.n_faces() as i64;
             assert_eq!(chi_m, chi);
         }
     }

@@ -82,6 +82,11 @@ impl TriMesh {
         out
     }
 
+    /// Number of distinct undirected edges.
+    pub fn edge_count(&self) -> usize {
+        self.edge_face_counts().len()
+    }
+
     /// Number of edges with exactly one incident face (0 for a closed surface).
     pub fn boundary_edge_count(&self) -> usize {
         self.edge_face_counts().iter().filter(|(_, c)| *c == 1).count()

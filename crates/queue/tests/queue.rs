@@ -1,30 +1,14 @@
 //! The queue on a real store: run_once cycles, failures, duplicates, recovery.
 
 use tdsearch_queue::{
-    JobQueue, Outcome, QueueError, ShapeStatus, SledQueue as Queue, Store, StoredDescriptor,
+    suite, JobQueue, Outcome, QueueError, ShapeStatus, SledQueue as Queue, Store, StoredDescriptor,
     Submitted,
 };
-use tdsearch_store::{ContentHash, ShapeId, ShapeRecord};
+use tdsearch_store::{ShapeId, ShapeRecord};
 
+/// Submits the suite's one-triangle shape `n` (descriptor id `suite`).
 fn submit(q: &Queue, n: u64) -> Submitted {
-    let bytes = format!("OFF\n3 1 0\n0 0 0\n{n} 0 0\n0 1 0\n3 0 1 2\n").into_bytes();
-    let hash = ContentHash::of(&bytes);
-    q.store().put_mesh_blob(&hash, &bytes).unwrap();
-    q.submit(ShapeRecord {
-        id: ShapeId::random(),
-        name: None,
-        label: None,
-        metadata: Default::default(),
-        mesh_hash: hash,
-        format: "off".into(),
-        n_vertices: 3,
-        n_faces: 1,
-        created_at_ms: 0,
-        status: ShapeStatus::Queued,
-        job_id: None,
-        descriptor_id: "len".into(),
-    })
-    .unwrap()
+    q.submit(suite::shape(q, n)).unwrap()
 }
 
 /// A "descriptor" that depends on the mesh bytes, so the test can check the right bytes were used.
@@ -64,7 +48,10 @@ fn run_once_drains_the_queue() {
         let s = store.shape(*id).unwrap().unwrap();
         assert_eq!(s.status, ShapeStatus::Ready);
         let bytes = store.mesh_blob(&s.mesh_hash).unwrap();
-        assert_eq!(store.descriptor(*id, "len").unwrap().unwrap().values, vec![bytes.len() as f32]);
+        assert_eq!(
+            store.descriptor(*id, "suite").unwrap().unwrap().values,
+            vec![bytes.len() as f32]
+        );
     }
     let failed = store.shape(ids[3]).unwrap().unwrap();
     assert_eq!(failed.status, ShapeStatus::Failed { reason: "thirteen is unlucky".into() });
