@@ -13,7 +13,7 @@ import os from 'node:os';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
-import { icosphere, torus } from './meshes.mjs';
+import { icosphere, torus, meshGltf, spherePoints, pointCloudPly } from './meshes.mjs';
 
 const HERE = path.dirname(fileURLToPath(import.meta.url));
 const ROOT = path.resolve(HERE, '../..');
@@ -143,7 +143,7 @@ function viewStats(page) {
       mesh++;
       hues.add(r >= gg && r >= b ? 'red' : b >= r && b >= gg ? 'blue' : 'green');
     }
-    return { mesh, dark, hash, total: d.length / 4, hues: [...hues], brightness: object ? bright / object / 3 : 0 };
+    return { mesh, dark, hash, object, total: d.length / 4, hues: [...hues], brightness: object ? bright / object / 3 : 0 };
   });
 }
 
@@ -349,6 +349,105 @@ test('search with a file without storing it', async () => {
   const list = await api('v1/shapes');
   assert.equal(list.json.items.length, 2, 'search stored nothing');
   await page.check('input[name="mode"][value="store"]');
+});
+
+test('a .glb chosen in the file picker is previewed in 3D, then searched with as format=glb', async () => {
+  const page = ctx.page;
+  const errorsBefore = ctx.consoleErrors.length + ctx.pageErrors.length;
+  const ball = icosphere(3);
+  const glb = Buffer.from(meshGltf(ball, { translation: [4, -2, 1] }).glb());
+  await page.setInputFiles('#file-input', { name: 'ball.glb', mimeType: 'model/gltf-binary', buffer: glb });
+  await waitText(page, '#query-name', 'ball.glb (preview');
+  await page.waitForFunction((n) => Number(document.querySelector('#viewer').dataset.triangles) === n, ball.faces);
+  assert.equal(await page.locator('#viewer').getAttribute('data-points'), '0');
+  assert.match(await page.locator('#query-meta').textContent(), new RegExp(`${ball.vertices} vertices, ${ball.faces} triangles`));
+  const view = await viewStats(page);
+  assert.ok(view.object > view.total * 0.05, `the preview draws too little: ${JSON.stringify(view)}`);
+  assert.ok(view.mesh < view.total * 0.01, `the preview is not uncoloured: ${JSON.stringify(view)}`);
+  assert.equal(await page.locator('#gallery .card').count(), 0, 'the previous query\'s neighbours are gone');
+  // Searching with it sends the format hint the service knows (glb), and the service reads it:
+  // the same sphere, moved, is nearest to the stored sphere.
+  await page.check('input[name="mode"][value="search"]');
+  const sent = page.waitForRequest((r) => r.method() === 'POST' && r.url().includes('/v1/search'));
+  await page.click('#submit-button');
+  assert.equal(new URL((await sent).url()).searchParams.get('format'), 'glb');
+  await waitText(page, '#status', 'Found 2 neighbours');
+  assert.equal(await page.locator('#gallery .card').first().getAttribute('data-id'), ctx.ids.sphere);
+  await page.check('input[name="mode"][value="store"]');
+  // A dropped file of another kind is refused by name; the chosen .glb stays.
+  const dt = await page.evaluateHandle(() => {
+    const d = new DataTransfer();
+    d.items.add(new File(['not a mesh'], 'notes.txt', { type: 'text/plain' }));
+    return d;
+  });
+  await page.dispatchEvent('#drop-zone', 'drop', { dataTransfer: dt });
+  await waitText(page, '#error', 'notes.txt is not a mesh file');
+  assert.match(await page.locator('#drop-file').textContent(), /^ball\.glb/);
+  assert.equal(ctx.consoleErrors.length + ctx.pageErrors.length, errorsBefore, [...ctx.consoleErrors, ...ctx.pageErrors].join('\n'));
+});
+
+test('a point-cloud PLY is previewed as points; a field without faces is drawn as points', async () => {
+  const page = ctx.page;
+  const errorsBefore = ctx.consoleErrors.length + ctx.pageErrors.length;
+  const cloud = spherePoints(3000);
+  await page.setInputFiles('#file-input', { name: 'cloud.ply', mimeType: 'application/octet-stream', buffer: Buffer.from(pointCloudPly(cloud, { binary: true })) });
+  await page.waitForFunction((n) => Number(document.querySelector('#viewer').dataset.points) === n, cloud.length);
+  assert.equal(await page.locator('#viewer').getAttribute('data-triangles'), '0');
+  assert.match(await page.locator('#query-meta').textContent(), /a point cloud of 3000 points/);
+  const view = await viewStats(page);
+  assert.ok(view.object > view.total * 0.03, `the points cover too little of the view: ${JSON.stringify(view)}`);
+  assert.ok(view.mesh < view.total * 0.01, `points without a field are not neutral: ${JSON.stringify(view)}`);
+  // Zooming in makes the points (and the cloud) bigger.
+  await page.focus('#viewer');
+  await andRedraw(page, async () => { await page.keyboard.press('+'); await page.keyboard.press('+'); });
+  const zoomed = await viewStats(page);
+  assert.ok(zoomed.object > view.object * 1.1, `zooming in did not enlarge the cloud: ${view.object} -> ${zoomed.object}`);
+  await page.screenshot({ path: path.join(ARTIFACTS, 'cloud.png'), fullPage: false });
+
+  // What the field endpoint gives for a point cloud (positions, faces [], one avg_t a point), drawn
+  // by the page's own renderer: a gallery thumbnail (WebGL) and the Canvas 2D fallback, coloured.
+  const drawn = await page.evaluate(async (pts) => {
+    const { renderThumbnail, Viewer } = await import(new URL('assets/viewer.js', document.baseURI).href);
+    const field = {
+      positions: Float32Array.from(pts.flat()),
+      faces: new Uint32Array(0),
+      values: Float32Array.from(pts.map((p) => (p[1] + 1) / 2)),
+    };
+    const stats = (c) => {
+      const copy = document.createElement('canvas');
+      copy.width = c.width; copy.height = c.height;
+      const g = copy.getContext('2d');
+      g.drawImage(c, 0, 0);
+      const d = g.getImageData(0, 0, c.width, c.height).data;
+      let coloured = 0;
+      const hues = new Set();
+      for (let i = 0; i < d.length; i += 4) {
+        const [r, gg, b] = [d[i], d[i + 1], d[i + 2]];
+        if (Math.max(r, gg, b) - Math.min(r, gg, b) < 40) continue;
+        coloured++;
+        hues.add(r >= gg && r >= b ? 'red' : b >= r && b >= gg ? 'blue' : 'green');
+      }
+      return { coloured, total: d.length / 4, hues: [...hues].sort() };
+    };
+    const thumb = document.createElement('canvas');
+    thumb.width = 160; thumb.height = 120;
+    renderThumbnail(field, thumb);
+    const flat = document.createElement('canvas');
+    flat.width = 320; flat.height = 240;
+    flat.getContext('2d'); // taken: the viewer must fall back to Canvas 2D
+    const v = new Viewer(flat, { interactive: false });
+    v.setMesh(field);
+    v.render();
+    return { thumb: stats(thumb), thumbPoints: thumb.dataset.points, flat: stats(flat), renderer: flat.dataset.renderer, flatPoints: flat.dataset.points };
+  }, cloud);
+  assert.equal(drawn.thumbPoints, String(cloud.length));
+  assert.equal(drawn.renderer, 'canvas2d');
+  assert.equal(drawn.flatPoints, String(cloud.length));
+  for (const [what, st] of [['thumbnail', drawn.thumb], ['Canvas 2D', drawn.flat]]) {
+    assert.ok(st.coloured > st.total * 0.03, `the ${what} draws too few coloured points: ${JSON.stringify(st)}`);
+    assert.deepEqual(st.hues, ['blue', 'green', 'red'], `the ${what} does not show the field's ramp: ${JSON.stringify(st)}`);
+  }
+  assert.equal(ctx.consoleErrors.length + ctx.pageErrors.length, errorsBefore, [...ctx.consoleErrors, ...ctx.pageErrors].join('\n'));
 });
 
 test('the stored-shape list filters by label and deletes', async () => {

@@ -63,10 +63,14 @@ async function call(method, path, { params, body, headers, signal, write } = {})
   return { status: resp.status, json, headers: resp.headers };
 }
 
-/** The mesh format implied by a file name, or "" to let the service detect it. */
+/** The file extensions the service reads, which are also its `?format=` names. */
+export const MESH_FORMATS = ['ply', 'off', 'obj', 'stl', 'glb', 'gltf'];
+
+/** The mesh format implied by a file name ("glb" for "chair.GLB"), or "" to let the service detect it. */
 export function formatOf(fileName) {
-  const m = /\.(ply|off|obj|stl)$/i.exec(fileName || '');
-  return m ? m[1].toLowerCase() : '';
+  const m = /\.([a-z0-9]+)$/i.exec(fileName || '');
+  const ext = m ? m[1].toLowerCase() : '';
+  return MESH_FORMATS.includes(ext) ? ext : '';
 }
 
 /**
@@ -120,14 +124,15 @@ export async function deleteShape(id) {
 /**
  * GET /v1/shapes/{id}/field — the mesh and its per-vertex average temperature ({positions,
  * faces, avg_t} flat arrays), as {positions: Float32Array (3n), faces: Uint32Array (3m),
- * values: Float32Array (n)}.
+ * values: Float32Array (n)}. A point cloud has `n_faces: 0` and `faces: []`, and one value
+ * per point.
  */
 export async function getField(id, signal) {
   const json = (await call('GET', `v1/shapes/${encodeURIComponent(id)}/field`, { signal })).json || {};
   const positions = flat(json.positions ?? json.vertices, Float32Array);
   const faces = flat(json.faces ?? json.triangles ?? json.indices, Uint32Array);
   const values = flat(json.avg_t ?? json.values ?? json.avg_temperature, Float32Array);
-  if (!positions.length || !faces.length) throw new ApiError(200, 'bad_field', 'The field answer has no mesh.');
+  if (!positions.length) throw new ApiError(200, 'bad_field', 'The field answer has no vertices.');
   return { positions, faces, values, raw: json };
 }
 

@@ -1,5 +1,7 @@
 // The tdsearch page: upload (store or search-only), job progress, the query in 3D with its
-// temperature field, its TD histogram, its nearest neighbours, and the stored-shape list.
+// temperature field, its TD histogram, its nearest neighbours, and the stored-shape list. A
+// file chosen or dropped is previewed at once (read in the page by meshparse.js), meshes and
+// point clouds alike.
 import * as api from './api.js';
 import { Viewer, renderThumbnail, colormapCss } from './viewer.js';
 import { histogramPlot, highlightSeries, sparkline, seriesColour } from './plot.js';
@@ -22,7 +24,7 @@ const ui = {
 const state = {
   file: null,
   suggestedName: '',
-  query: null, // {kind: 'stored'|'search', id?, title, descriptor, neighbours}
+  query: null, // {kind: 'stored'|'search'|'preview', id?, title, descriptor, neighbours}
   loadToken: 0,
   uploadToken: 0,
   pages: [null], // cursors: pages[i] is the `after` of page i
@@ -68,6 +70,13 @@ function plural(n, word) { return `${n} ${word}${n === 1 ? '' : 's'}`; }
 
 function sleep(ms) { return new Promise((r) => setTimeout(r, ms)); }
 
+/** What a parsed file or a field holds, for the query's description. */
+function sizeOf(mesh) {
+  const n = Math.floor(mesh.positions.length / 3);
+  const m = Math.floor(mesh.faces.length / 3);
+  return m ? `${n} ${n === 1 ? 'vertex' : 'vertices'}, ${plural(m, 'triangle')}` : `a point cloud of ${plural(n, 'point')}`;
+}
+
 function setStatus(text) { ui.status.textContent = text; }
 
 function showError(err, prefix = '') {
@@ -94,7 +103,21 @@ function setSteps(reached, failed = false) {
 
 // ---------- file selection ----------
 
+/** Files larger than this are not read in the page for a preview (the service still takes them). */
+const PREVIEW_MAX_BYTES = 64 * 1048576;
+
+/** Whether the page takes `file`: a mesh extension the service reads, or none (it detects the format). */
+function acceptable(file) {
+  const m = /\.([^./\\]+)$/.exec(file.name || '');
+  return !m || api.formatOf(file.name) !== '';
+}
+
 function chooseFile(file) {
+  if (file && !acceptable(file)) {
+    // Keep the previous choice (its name stays on the drop zone); say why this one is refused.
+    showError(new Error(`${file.name} is not a mesh file the service reads: choose a PLY, OFF, OBJ, STL, GLB or glTF file.`));
+    return;
+  }
   state.file = file || null;
   ui.dropFile.textContent = file ? `${file.name} (${fmtBytes(file.size)})` : '';
   ui.drop.classList.toggle('has-file', !!file);
@@ -104,6 +127,50 @@ function chooseFile(file) {
     ui.name.value = state.suggestedName;
   }
   showError(null);
+  if (file) previewFile(file);
+}
+
+/** Shows a parsed file (mesh or point cloud) in the 3D view, uncoloured. */
+function showPreview(mesh) {
+  if (!viewer) return;
+  showFallback('');
+  viewer.setMesh(mesh);
+  viewer.resize();
+  viewer.render();
+}
+
+/** Makes the chosen file the query panel's content: its preview, read in the page. */
+async function previewFile(file) {
+  const token = ++state.loadToken;
+  let mesh = null;
+  let problem = '';
+  if (file.size > PREVIEW_MAX_BYTES) {
+    problem = `the file is larger than ${fmtBytes(PREVIEW_MAX_BYTES)}`;
+  } else {
+    try {
+      mesh = parseMesh(await file.arrayBuffer(), api.formatOf(file.name));
+    } catch (err) {
+      problem = err.message || String(err);
+    }
+  }
+  if (token !== state.loadToken) return; // an upload, a search or another file took over
+  state.query = { kind: 'preview', id: null, title: file.name, descriptor: null, neighbours: [] };
+  ui.queryName.textContent = `— ${file.name} (preview, not uploaded yet)`;
+  delete ui.canvas.dataset.shapeId;
+  setLegend(null);
+  histogramPlot(ui.hist, null, []);
+  ui.gallery.replaceChildren();
+  ui.nnStatus.textContent = 'Neighbours appear here once the query is ready.';
+  if (location.hash) history.replaceState(null, '', location.pathname + location.search);
+  if (mesh) {
+    ui.queryMeta.textContent = `Preview of the chosen file, read in this page: ${sizeOf(mesh)}, uncoloured. `
+      + 'Upload it (or search with it) for its temperature field and its neighbours.';
+    if (viewer) showPreview(mesh); else showFallback('');
+  } else {
+    ui.queryMeta.textContent = `No preview of ${file.name}: ${problem}. The service reads more than this page does and may still take it.`;
+    if (viewer) viewer.clear();
+    showFallback('No preview of the chosen file.');
+  }
 }
 
 ui.file.addEventListener('change', () => chooseFile(ui.file.files[0]));
@@ -228,13 +295,10 @@ async function runSearch(file) {
   delete ui.canvas.dataset.shapeId;
   let preview = null;
   try {
-    preview = parseMesh(await file.arrayBuffer(), api.formatOf(file.name));
+    if (file.size <= PREVIEW_MAX_BYTES) preview = parseMesh(await file.arrayBuffer(), api.formatOf(file.name));
   } catch { /* the service read it; this small reader could not: no preview */ }
   if (viewer && preview) {
-    showFallback('');
-    viewer.setMesh(preview);
-    viewer.resize();
-    viewer.render();
+    showPreview(preview);
   } else {
     if (viewer) viewer.clear();
     showFallback('The searched file was not stored; its neighbours are below.');
@@ -303,7 +367,8 @@ async function loadQuery(id) {
   ui.queryName.textContent = `— ${titleOf(rec)}`;
   const bits = [];
   if (rec.label) bits.push(`label ${rec.label}`);
-  if (rec.n_vertices) bits.push(`${rec.n_vertices} vertices`);
+  if (rec.n_vertices && rec.n_faces === 0) bits.push(`a point cloud of ${plural(rec.n_vertices, 'point')}`);
+  else if (rec.n_vertices) bits.push(`${rec.n_vertices} vertices`);
   if (rec.n_faces) bits.push(`${rec.n_faces} faces`);
   bits.push(`status ${rec.status}`);
   if (rec.descriptor_id) bits.push(`descriptor ${rec.descriptor_id}`);

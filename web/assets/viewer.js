@@ -1,7 +1,8 @@
 // A small mesh renderer: plain WebGL (1 or 2), orbit by drag or arrow keys, zoom by wheel
 // or +/-, per-vertex colours from a scalar field (blue = cold to red = hot, the "jet"
 // ramp of the paper's figures), flat or smooth shading with normals computed here, and
-// optional edges. Without WebGL it falls back to a Canvas 2D painter's-algorithm view.
+// optional edges. A geometry without faces (a point cloud) is drawn as points, sized from the
+// canvas. Without WebGL it falls back to a Canvas 2D painter's-algorithm view.
 
 /** The blue -> cyan -> yellow -> red ramp for t in [0, 1], as [r, g, b] in [0, 1]. */
 export function colormap(t) {
@@ -48,6 +49,41 @@ void main() {
   gl_FragColor = vec4(mix(vC * 0.45, lit, uLit), 1.0);
 }`;
 
+// Point clouds: round points whose size scales with the canvas (uSize, in pixels at the
+// default distance) and with perspective, darkened with depth so the far side reads as far.
+const POINT_VERT = `
+attribute vec3 aPos;
+attribute vec3 aColor;
+uniform mat4 uMV;
+uniform mat4 uP;
+uniform float uSize;
+uniform float uDist;
+varying vec3 vC;
+void main() {
+  vec4 p = uMV * vec4(aPos, 1.0);
+  float depth = clamp((-p.z - uDist + 1.0) / 2.0, 0.0, 1.0);
+  vC = aColor * (1.0 - 0.45 * depth);
+  gl_Position = uP * p;
+  gl_PointSize = max(1.0, uSize * 3.0 / -p.z);
+}`;
+
+const POINT_FRAG = `
+precision mediump float;
+varying vec3 vC;
+void main() {
+  vec2 d = gl_PointCoord - vec2(0.5);
+  if (dot(d, d) > 0.25) discard;
+  gl_FragColor = vec4(vC, 1.0);
+}`;
+
+/** The colour of points without a field: a neutral slate, darker than the mesh grey so it shows. */
+const POINT_GREY = [0.4, 0.42, 0.47];
+
+/** Point size in pixels for a canvas of w x h pixels (at the default distance). */
+export function pointSize(w, h) {
+  return Math.max(2, Math.min(w, h) / 110);
+}
+
 // Column-major 4x4 matrices.
 function perspective(fovy, aspect, near, far) {
   const f = 1 / Math.tan(fovy / 2);
@@ -66,7 +102,10 @@ function modelView(yaw, pitch, dist) {
   ]);
 }
 
-/** Geometry ready to draw: centred, scaled to unit radius, with normals and colours. */
+/**
+ * Geometry ready to draw: centred, scaled to unit radius, with normals and colours. With no
+ * (valid) faces it is a point cloud: `points` is true and `m` is 0.
+ */
 export function prepareMesh({ positions, faces, values }) {
   const n = Math.floor(positions.length / 3);
   const m = Math.floor(faces.length / 3);
@@ -123,9 +162,10 @@ export function prepareMesh({ positions, faces, values }) {
   const unitRange = hasValues && vmin >= 0 && vmax <= 1;
   const lo0 = unitRange ? 0 : vmin;
   const span = unitRange ? 1 : hasValues && vmax > vmin ? vmax - vmin : 1;
+  const points = kept === 0;
   const col = new Float32Array(3 * n);
   for (let i = 0; i < n; i++) {
-    const rgb = hasValues ? colormap((values[i] - lo0) / span) : [0.75, 0.75, 0.78];
+    const rgb = hasValues ? colormap((values[i] - lo0) / span) : points ? POINT_GREY : [0.75, 0.75, 0.78];
     col[3 * i] = rgb[0]; col[3 * i + 1] = rgb[1]; col[3 * i + 2] = rgb[2];
   }
 
@@ -140,7 +180,7 @@ export function prepareMesh({ positions, faces, values }) {
     }
   }
   return {
-    n, m: kept, pos, tri, fnorm, vnorm, col, edges: new Uint32Array(edges),
+    n, m: kept, points, pos, tri, fnorm, vnorm, col, edges: new Uint32Array(edges),
     range: hasValues ? [lo0, lo0 + span] : null,
     dataRange: hasValues ? [vmin, vmax] : null,
   };
@@ -194,18 +234,47 @@ export class Viewer {
       if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error(gl.getShaderInfoLog(s));
       return s;
     };
-    const p = gl.createProgram();
-    gl.attachShader(p, shader(gl.VERTEX_SHADER, VERT));
-    gl.attachShader(p, shader(gl.FRAGMENT_SHADER, FRAG));
-    gl.linkProgram(p);
-    if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(gl.getProgramInfoLog(p));
+    const program = (vs, fs) => {
+      const p = gl.createProgram();
+      gl.attachShader(p, shader(gl.VERTEX_SHADER, vs));
+      gl.attachShader(p, shader(gl.FRAGMENT_SHADER, fs));
+      gl.linkProgram(p);
+      if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(gl.getProgramInfoLog(p));
+      return p;
+    };
+    const p = program(VERT, FRAG);
     this.prog = p;
     this.loc = {
       aPos: gl.getAttribLocation(p, 'aPos'), aNormal: gl.getAttribLocation(p, 'aNormal'),
       aColor: gl.getAttribLocation(p, 'aColor'), uMV: gl.getUniformLocation(p, 'uMV'),
       uP: gl.getUniformLocation(p, 'uP'), uLit: gl.getUniformLocation(p, 'uLit'),
     };
+    const q = program(POINT_VERT, POINT_FRAG);
+    this.pointProg = q;
+    this.pointLoc = {
+      aPos: gl.getAttribLocation(q, 'aPos'), aColor: gl.getAttribLocation(q, 'aColor'),
+      uMV: gl.getUniformLocation(q, 'uMV'), uP: gl.getUniformLocation(q, 'uP'),
+      uSize: gl.getUniformLocation(q, 'uSize'), uDist: gl.getUniformLocation(q, 'uDist'),
+    };
+    this.pointRange = gl.getParameter(gl.ALIASED_POINT_SIZE_RANGE) || [1, 1];
     this.buffers = {};
+    this.enabled = new Set(); // vertex attribute arrays enabled (shared by both programs)
+  }
+
+  /** Disables every attribute array the last draw enabled: the two programs' slots differ. */
+  resetAttribs() {
+    for (const loc of this.enabled) this.gl.disableVertexAttribArray(loc);
+    this.enabled.clear();
+  }
+
+  /** Feeds attribute `loc` (if the program has it) from buffer `b`, 3 floats a vertex. */
+  bindAttrib(loc, b) {
+    if (loc < 0) return;
+    const gl = this.gl;
+    gl.bindBuffer(gl.ARRAY_BUFFER, b);
+    gl.enableVertexAttribArray(loc);
+    gl.vertexAttribPointer(loc, 3, gl.FLOAT, false, 0, 0);
+    this.enabled.add(loc);
   }
 
   resetView() {
@@ -215,7 +284,10 @@ export class Viewer {
     this.requestRender();
   }
 
-  /** Shows a mesh ({positions, faces, values}); returns its prepared geometry. */
+  /**
+   * Shows a mesh ({positions, faces, values}), or a point cloud (no faces); returns its
+   * prepared geometry.
+   */
   setMesh(mesh) {
     this.geometry = prepareMesh(mesh);
     this.upload();
@@ -243,6 +315,13 @@ export class Viewer {
       gl.bufferData(target, data, gl.STATIC_DRAW);
       return b;
     };
+    if (g.points) {
+      this.buffers.P = buf(gl.ARRAY_BUFFER, g.pos);
+      this.buffers.C = buf(gl.ARRAY_BUFFER, g.col);
+      this.indexed = false;
+      this.count = g.n;
+      return;
+    }
     // Without 32-bit indices (old WebGL 1), everything is drawn unindexed.
     if (this.shading === 'flat' || !this.uint) {
       const f = flatBuffers(g);
@@ -287,6 +366,7 @@ export class Viewer {
     if (this.lost) return;
     if (this.mode === 'webgl') this.renderGl(); else this.render2d();
     this.canvas.dataset.triangles = String(this.geometry ? this.geometry.m : 0);
+    this.canvas.dataset.points = String(this.geometry && this.geometry.points ? this.geometry.n : 0);
     this.canvas.dataset.frames = String(Number(this.canvas.dataset.frames || 0) + 1);
   }
 
@@ -298,15 +378,12 @@ export class Viewer {
     gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
     if (!g || !this.buffers.P) return;
     gl.enable(gl.DEPTH_TEST);
+    this.resetAttribs();
+    if (g.points) { this.renderPointsGl(w, h); return; }
     gl.useProgram(this.prog);
     gl.uniformMatrix4fv(L.uP, false, perspective(0.7, w / h, 0.05, 50));
     gl.uniformMatrix4fv(L.uMV, false, modelView(this.yaw, this.pitch, this.dist));
-    const attr = (loc, b) => {
-      if (loc < 0) return;
-      gl.bindBuffer(gl.ARRAY_BUFFER, b);
-      gl.enableVertexAttribArray(loc);
-      gl.vertexAttribPointer(loc, 3, gl.FLOAT, false, 0, 0);
-    };
+    const attr = (loc, b) => this.bindAttrib(loc, b);
     attr(L.aPos, this.buffers.P);
     attr(L.aNormal, this.buffers.N);
     attr(L.aColor, this.buffers.C);
@@ -330,6 +407,46 @@ export class Viewer {
     }
   }
 
+  renderPointsGl(w, h) {
+    const gl = this.gl, L = this.pointLoc;
+    gl.useProgram(this.pointProg);
+    gl.uniformMatrix4fv(L.uP, false, perspective(0.7, w / h, 0.05, 50));
+    gl.uniformMatrix4fv(L.uMV, false, modelView(this.yaw, this.pitch, this.dist));
+    // The size the shader gives at the nearest point must stay inside what the GPU draws.
+    const near = Math.max(0.3, this.dist - 1);
+    gl.uniform1f(L.uSize, Math.min(pointSize(w, h), this.pointRange[1] * near / 3));
+    gl.uniform1f(L.uDist, this.dist);
+    this.bindAttrib(L.aPos, this.buffers.P);
+    this.bindAttrib(L.aColor, this.buffers.C);
+    gl.drawArrays(gl.POINTS, 0, this.count);
+  }
+
+  /** Canvas 2D: the points as small squares, far ones first and darker. */
+  render2dPoints(ctx, g, w, h) {
+    const mv = modelView(this.yaw, this.pitch, this.dist);
+    const f = 1 / Math.tan(0.35), s = Math.min(w, h) / 2;
+    const px = new Float32Array(2 * g.n), pz = new Float32Array(g.n), order = new Uint32Array(g.n);
+    for (let i = 0; i < g.n; i++) {
+      const x = g.pos[3 * i], y = g.pos[3 * i + 1], z = g.pos[3 * i + 2];
+      const ex = mv[0] * x + mv[4] * y + mv[8] * z + mv[12];
+      const ey = mv[1] * x + mv[5] * y + mv[9] * z + mv[13];
+      const ez = mv[2] * x + mv[6] * y + mv[10] * z + mv[14];
+      px[2 * i] = w / 2 + (f * ex / -ez) * s;
+      px[2 * i + 1] = h / 2 - (f * ey / -ez) * s;
+      pz[i] = ez;
+      order[i] = i;
+    }
+    order.sort((a, b) => pz[a] - pz[b]);
+    const size = Math.max(1, Math.round(pointSize(w, h) * 3 / this.dist));
+    for (const i of order) {
+      const depth = Math.min(1, Math.max(0, (-pz[i] - this.dist + 1) / 2));
+      const k = 1 - 0.45 * depth;
+      const col = [0, 1, 2].map((ch) => Math.round(255 * k * g.col[3 * i + ch]));
+      ctx.fillStyle = `rgb(${col[0]}, ${col[1]}, ${col[2]})`;
+      ctx.fillRect(Math.round(px[2 * i] - size / 2), Math.round(px[2 * i + 1] - size / 2), size, size);
+    }
+  }
+
   render2d() {
     const ctx = this.ctx, g = this.geometry;
     const w = this.canvas.width, h = this.canvas.height;
@@ -337,6 +454,7 @@ export class Viewer {
     ctx.fillStyle = `rgb(${br}, ${bg}, ${bb})`;
     ctx.fillRect(0, 0, w, h);
     if (!g) return;
+    if (g.points) { this.render2dPoints(ctx, g, w, h); return; }
     const mv = modelView(this.yaw, this.pitch, this.dist);
     const f = 1 / Math.tan(0.35), s = Math.min(w, h) / 2;
     const px = new Float32Array(2 * g.n), pz = new Float32Array(g.n), nz = new Float32Array(g.m);
@@ -420,7 +538,10 @@ export class Viewer {
 
 let thumbViewer = null;
 
-/** Renders a mesh into a 2D canvas as a still thumbnail, through one shared offscreen renderer. */
+/**
+ * Renders a mesh (or a point cloud: a field without faces) into a 2D canvas as a still
+ * thumbnail, through one shared offscreen renderer.
+ */
 export function renderThumbnail(mesh, target) {
   if (!thumbViewer) {
     const c = document.createElement('canvas');
@@ -434,4 +555,5 @@ export function renderThumbnail(mesh, target) {
   const ctx = target.getContext('2d');
   ctx.drawImage(v.canvas, 0, 0);
   target.dataset.triangles = v.canvas.dataset.triangles;
+  target.dataset.points = v.canvas.dataset.points;
 }

@@ -1,27 +1,22 @@
-//! Computing descriptors of a mesh.
+//! Computing descriptors of a mesh or a point cloud.
 
 use std::time::Instant;
 
-use tdsearch_mesh::{simplify_to_budget, vertex_transfer, TriMesh};
+use tdsearch_mesh::{
+    sample_surface, simplify_to_budget, thin_points, vertex_transfer, Geometry, TriMesh,
+};
 use tdsearch_spectral::{
-    build_laplacian, generalized_eigen, shape_dna, EigenConfig, LaplacianKind, Spectrum,
+    build_laplacian, generalized_eigen, point_cloud_laplacian, shape_dna, EigenConfig, KdTree,
+    LaplacianKind, Spectrum, DEFAULT_MOLLIFY_FACTOR, DEFAULT_N_NEIGHBORS,
 };
 
 use crate::error::DescriptorError;
 use crate::smooth::denoise;
-use crate::spec::{Denoise, DescriptorParams, DescriptorSpec, DIM};
+use crate::spec::{Denoise, DescriptorParams, DescriptorSpec, SpectrumKey, DIM};
 use crate::td::{td, UnitSpectrum};
 
 /// Most Taubin pairs of the denoising step (each is two umbrella averages, O(edges)).
 const MAX_DENOISE_PAIRS: usize = 100;
-
-/// The grouping key of a denoising setting.
-fn denoise_key(d: Denoise) -> (u64, u64) {
-    (d.start.to_bits(), d.stop.to_bits())
-}
-
-/// The grouping key of a spectrum: the denoising setting and the Laplacian.
-type SpectrumKey = (Option<(u64, u64)>, LaplacianKind);
 
 /// A spectrum shared by the spectral specs of one denoising setting and Laplacian.
 struct Shared {
@@ -30,6 +25,9 @@ struct Shared {
     mass: Vec<f64>,
     area: f64,
     unit_area: f64,
+    /// For each working vertex (of the simplified mesh, or each input point), the spectrum
+    /// node its field value comes from; `None` when they are the same.
+    to_node: Option<Vec<u32>>,
     timings: Vec<(&'static str, f64)>,
 }
 
@@ -78,46 +76,154 @@ pub fn compute(mesh: &TriMesh, spec: &DescriptorSpec) -> Result<Descriptor, Desc
 }
 
 /// Every descriptor of `specs` for `mesh`, in order. The spectral kinds with the same
-/// denoising setting and Laplacian ([`DescriptorSpec::laplacian`]) share one eigensolve of
-/// the unit-area mesh with the largest `k` any of them needs (more eigenpairs only make a
+/// denoising setting and Laplacian ([`DescriptorSpec::spectrum_key`]) share one eigensolve of
+/// the unit-area shape with the largest `k` any of them needs (more eigenpairs only make a
 /// truncated heat kernel more accurate; `k` is clamped to the vertex count). The lumped
 /// mass the TD kinds weigh by is that Laplacian's: Voronoi for cotan, the cover's
-/// barycentric mass for robust.
+/// barycentric mass for robust, the local triangles' mass for points.
+///
+/// With [`LaplacianKind::Points`] the spectrum is that of [`SURFACE_SAMPLES`] points spread
+/// evenly over the (denoised) surface ([`tdsearch_mesh::sample_surface`]), whatever the
+/// triangulation, and the field is carried to each vertex from its nearest sample.
 pub fn compute_many(
     mesh: &TriMesh,
     specs: &[DescriptorSpec],
     opts: &ComputeOptions,
 ) -> Result<Vec<Descriptor>, DescriptorError> {
-    // One spectrum per denoising setting, with the largest k its specs need.
+    compute_input(Input::Mesh(mesh), specs, opts)
+}
+
+/// [`compute_many`] for a mesh or a point cloud. A point cloud has no faces: every spectral
+/// kind is computed with the point-cloud Laplacian of its points (thinned to
+/// [`SURFACE_SAMPLES`] with [`tdsearch_mesh::thin_points`]), whatever the spec's Laplacian,
+/// without denoising, so its descriptor is comparable with the `L=points` descriptor of a
+/// mesh of the same surface; D2 draws its pairs among the thinned points; EVD needs faces
+/// ([`DescriptorError::UnsuitableMesh`]).
+pub fn compute_geometry(
+    geometry: &Geometry,
+    specs: &[DescriptorSpec],
+    opts: &ComputeOptions,
+) -> Result<Vec<Descriptor>, DescriptorError> {
+    match geometry {
+        Geometry::Mesh(m) => compute_input(Input::Mesh(m), specs, opts),
+        Geometry::Points(p) => compute_input(Input::Points(p.positions()), specs, opts),
+    }
+}
+
+/// Points of the point-cloud Laplacian's spectrum ([`LaplacianKind::Points`]).
+pub const SURFACE_SAMPLES: usize = 4096;
+
+/// Seed of the surface sample (fixed: a mesh always gives the same descriptor).
+const SAMPLE_SEED: u64 = 0x7d5e_a2c1;
+
+#[derive(Clone, Copy)]
+enum Input<'a> {
+    Mesh(&'a TriMesh),
+    Points(&'a [[f64; 3]]),
+}
+
+/// The unit-mass spectrum of the point-cloud Laplacian of `points`, its mass and the raw area.
+fn points_spectrum(
+    points: &[[f64; 3]],
+    k: usize,
+    opts: &ComputeOptions,
+    name: &'static str,
+) -> Result<(Spectrum, Vec<f64>, f64), DescriptorError> {
+    if points.len() < 4 {
+        return Err(DescriptorError::UnsuitableMesh {
+            descriptor: name,
+            reason: format!("{} points cannot carry a spectrum", points.len()),
+        });
+    }
+    let spectral = |e: tdsearch_spectral::SpectralError| DescriptorError::Spectral(e.to_string());
+    let (w, mut mass) = point_cloud_laplacian(points, DEFAULT_N_NEIGHBORS, DEFAULT_MOLLIFY_FACTOR)
+        .map_err(spectral)?;
+    let area: f64 = mass.iter().sum();
+    if !(area > 0.0 && area.is_finite()) {
+        return Err(DescriptorError::UnsuitableMesh {
+            descriptor: name,
+            reason: "the points span no area".into(),
+        });
+    }
+    // W is scale-invariant and the mass scales with the area: this is the unit-area shape.
+    mass.iter_mut().for_each(|m| *m /= area);
+    let spectrum =
+        generalized_eigen(&w, &mass, &eigen_config(k.min(points.len()), opts)).map_err(spectral)?;
+    Ok((spectrum, mass, area))
+}
+
+fn eigen_config(k: usize, opts: &ComputeOptions) -> EigenConfig {
+    let mut cfg = EigenConfig::with_k(k);
+    cfg.parallel = opts.parallel_eigen;
+    // Long thin triangles put the attainable residual above the strict 1e-8 for any
+    // solver; the descriptor is insensitive far below 1e-5 (see DESCRIPTOR_ACCEPT_TOL).
+    cfg.accept_tol = Some(tdsearch_spectral::DESCRIPTOR_ACCEPT_TOL);
+    cfg
+}
+
+/// For each of `targets`, the index of its nearest point of `sources`.
+fn nearest_map(sources: &[[f64; 3]], targets: &[[f64; 3]]) -> Vec<u32> {
+    let tree = KdTree::new(sources);
+    targets.iter().map(|&p| tree.nearest_to(p).unwrap_or(0)).collect()
+}
+
+fn compute_input(
+    input: Input<'_>,
+    specs: &[DescriptorSpec],
+    opts: &ComputeOptions,
+) -> Result<Vec<Descriptor>, DescriptorError> {
+    // One spectrum per denoising setting and Laplacian, with the largest k its specs need.
     let mut groups: Vec<(SpectrumKey, usize)> = Vec::new();
     for s in specs {
-        let need = match s.params() {
-            DescriptorParams::Td(p) => Some(((p.denoise.map(denoise_key), s.laplacian()), p.k)),
-            DescriptorParams::ShapeDna(p) => Some(((None, s.laplacian()), p.n + 1)),
-            _ => None,
+        let k = match s.params() {
+            DescriptorParams::Td(p) => p.k,
+            DescriptorParams::ShapeDna(p) => p.n + 1,
+            _ => 0,
         };
-        if let Some((key, k)) = need {
+        if let Some(key) = s.spectrum_key() {
             match groups.iter_mut().find(|g| g.0 == key) {
                 Some(g) => g.1 = g.1.max(k),
                 None => groups.push((key, k)),
             }
         }
     }
+    let name = specs.iter().find(|s| s.kind().is_spectral()).map_or("td", |s| s.name());
+    // A point cloud: one spectrum of its thinned points serves every group.
+    let cloud = match input {
+        Input::Points(points) => {
+            let kept = thin_points(points, SURFACE_SAMPLES);
+            let thinned: Vec<[f64; 3]> = kept.iter().map(|&i| points[i as usize]).collect();
+            Some(thinned)
+        }
+        Input::Mesh(_) => None,
+    };
     // Huge meshes: the spectrum of a simplified copy (docs/HUGE_MESHES.md).
     let t_simplify = Instant::now();
     let budget = opts.max_spectral_vertices;
-    let simplified = (!groups.is_empty() && budget > 0 && mesh.n_vertices() > budget).then(|| {
-        let (m, report) = simplify_to_budget(mesh, budget);
-        let transfer = vertex_transfer(mesh, &report);
-        (m, transfer)
-    });
+    let simplified = match input {
+        Input::Mesh(mesh) if !groups.is_empty() && budget > 0 && mesh.n_vertices() > budget => {
+            let (m, report) = simplify_to_budget(mesh, budget);
+            let transfer = vertex_transfer(mesh, &report);
+            Some((m, transfer))
+        }
+        _ => None,
+    };
     let simplify_s = t_simplify.elapsed().as_secs_f64();
-    let full = mesh;
-    let mesh = simplified.as_ref().map_or(full, |s| &s.0);
     let mut shared: Vec<Shared> = Vec::with_capacity(groups.len());
     for (key, k) in groups {
         let t0 = Instant::now();
-        let name = specs.iter().find(|s| s.kind().is_spectral()).map_or("td", |s| s.name());
+        let mut timings = Vec::new();
+        let mesh = match input {
+            Input::Mesh(full) => simplified.as_ref().map_or(full, |s| &s.0),
+            Input::Points(points) => {
+                let thinned = cloud.as_deref().unwrap_or_default();
+                let (spectrum, mass, area) = points_spectrum(thinned, k, opts, name)?;
+                timings.push(("eigen", t0.elapsed().as_secs_f64()));
+                let to_node = (thinned.len() < points.len()).then(|| nearest_map(thinned, points));
+                shared.push(Shared { key, spectrum, mass, area, unit_area: 1.0, to_node, timings });
+                continue;
+            }
+        };
         let n = mesh.n_vertices();
         let area = mesh.surface_area();
         if n < 3 || mesh.n_faces() == 0 || !(area > 0.0 && area.is_finite()) {
@@ -129,14 +235,12 @@ pub fn compute_many(
                 ),
             });
         }
-        let mut timings = Vec::new();
         if simplified.is_some() {
             timings.push(("simplify", simplify_s));
         }
         let denoised;
-        let source = match key.0 {
-            Some((start, stop)) => {
-                let (start, stop) = (f64::from_bits(start), f64::from_bits(stop));
+        let source = match key.denoise() {
+            Some(Denoise { start, stop }) => {
                 let (m, _pairs) = denoise(mesh, start, stop, MAX_DENOISE_PAIRS);
                 denoised = m;
                 timings.push(("denoise", t0.elapsed().as_secs_f64()));
@@ -145,21 +249,28 @@ pub fn compute_many(
             None => mesh,
         };
         let t1 = Instant::now();
-        let (unit, area) = source.normalized_to_unit_area();
-        let mut cfg = EigenConfig::with_k(k.min(n));
-        cfg.parallel = opts.parallel_eigen;
-        // Long thin triangles put the attainable residual above the strict 1e-8 for any
-        // solver; the descriptor is insensitive far below 1e-5 (see DESCRIPTOR_ACCEPT_TOL).
-        cfg.accept_tol = Some(tdsearch_spectral::DESCRIPTOR_ACCEPT_TOL);
         let spectral =
             |e: tdsearch_spectral::SpectralError| DescriptorError::Spectral(e.to_string());
-        let (w, mass) = build_laplacian(&unit, key.1).map_err(spectral)?;
-        let spectrum = generalized_eigen(&w, &mass, &cfg).map_err(spectral)?;
+        if key.laplacian() == LaplacianKind::Points {
+            let samples = sample_surface(source, SURFACE_SAMPLES, SAMPLE_SEED);
+            let (spectrum, mass, area) = points_spectrum(&samples, k, opts, name)?;
+            timings.push(("eigen", t1.elapsed().as_secs_f64()));
+            let to_node = Some(nearest_map(&samples, source.positions()));
+            shared.push(Shared { key, spectrum, mass, area, unit_area: 1.0, to_node, timings });
+            continue;
+        }
+        let (unit, area) = source.normalized_to_unit_area();
+        let (w, mass) = build_laplacian(&unit, key.laplacian()).map_err(spectral)?;
+        let spectrum =
+            generalized_eigen(&w, &mass, &eigen_config(k.min(n), opts)).map_err(spectral)?;
         timings.push(("eigen", t1.elapsed().as_secs_f64()));
-        shared.push(Shared { key, spectrum, mass, area, unit_area: unit.surface_area(), timings });
+        let unit_area = unit.surface_area();
+        shared.push(Shared { key, spectrum, mass, area, unit_area, to_node: None, timings });
     }
-    let find =
-        |key: SpectrumKey| shared.iter().find(|s| s.key == key).expect("a spectrum per group");
+    let find = |spec: &DescriptorSpec| {
+        let key = spec.spectrum_key();
+        shared.iter().find(|s| Some(s.key) == key).expect("a spectrum per group")
+    };
     specs
         .iter()
         .map(|spec| {
@@ -167,10 +278,16 @@ pub fn compute_many(
             let mut timings = Vec::new();
             let (values, field, stage) = match spec.params() {
                 DescriptorParams::Td(p) => {
-                    let g = find((p.denoise.map(denoise_key), spec.laplacian()));
+                    let g = find(spec);
                     timings.extend_from_slice(&g.timings);
                     let u = UnitSpectrum { spectrum: &g.spectrum, mass: &g.mass, area: g.area };
                     let (v, f) = td(&u, p);
+                    // Spectrum nodes -> working vertices (samples, thinned points) -> input
+                    // vertices (simplification).
+                    let f = match &g.to_node {
+                        Some(map) => map.iter().map(|&j| f[j as usize]).collect(),
+                        None => f,
+                    };
                     let f = match &simplified {
                         Some((_, transfer)) => transfer.iter().map(|&j| f[j as usize]).collect(),
                         None => f,
@@ -178,7 +295,7 @@ pub fn compute_many(
                     (v, Some(f), "td")
                 }
                 DescriptorParams::ShapeDna(p) => {
-                    let g = find((None, spec.laplacian()));
+                    let g = find(spec);
                     timings.extend_from_slice(&g.timings);
                     let (s, unit_area) = (&g.spectrum, &g.unit_area);
                     // lambda_i A / i: Weyl's law (lambda_i ~ 4 pi i / A) makes every entry about
@@ -192,8 +309,25 @@ pub fn compute_many(
                     v.resize(DIM, 0.0);
                     (v, None, "shapedna")
                 }
-                DescriptorParams::D2(p) => (crate::d2::d2(full, p)?, None, "d2"),
-                DescriptorParams::Evd(p) => (crate::evd::evd(full, p)?, None, "evd"),
+                DescriptorParams::D2(p) => match input {
+                    Input::Mesh(full) => (crate::d2::d2(full, p)?, None, "d2"),
+                    Input::Points(points) => {
+                        let thinned = cloud.clone().unwrap_or_else(|| {
+                            let kept = thin_points(points, SURFACE_SAMPLES);
+                            kept.iter().map(|&i| points[i as usize]).collect()
+                        });
+                        (crate::d2::d2_points(&thinned, p)?, None, "d2")
+                    }
+                },
+                DescriptorParams::Evd(p) => match input {
+                    Input::Mesh(full) => (crate::evd::evd(full, p)?, None, "evd"),
+                    Input::Points(_) => {
+                        return Err(DescriptorError::UnsuitableMesh {
+                            descriptor: "evd",
+                            reason: "a point cloud has no faces (EVD needs a mesh)".into(),
+                        })
+                    }
+                },
             };
             timings.push((stage, t0.elapsed().as_secs_f64()));
             debug_assert_eq!(values.len(), DIM);

@@ -25,7 +25,6 @@ pub(crate) fn d2(mesh: &TriMesh, spec: &D2Spec) -> Result<Vec<f32>, DescriptorEr
     }
     let pos = mesh.positions();
     let faces = mesh.faces();
-    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let sample = |rng: &mut ChaCha8Rng| -> [f64; 3] {
         let u: f64 = rng.random::<f64>() * acc;
         let f = cdf.partition_point(|&c| c < u).min(faces.len() - 1);
@@ -34,6 +33,29 @@ pub(crate) fn d2(mesh: &TriMesh, spec: &D2Spec) -> Result<Vec<f32>, DescriptorEr
         let r2: f64 = rng.random();
         std::array::from_fn(|d| (1.0 - r1) * a[d] + r1 * (1.0 - r2) * b[d] + r1 * r2 * c[d])
     };
+    histogram(sample, spec)
+}
+
+/// D2 of a point cloud: as [`d2`], with the pairs drawn uniformly among `points` (thin
+/// an unevenly sampled cloud first, `tdsearch_mesh::thin_points`).
+pub(crate) fn d2_points(points: &[[f64; 3]], spec: &D2Spec) -> Result<Vec<f32>, DescriptorError> {
+    if points.len() < 2 {
+        return Err(DescriptorError::UnsuitableMesh {
+            descriptor: "d2",
+            reason: "fewer than two points".into(),
+        });
+    }
+    histogram(|rng: &mut ChaCha8Rng| points[rng.random_range(0..points.len())], spec)
+}
+
+/// The normalised histogram of `spec.pairs` distances between points drawn by `sample`.
+fn histogram(
+    mut sample: impl FnMut(&mut ChaCha8Rng) -> [f64; 3],
+    spec: &D2Spec,
+) -> Result<Vec<f32>, DescriptorError> {
+    let unsuitable =
+        |reason: &str| DescriptorError::UnsuitableMesh { descriptor: "d2", reason: reason.into() };
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let mut dists = Vec::with_capacity(spec.pairs);
     let mut max = 0.0f64;
     for _ in 0..spec.pairs {

@@ -36,12 +36,13 @@ mod td;
 
 pub use crate::{
     compute::{
-        compute, compute_many, distance, ComputeOptions, Descriptor, DEFAULT_SPECTRAL_VERTEX_BUDGET,
+        compute, compute_geometry, compute_many, distance, ComputeOptions, Descriptor,
+        DEFAULT_SPECTRAL_VERTEX_BUDGET, SURFACE_SAMPLES,
     },
     error::DescriptorError,
     spec::{
         D2Spec, Denoise, DescriptorKind, DescriptorParams, DescriptorSpec, EvdSpec, ShapeDnaSpec,
-        TdQuantity, TdRange, TdScaling, TdSpec, TdWeights, DIM,
+        SpectrumKey, TdQuantity, TdRange, TdScaling, TdSpec, TdWeights, DIM,
     },
 };
 /// The Laplacian a spectral descriptor is computed on ([`DescriptorSpec::laplacian`]).

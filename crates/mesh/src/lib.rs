@@ -50,6 +50,7 @@ mod nprandom;
 mod points;
 pub mod primitives;
 mod read;
+mod sample;
 mod simplify;
 mod topology;
 mod trimesh;
@@ -63,6 +64,7 @@ pub use crate::{
         read_geometry, read_geometry_as, read_mesh, read_mesh_as, Limits, LoadedGeometry,
         LoadedMesh,
     },
+    sample::{sample_surface, thin_points},
     simplify::{
         simplify_to_budget, vertex_transfer, SimplifyMethod, SimplifyReport, MIN_VERTEX_BUDGET,
     },

@@ -55,7 +55,7 @@ pub use crate::{
     kernels::{simd_level, SimdLevel},
     laplacian::{cotan_laplacian, vertex_lumped_mass, MassKind},
     robust::{
-        build_laplacian, laplacian_spectrum, point_cloud_laplacian, robust_laplacian,
+        build_laplacian, laplacian_spectrum, point_cloud_laplacian, robust_laplacian, KdTree,
         LaplacianKind, DEFAULT_MOLLIFY_FACTOR, DEFAULT_N_NEIGHBORS,
     },
     td::{td_histogram, temperature_distribution, Scaling, Td, TdParams, DEFAULT_TRUNCATION_EPS},

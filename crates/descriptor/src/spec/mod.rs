@@ -205,6 +205,27 @@ pub struct DescriptorSpec {
 /// Version tag of the identifier grammar and of the algorithms behind it.
 const VERSION: &str = "v1";
 
+/// Which eigensolve a spectral spec needs ([`DescriptorSpec::spectrum_key`]): the mesh it is
+/// computed on (denoised or not, and how) and the Laplacian.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct SpectrumKey {
+    /// The denoising setting as the bits of `(start, stop)`, `None` for none.
+    denoise: Option<(u64, u64)>,
+    laplacian: LaplacianKind,
+}
+
+impl SpectrumKey {
+    /// The denoising setting, if any.
+    pub fn denoise(&self) -> Option<Denoise> {
+        self.denoise.map(|(a, b)| Denoise { start: f64::from_bits(a), stop: f64::from_bits(b) })
+    }
+
+    /// The Laplacian.
+    pub fn laplacian(&self) -> LaplacianKind {
+        self.laplacian
+    }
+}
+
 impl Default for DescriptorSpec {
     /// The service default: the best TD-family descriptor measured (docs/EVALUATION.md).
     fn default() -> Self {
@@ -253,6 +274,18 @@ impl DescriptorSpec {
     /// The Laplacian of the spectral kinds ([`LaplacianKind::Cotan`] for the others).
     pub fn laplacian(&self) -> LaplacianKind {
         self.laplacian
+    }
+
+    /// The eigensolve this spec needs, `None` for the kinds without one (D2, EVD). Specs with
+    /// equal keys share one eigensolve in [`crate::compute_many`]: the TD kinds by their
+    /// denoising setting and Laplacian, ShapeDNA with the undenoised TD kinds of its Laplacian.
+    pub fn spectrum_key(&self) -> Option<SpectrumKey> {
+        let denoise = match &self.params {
+            DescriptorParams::Td(p) => p.denoise.map(|d| (d.start.to_bits(), d.stop.to_bits())),
+            DescriptorParams::ShapeDna(_) => None,
+            DescriptorParams::D2(_) | DescriptorParams::Evd(_) => return None,
+        };
+        Some(SpectrumKey { denoise, laplacian: self.laplacian })
     }
 
     /// The same spec with another Laplacian; only the spectral kinds

@@ -2,6 +2,7 @@
 //! between it and the cotan Laplacian ([`LaplacianKind`]).
 
 mod point_cloud;
+pub use point_cloud::KdTree;
 mod tufted;
 
 use std::time::Instant;
@@ -20,7 +21,7 @@ pub const DEFAULT_MOLLIFY_FACTOR: f64 = 1e-5;
 pub const DEFAULT_N_NEIGHBORS: usize = 30;
 
 /// Which discrete Laplacian (stiffness `W` and lumped mass `M`) to build from a mesh.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum LaplacianKind {
     /// [`cotan_laplacian`] with the mixed Voronoi mass ([`MassKind::Voronoi`]): the reference
     /// of the TD paper and of `shared/reference/ref_td.py`. Fails on meshes whose triangles
@@ -31,14 +32,20 @@ pub enum LaplacianKind {
     /// cover, barycentric mass of the cover. Defined for every triangle soup; equal to
     /// `Cotan`'s `W` on a Delaunay manifold mesh (the masses differ: barycentric, not Voronoi).
     Robust,
+    /// [`point_cloud_laplacian`] with [`DEFAULT_N_NEIGHBORS`] and [`DEFAULT_MOLLIFY_FACTOR`]:
+    /// the same paper's Laplacian of points, which needs no faces at all. [`build_laplacian`]
+    /// builds it on the mesh's vertices; the descriptors build it on a uniform sample of the
+    /// surface (`tdsearch_mesh::sample_surface`), which also joins pieces that touch.
+    Points,
 }
 
 impl LaplacianKind {
-    /// The name used in descriptor ids and on the command line: `cotan` or `robust`.
+    /// The name used in descriptor ids and on the command line: `cotan`, `robust` or `points`.
     pub fn as_str(self) -> &'static str {
         match self {
             LaplacianKind::Cotan => "cotan",
             LaplacianKind::Robust => "robust",
+            LaplacianKind::Points => "points",
         }
     }
 
@@ -47,6 +54,7 @@ impl LaplacianKind {
         match s {
             "cotan" => Some(LaplacianKind::Cotan),
             "robust" => Some(LaplacianKind::Robust),
+            "points" => Some(LaplacianKind::Points),
             _ => None,
         }
     }
@@ -137,6 +145,9 @@ pub fn build_laplacian(
             Ok((cotan_laplacian(mesh), vertex_lumped_mass(mesh, MassKind::Voronoi)))
         }
         LaplacianKind::Robust => robust_laplacian(mesh, DEFAULT_MOLLIFY_FACTOR),
+        LaplacianKind::Points => {
+            point_cloud_laplacian(mesh.positions(), DEFAULT_N_NEIGHBORS, DEFAULT_MOLLIFY_FACTOR)
+        }
     }
 }
 

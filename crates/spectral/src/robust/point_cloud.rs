@@ -12,7 +12,7 @@
 use std::collections::BinaryHeap;
 
 /// A kd-tree over 3D points (indices into the caller's slice), for k nearest neighbours.
-pub(crate) struct KdTree<'a> {
+pub struct KdTree<'a> {
     points: &'a [[f64; 3]],
     /// Point indices, permuted so every node's points are a contiguous range.
     idx: Vec<u32>,
@@ -51,7 +51,8 @@ impl Ord for Cand {
 }
 
 impl<'a> KdTree<'a> {
-    pub(crate) fn new(points: &'a [[f64; 3]]) -> Self {
+    /// The tree of `points` (`O(N log N)`); coordinates are assumed finite.
+    pub fn new(points: &'a [[f64; 3]]) -> Self {
         let mut t = KdTree { points, idx: (0..points.len() as u32).collect(), nodes: Vec::new() };
         if !points.is_empty() {
             t.build(0, points.len());
@@ -94,23 +95,38 @@ impl<'a> KdTree<'a> {
 
     /// The `k` nearest points to point `q` other than `q` itself, nearest first (ties by
     /// index).
-    pub(crate) fn k_nearest(&self, q: usize, k: usize) -> Vec<u32> {
+    pub fn k_nearest(&self, q: usize, k: usize) -> Vec<u32> {
+        self.k_nearest_to(self.points[q], Some(q as u32), k)
+    }
+
+    /// The point nearest to `p` (ties by index); `None` for an empty tree.
+    pub fn nearest_to(&self, p: [f64; 3]) -> Option<u32> {
+        self.k_nearest_to(p, None, 1).first().copied()
+    }
+
+    fn k_nearest_to(&self, p: [f64; 3], skip: Option<u32>, k: usize) -> Vec<u32> {
         let mut heap: BinaryHeap<Cand> = BinaryHeap::with_capacity(k + 1);
         if k > 0 && !self.nodes.is_empty() {
-            self.search(0, q, k, &mut heap);
+            self.search(0, p, skip, k, &mut heap);
         }
         let mut v = heap.into_vec();
         v.sort();
         v.into_iter().map(|c| c.1).collect()
     }
 
-    fn search(&self, node: usize, q: usize, k: usize, heap: &mut BinaryHeap<Cand>) {
-        let p = self.points[q];
+    fn search(
+        &self,
+        node: usize,
+        p: [f64; 3],
+        skip: Option<u32>,
+        k: usize,
+        heap: &mut BinaryHeap<Cand>,
+    ) {
         let n = &self.nodes[node];
         match n.children {
             None => {
                 for &i in &self.idx[n.start..n.end] {
-                    if i as usize == q {
+                    if Some(i) == skip {
                         continue;
                     }
                     let x = self.points[i as usize];
@@ -127,11 +143,11 @@ impl<'a> KdTree<'a> {
             Some((l, r)) => {
                 let diff = p[n.axis] - n.split;
                 let (near, far) = if diff < 0.0 { (l, r) } else { (r, l) };
-                self.search(near, q, k, heap);
+                self.search(near, p, skip, k, heap);
                 let worst =
                     if heap.len() < k { f64::INFINITY } else { heap.peek().map_or(0.0, |c| c.0) };
                 if diff * diff <= worst {
-                    self.search(far, q, k, heap);
+                    self.search(far, p, skip, k, heap);
                 }
             }
         }

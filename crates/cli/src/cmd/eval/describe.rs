@@ -8,9 +8,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::{json, Value};
-use tdsearch_descriptor::{
-    compute_many, ComputeOptions, Descriptor, DescriptorParams, DescriptorSpec,
-};
+use tdsearch_descriptor::{compute_many, ComputeOptions, Descriptor, DescriptorSpec};
 use tdsearch_eval::{add_noise, noise_seed};
 use tdsearch_mesh::TriMesh;
 
@@ -100,17 +98,6 @@ pub(super) fn compute_caught(
     }
 }
 
-/// The eigensolve a spec shares with others in `compute_many`: spectral specs by their
-/// denoising setting (ShapeDNA with the undenoised TD kinds); `None` for the others (each is
-/// computed on its own).
-pub(super) fn eigen_group(spec: &DescriptorSpec) -> Option<Option<(u64, u64)>> {
-    match spec.params() {
-        DescriptorParams::Td(p) => Some(p.denoise.map(|d| (d.start.to_bits(), d.stop.to_bits()))),
-        DescriptorParams::ShapeDna(_) => Some(None),
-        _ => None,
-    }
-}
-
 /// Every spec of `specs` for `mesh`: all together (shared eigensolves), and when that fails,
 /// each eigensolve group and every other spec on its own, so a failed spectrum does not take
 /// D2 or EVD with it and each failure carries its own reason. The groups are those
@@ -127,7 +114,8 @@ pub(super) fn compute_each(
     if specs.len() == 1 {
         return vec![Err(err)];
     }
-    let keys: Vec<_> = specs.iter().map(eigen_group).collect();
+    // The groups `compute_many` forms (`DescriptorSpec::spectrum_key`).
+    let keys: Vec<_> = specs.iter().map(DescriptorSpec::spectrum_key).collect();
     let mut out: Vec<Option<Result<Descriptor, String>>> = vec![None; specs.len()];
     for i in 0..specs.len() {
         if out[i].is_some() {
