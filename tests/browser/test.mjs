@@ -354,6 +354,8 @@ test('search with a file without storing it', async () => {
 test('a .glb chosen in the file picker is previewed in 3D, then searched with as format=glb', async () => {
   const page = ctx.page;
   const errorsBefore = ctx.consoleErrors.length + ctx.pageErrors.length;
+  const accept = (await page.getAttribute('#file-input', 'accept')).split(',');
+  for (const ext of ['.ply', '.off', '.obj', '.stl', '.glb', '.gltf']) assert.ok(accept.includes(ext), `the file picker does not offer ${ext}: ${accept}`);
   const ball = icosphere(3);
   const glb = Buffer.from(meshGltf(ball, { translation: [4, -2, 1] }).glb());
   await page.setInputFiles('#file-input', { name: 'ball.glb', mimeType: 'model/gltf-binary', buffer: glb });

@@ -17,7 +17,7 @@ export function parseMesh(buffer, format) {
   const fmt = format || sniff(buffer);
   if (fmt === 'stl') return readStl(buffer);
   if (fmt === 'ply') return readPly(buffer);
-
+  if (fmt === 'glb' || fmt === 'gltf') return readGltf(buffer);
   const text = new TextDecoder().decode(buffer);
   if (fmt === 'obj') return readObj(text);
   if (fmt === 'off') return readOff(text);
