@@ -471,3 +471,60 @@ pub fn l2(a: &[f64], b: &[f64]) -> f64 {
 pub fn floats(v: &Value) -> Vec<f64> {
     v.as_array().map(|a| a.iter().filter_map(Value::as_f64).collect()).unwrap_or_default()
 }
+
+/// A binary glTF (GLB) of `mesh`: one indexed triangle primitive (f32 positions, u32 indices)
+/// drawn by one root node with `translation` and a uniform `scale`.
+pub fn to_glb(mesh: &TriMesh, translation: [f64; 3], scale: f64) -> Vec<u8> {
+    let mut bin: Vec<u8> =
+        mesh.positions().iter().flatten().flat_map(|&c| (c as f32).to_le_bytes()).collect();
+    let pos_len = bin.len();
+    bin.extend(mesh.faces().iter().flatten().flat_map(|i| i.to_le_bytes()));
+    let idx_len = bin.len() - pos_len;
+    let (lo, hi) = mesh.bounding_box();
+    let json = serde_json::json!({
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0, "translation": translation, "scale": [scale, scale, scale]}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "mode": 4}]}],
+        "buffers": [{"byteLength": bin.len()}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": pos_len},
+            {"buffer": 0, "byteOffset": pos_len, "byteLength": idx_len}
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "type": "VEC3",
+             "count": mesh.n_vertices(), "min": lo, "max": hi},
+            {"bufferView": 1, "componentType": 5125, "type": "SCALAR", "count": 3 * mesh.n_faces()}
+        ]
+    });
+    let mut j = serde_json::to_vec(&json).expect("json");
+    while j.len() % 4 != 0 {
+        j.push(b' ');
+    }
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let mut out = b"glTF".to_vec();
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&((12 + 8 + j.len() + 8 + bin.len()) as u32).to_le_bytes());
+    out.extend_from_slice(&(j.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&j);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(&bin);
+    out
+}
+
+/// An ASCII PLY point cloud of `mesh`'s vertices (a `vertex` element, no `face` element).
+pub fn to_ply_points(mesh: &TriMesh) -> Vec<u8> {
+    let mut s = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+        mesh.n_vertices()
+    );
+    for p in mesh.positions() {
+        s.push_str(&format!("{} {} {}\n", p[0] as f32, p[1] as f32, p[2] as f32));
+    }
+    s.into_bytes()
+}

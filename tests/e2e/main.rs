@@ -399,12 +399,16 @@ fn every_error_status_from_real_requests() {
         if kind == "ok" {
             continue; // valid meshes would be stored and fill this server's small queue
         }
+        let bytes = std::fs::read(corpus.join(file)).unwrap();
         let want = match kind {
             "unknown_format" | "unsupported" => 415,
             "limit_exceeded" => 413,
+            // An empty body is refused at the HTTP edge; a parsed file with nothing to
+            // describe is 422.
+            "empty" if bytes.is_empty() => 400,
+            "empty" => 422,
             _ => 400,
         };
-        let bytes = std::fs::read(corpus.join(file)).unwrap();
         let q = match file.rsplit_once('.') {
             Some((_, ext)) if ["ply", "off", "obj", "stl"].contains(&ext) => {
                 format!("?format={ext}")
@@ -849,5 +853,73 @@ fn gzip_uploads_are_inflated_and_bounded() {
     assert_eq!(s, 400, "a broken gzip stream: {v}");
     let (s, v) = post(mesh.clone(), "br");
     assert_eq!(s, 415, "an encoding we do not decode: {v}");
+    server.stop();
+}
+
+/// The formats people have reach the same index: a GLB of a stored mesh (moved and scaled by
+/// its node) and a point cloud of its vertices (a PLY without faces) are described, and the
+/// stored mesh is among their nearest neighbours; a mesh without area is refused at once with
+/// a 422 that says why.
+#[test]
+fn glb_and_point_cloud_uploads_find_their_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let server = TestServer::start(test_config(dir.path()));
+    let family = mesh_family(9);
+    let mut ids = Vec::new();
+    for (i, (label, m)) in family.iter().enumerate() {
+        let (s, v) =
+            upload(&c, &server.base, &format!("?name=m{i}&label={label}"), "model/off", to_off(m));
+        assert_eq!(s, 202, "{v}");
+        ids.push(id_of(&v));
+    }
+    let target = &family[0].1;
+    let (s, glb) = upload(
+        &c,
+        &server.base,
+        "?name=glb",
+        "model/gltf-binary",
+        to_glb(target, [3.0, -1.0, 2.0], 2.5),
+    );
+    assert_eq!(s, 202, "{glb}");
+    let (s, cloud) =
+        upload(&c, &server.base, "?name=cloud", "application/octet-stream", to_ply_points(target));
+    assert_eq!(s, 202, "{cloud}");
+    for id in ids.iter().chain([&id_of(&glb), &id_of(&cloud)]) {
+        let v = wait_done(&c, &server.base, id, WAIT);
+        assert_eq!(v["status"], "ready", "{v}");
+    }
+    let (_, v) = get_json(&c, &server.url(&format!("/v1/shapes/{}", id_of(&cloud))));
+    assert_eq!(
+        (v["n_vertices"].as_u64(), v["n_faces"].as_u64()),
+        (Some(target.n_vertices() as u64), Some(0)),
+        "{v}"
+    );
+    for (what, up) in [("glb", &glb), ("point cloud", &cloud)] {
+        let (s, sim) = get_json(&c, &server.url(&format!("/v1/shapes/{}/similar?k=3", id_of(up))));
+        assert_eq!(s, 200, "{sim}");
+        let hits: Vec<&str> =
+            sim["hits"].as_array().unwrap().iter().map(|h| h["id"].as_str().unwrap()).collect();
+        let names: Vec<&str> = sim["hits"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|h| h["name"].as_str().unwrap_or(""))
+            .collect();
+        assert!(
+            hits[..2].contains(&ids[0].as_str()),
+            "{what}: the source mesh is not among the 2 nearest: {names:?}"
+        );
+    }
+    // The point cloud's field is one value per point, with no faces.
+    let (s, f) = get_json(&c, &server.url(&format!("/v1/shapes/{}/field", id_of(&cloud))));
+    assert_eq!(s, 200, "{f}");
+    assert_eq!(f["faces"].as_array().map(Vec::len), Some(0), "{f}");
+    assert_eq!(f["avg_t"].as_array().map(Vec::len), Some(target.n_vertices()));
+    // No area: refused at upload, not failed later.
+    let flat = b"OFF\n4 2 0\n0 0 0\n1 0 0\n2 0 0\n3 0 0\n3 0 1 2\n3 1 2 3\n".to_vec();
+    let (s, v) = upload(&c, &server.base, "", "model/off", flat);
+    assert_eq!(s, 422, "{v}");
+    assert_error(&v, "undescribable_mesh");
     server.stop();
 }

@@ -6,9 +6,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 
-use tdsearch_descriptor::DescriptorSpec;
+use tdsearch_descriptor::{compute_geometry, ComputeOptions, Descriptor, DescriptorSpec};
 use tdsearch_index::{AnyIndex, VectorIndex};
-use tdsearch_mesh::Limits;
+use tdsearch_mesh::{Geometry, Limits};
 use tdsearch_queue::{run_once, JobId, JobQueue, Outcome, SledQueue, Submitted};
 use tdsearch_store::{now_ms, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor};
 
@@ -311,8 +311,8 @@ impl Engine {
             metadata: meta.metadata,
             mesh_hash: prepared.hash,
             format: prepared.format.as_str().to_string(),
-            n_vertices: prepared.mesh.n_vertices() as u64,
-            n_faces: prepared.mesh.n_faces() as u64,
+            n_vertices: prepared.n_vertices() as u64,
+            n_faces: prepared.n_faces() as u64,
             created_at_ms: now_ms(),
             status: ShapeStatus::Queued,
             job_id: None,
@@ -391,10 +391,17 @@ impl Engine {
         };
         let limits = self.inner.limits;
         let outcome = std::panic::catch_unwind(move || {
-            let mesh =
+            let geometry =
                 read_canonical(bytes, &limits).map_err(|e| format!("stored mesh invalid: {e}"))?;
             let start = Instant::now();
-            let d = tdsearch_descriptor::compute(&mesh, &spec).map_err(|e| e.to_string())?;
+            let opts = tdsearch_descriptor::ComputeOptions::default();
+            let d = tdsearch_descriptor::compute_geometry(
+                &geometry,
+                std::slice::from_ref(&spec),
+                &opts,
+            )
+            .map_err(|e| e.to_string())?
+            .remove(0);
             Ok::<_, String>((d, start.elapsed().as_secs_f64()))
         });
         let (d, secs) = match outcome {
@@ -410,6 +417,18 @@ impl Engine {
         };
         metrics::histogram!("tdsearch_descriptor_seconds").record(secs);
         Ok((StoredDescriptor { values: d.values, field: d.field, compute_ms: secs * 1e3 }, secs))
+    }
+
+    /// The configured descriptor of `geometry` (a mesh or a point cloud), computed on this
+    /// thread (CPU work: call from a worker thread or `spawn_blocking`).
+    ///
+    /// # Errors
+    /// [`EngineError::Undescribable`] with the descriptor's reason.
+    pub fn describe(&self, geometry: &Geometry) -> Result<Descriptor, EngineError> {
+        let opts = ComputeOptions::default();
+        let mut v = compute_geometry(geometry, std::slice::from_ref(&self.inner.spec), &opts)
+            .map_err(|e| EngineError::Undescribable(format!("cannot compute a descriptor: {e}")))?;
+        Ok(v.remove(0))
     }
 
     /// Adds a computed descriptor to the in-memory index, unless the shape was deleted meanwhile

@@ -13,6 +13,10 @@ pub enum EngineError {
     /// [`MeshError`]'s kind says which.
     #[error(transparent)]
     Mesh(#[from] MeshError),
+    /// The upload parses but has nothing a descriptor can be computed on (no surface area,
+    /// points on one line); the message says why in words a person understands.
+    #[error("{0}")]
+    Undescribable(String),
     /// No such shape or job.
     #[error("{0}")]
     NotFound(String),

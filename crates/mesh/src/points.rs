@@ -112,6 +112,24 @@ impl Geometry {
         }
     }
 
+    /// The triangles: the mesh's, none for a point cloud.
+    pub fn faces(&self) -> &[[u32; 3]] {
+        match self {
+            Geometry::Mesh(m) => m.faces(),
+            Geometry::Points(_) => &[],
+        }
+    }
+
+    /// Number of vertices (points of a point cloud).
+    pub fn n_vertices(&self) -> usize {
+        self.positions().len()
+    }
+
+    /// Number of triangles (0 for a point cloud).
+    pub fn n_faces(&self) -> usize {
+        self.faces().len()
+    }
+
     /// The mesh, if this is one.
     pub fn as_mesh(&self) -> Option<&TriMesh> {
         match self {

@@ -19,6 +19,9 @@ pub enum ApiError {
     /// The body or the mesh is larger than the configured limits.
     #[error("{0}")]
     TooLarge(String),
+    /// The mesh parses but cannot be described (no surface area, points on one line).
+    #[error("{0}")]
+    Undescribable(String),
     /// The mesh format is unknown or could not be detected.
     #[error("{0}")]
     UnsupportedFormat(String),
@@ -90,6 +93,7 @@ impl ApiError {
             Self::BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
             Self::MalformedMesh(_) => (StatusCode::BAD_REQUEST, "malformed_mesh"),
             Self::TooLarge(_) => (StatusCode::PAYLOAD_TOO_LARGE, "too_large"),
+            Self::Undescribable(_) => (StatusCode::UNPROCESSABLE_ENTITY, "undescribable_mesh"),
             Self::UnsupportedFormat(_) => {
                 (StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_format")
             }
@@ -183,6 +187,7 @@ impl From<tdsearch_engine::EngineError> for ApiError {
         }
         match e {
             E::Mesh(m) => m.into(),
+            E::Undescribable(m) => Self::Undescribable(m),
             E::NotFound(m) => Self::NotFound(m),
             E::NotReady(m) => Self::Conflict(m),
             E::InvalidParameter(m) => Self::InvalidParameter(m),
@@ -232,6 +237,8 @@ impl From<tdsearch_mesh::MeshError> for ApiError {
         match e.kind() {
             K::UnknownFormat | K::Unsupported => Self::UnsupportedFormat(message),
             K::LimitExceeded => Self::TooLarge(message),
+            // Parsed, but nothing is left to describe (no faces, every face degenerate).
+            K::Empty => Self::Undescribable(message),
             _ => Self::MalformedMesh(message),
         }
     }

@@ -62,12 +62,7 @@ pub(crate) async fn search(
         let values = blocking(move || {
             let _permit = permit;
             let prepared = prepare_mesh(&bytes, hint, e.limits())?;
-            let d = tdsearch_descriptor::compute(&prepared.mesh, e.spec()).map_err(|err| {
-                ApiError::InvalidParameter(format!(
-                    "cannot compute a descriptor of this mesh: {err}"
-                ))
-            })?;
-            Ok(d.values)
+            Ok(e.describe(&prepared.geometry)?.values)
         })
         .await?;
         (engine.spec_id().to_string(), values, true)

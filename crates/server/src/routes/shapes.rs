@@ -340,22 +340,22 @@ pub(crate) async fn field(
             )));
         };
         let bytes = engine.store().mesh_blob(&rec.mesh_hash).map_err(ApiError::internal)?;
-        let mesh = read_canonical(&bytes, engine.limits())
+        let geometry = read_canonical(&bytes, engine.limits())
             .map_err(|e| ApiError::internal(anyhow::anyhow!("stored mesh of {id} invalid: {e}")))?;
-        if field.len() != mesh.n_vertices() {
+        if field.len() != geometry.n_vertices() {
             return Err(ApiError::internal(anyhow::anyhow!(
                 "field of {id} has {} values for {} vertices",
                 field.len(),
-                mesh.n_vertices()
+                geometry.n_vertices()
             )));
         }
-        let positions = mesh.positions().iter().flatten().map(|&c| c as f32).collect();
-        let faces = mesh.faces().iter().flatten().copied().collect();
+        let positions = geometry.positions().iter().flatten().map(|&c| c as f32).collect();
+        let faces = geometry.faces().iter().flatten().copied().collect();
         Ok(Json(FieldView {
             shape_id: id.to_string(),
             descriptor_id: rec.descriptor_id,
-            n_vertices: mesh.n_vertices(),
-            n_faces: mesh.n_faces(),
+            n_vertices: geometry.n_vertices(),
+            n_faces: geometry.n_faces(),
             positions,
             faces,
             avg_t: unit_range(&field),
