@@ -16,11 +16,10 @@ fn shared(rel: &str) -> PathBuf {
     p
 }
 
-/// Failed descriptor jobs of psb_train with the default descriptor (cotan Laplacian): 16 at
-/// this commit (zero-mass vertices, and non-converging solves on meshes of many pieces), plus
-/// 2 of slack for solves at the edge of convergence. The goal (issue 11) is 0; this bound only
-/// keeps the count from growing while it is worked on.
-const PSB_TRAIN_FAILED_AT_MOST: usize = 18;
+/// Failed descriptor jobs of psb_train with the default descriptor: none. (With the cotan
+/// Laplacian 16 failed: zero-mass vertices, and non-converging solves on meshes of many
+/// pieces; the default's `L=auto` describes every mesh that passes validation.)
+const PSB_TRAIN_FAILED_AT_MOST: usize = 0;
 
 /// Every mesh of `psb_train` (151 messy web and CAD meshes: holes, non-manifold edges, many
 /// pieces, repeated vertices, slivers) uploaded over real HTTP to a real server: none is
@@ -28,7 +27,7 @@ const PSB_TRAIN_FAILED_AT_MOST: usize = 18;
 /// [`PSB_TRAIN_FAILED_AT_MOST`]. The failures are printed.
 #[test]
 #[ignore = "reads ../shared/data (academic-use meshes); scripts/test.sh runs it"]
-fn shared_data_psb_train_uploads_finish_and_failures_do_not_grow() {
+fn shared_data_psb_train_every_upload_becomes_ready() {
     let labels = std::fs::read_to_string(shared("psb_train/labels.csv")).expect("labels.csv");
     let files: Vec<(String, String)> = labels
         .lines()

@@ -39,7 +39,8 @@ pub struct Descriptor {
     /// For the TD kinds: the per-vertex average-temperature quantity mapped to `[0, 1]`
     /// (of the middle heat time), for colouring the mesh. `None` for the other kinds.
     pub field: Option<Vec<f32>>,
-    /// Seconds spent per stage (`"denoise"`, `"eigen"`, then the descriptor's own name). With
+    /// Seconds spent per stage (`"simplify"`, `"denoise"`, `"fallback"` when `auto` fell back
+    /// to the points Laplacian, `"eigen"`, then the descriptor's own name). With
     /// [`compute_many`] a shared eigensolve is reported by every descriptor that used it.
     pub timings: Vec<(&'static str, f64)>,
 }
@@ -82,6 +83,8 @@ pub fn compute(mesh: &TriMesh, spec: &DescriptorSpec) -> Result<Descriptor, Desc
 /// mass the TD kinds weigh by is that Laplacian's: Voronoi for cotan, the cover's
 /// barycentric mass for robust, the local triangles' mass for points.
 ///
+/// With [`LaplacianKind::Auto`] each mesh gets the robust Laplacian when its largest piece
+/// holds [`AUTO_ONE_PIECE_AREA`] of the area, else the points Laplacian.
 /// With [`LaplacianKind::Points`] the spectrum is that of [`SURFACE_SAMPLES`] points spread
 /// evenly over the (denoised) surface ([`tdsearch_mesh::sample_surface`]), whatever the
 /// triangulation, and the field is carried to each vertex from its nearest sample.
@@ -159,6 +162,26 @@ fn eigen_config(k: usize, opts: &ComputeOptions) -> EigenConfig {
     // solver; the descriptor is insensitive far below 1e-5 (see DESCRIPTOR_ACCEPT_TOL).
     cfg.accept_tol = Some(tdsearch_spectral::DESCRIPTOR_ACCEPT_TOL);
     cfg
+}
+
+/// Share of the surface area the largest connected piece must hold for
+/// [`LaplacianKind::Auto`] to use the intrinsic (robust) Laplacian.
+pub const AUTO_ONE_PIECE_AREA: f64 = 0.95;
+
+/// True when the largest connected component holds at least [`AUTO_ONE_PIECE_AREA`] of the
+/// surface area.
+fn mostly_one_piece(mesh: &TriMesh) -> bool {
+    let c = mesh.connected_components();
+    if c.count <= 1 {
+        return true;
+    }
+    let mut area = vec![0.0f64; c.count];
+    for (f, a) in mesh.faces().iter().zip(mesh.face_areas()) {
+        area[c.vertex_labels[f[0] as usize] as usize] += a;
+    }
+    let total: f64 = area.iter().sum();
+    let largest = area.iter().copied().fold(0.0, f64::max);
+    largest >= AUTO_ONE_PIECE_AREA * total
 }
 
 /// For each of `targets`, the index of its nearest point of `sources`.
@@ -251,21 +274,41 @@ fn compute_input(
         let t1 = Instant::now();
         let spectral =
             |e: tdsearch_spectral::SpectralError| DescriptorError::Spectral(e.to_string());
-        if key.laplacian() == LaplacianKind::Points {
-            let samples = sample_surface(source, SURFACE_SAMPLES, SAMPLE_SEED);
-            let (spectrum, mass, area) = points_spectrum(&samples, k, opts, name)?;
-            timings.push(("eigen", t1.elapsed().as_secs_f64()));
-            let to_node = Some(nearest_map(&samples, source.positions()));
-            shared.push(Shared { key, spectrum, mass, area, unit_area: 1.0, to_node, timings });
-            continue;
+        let mut laplacian = match key.laplacian() {
+            LaplacianKind::Auto if !mostly_one_piece(source) => LaplacianKind::Points,
+            LaplacianKind::Auto => LaplacianKind::Robust,
+            other => other,
+        };
+        if laplacian != LaplacianKind::Points {
+            let (unit, area) = source.normalized_to_unit_area();
+            let solved = build_laplacian(&unit, laplacian).and_then(|(w, mass)| {
+                let spectrum = generalized_eigen(&w, &mass, &eigen_config(k.min(n), opts))?;
+                Ok((spectrum, mass))
+            });
+            match solved {
+                Ok((spectrum, mass)) => {
+                    timings.push(("eigen", t1.elapsed().as_secs_f64()));
+                    let unit_area = unit.surface_area();
+                    let to_node = None;
+                    shared.push(Shared { key, spectrum, mass, area, unit_area, to_node, timings });
+                    continue;
+                }
+                // `auto` promises a descriptor for whatever passed validation: a mesh whose
+                // intrinsic spectrum cannot be computed gets its surface sample's.
+                // The failed attempt shows in the timings as `fallback`.
+                Err(_) if key.laplacian() == LaplacianKind::Auto => {
+                    timings.push(("fallback", t1.elapsed().as_secs_f64()));
+                    laplacian = LaplacianKind::Points;
+                }
+                Err(e) => return Err(spectral(e)),
+            }
         }
-        let (unit, area) = source.normalized_to_unit_area();
-        let (w, mass) = build_laplacian(&unit, key.laplacian()).map_err(spectral)?;
-        let spectrum =
-            generalized_eigen(&w, &mass, &eigen_config(k.min(n), opts)).map_err(spectral)?;
+        debug_assert_eq!(laplacian, LaplacianKind::Points);
+        let samples = sample_surface(source, SURFACE_SAMPLES, SAMPLE_SEED);
+        let (spectrum, mass, area) = points_spectrum(&samples, k, opts, name)?;
         timings.push(("eigen", t1.elapsed().as_secs_f64()));
-        let unit_area = unit.surface_area();
-        shared.push(Shared { key, spectrum, mass, area, unit_area, to_node: None, timings });
+        let to_node = Some(nearest_map(&samples, source.positions()));
+        shared.push(Shared { key, spectrum, mass, area, unit_area: 1.0, to_node, timings });
     }
     let find = |spec: &DescriptorSpec| {
         let key = spec.spectrum_key();

@@ -268,7 +268,14 @@ impl DescriptorSpec {
             DescriptorKind::D2 => DescriptorParams::D2(D2Spec { pairs: 1 << 20, seed: 0 }),
             DescriptorKind::Evd => DescriptorParams::Evd(EvdSpec { m: 256 }),
         };
-        DescriptorSpec { kind, params, laplacian: LaplacianKind::Cotan }
+        // The measured descriptors take the Laplacian that describes every mesh (robust when
+        // the mesh is mostly one piece, points otherwise: docs/EVALUATION.md); the paper's TD
+        // keeps the paper's cotan Laplacian.
+        let laplacian = match kind {
+            DescriptorKind::TdMs | DescriptorKind::ShapeDna => LaplacianKind::Auto,
+            _ => LaplacianKind::Cotan,
+        };
+        DescriptorSpec { kind, params, laplacian }
     }
 
     /// The Laplacian of the spectral kinds ([`LaplacianKind::Cotan`] for the others).
@@ -439,8 +446,10 @@ impl DescriptorSpec {
 
     /// Parses a name (`"td"`, the kind's defaults) or an identifier as [`DescriptorSpec::id`]
     /// writes it. Parts may be left out (they keep the kind's defaults), so `td/t=0.003` works.
-    /// The Laplacian defaults to cotan (`L=cotan` or `L=robust` choose it), whatever
-    /// [`DescriptorSpec::default`] uses.
+    /// A bare name takes every default of its kind, its Laplacian included (`auto` for `td-ms`
+    /// and `shapedna`, cotan for the others). In an identifier with parts the Laplacian is
+    /// cotan unless an `L=` part says otherwise (`L=cotan|robust|points|auto`): identifiers
+    /// written before the `L` part existed were computed with cotan and keep that meaning.
     pub fn parse(id_or_name: &str) -> Result<Self, DescriptorError> {
         let bad = |msg: String| DescriptorError::InvalidSpec(msg);
         let s = id_or_name.trim();
@@ -454,6 +463,9 @@ impl DescriptorSpec {
             bad(format!("unknown descriptor {name:?}; expected one of {}", names.join(", ")))
         })?;
         let mut spec = Self::default_for(kind);
+        if s.contains('/') {
+            spec.laplacian = LaplacianKind::Cotan;
+        }
         for part in parts {
             if part == VERSION {
                 continue;

@@ -24,6 +24,30 @@ fn td_id_is_the_documented_string() {
     );
 }
 
+/// The defaults' Laplacians, and what an id without an `L` part means: the default id of
+/// `td-ms` says `L=auto`; the same id without it, as written before the `L` part existed, is
+/// the cotan descriptor it always was; a bare name takes the kind's default.
+#[test]
+fn default_laplacians_and_ids_without_an_l_part() {
+    let ms = DescriptorSpec::default();
+    assert_eq!(ms.laplacian(), LaplacianKind::Auto);
+    assert_eq!(
+        ms.id(),
+        "td-ms/v1/unit/t=0.1/k=64/b=128/q=deficit/w=area/dn=0.05:0.005/r=q0.02/L=auto"
+    );
+    let old = DescriptorSpec::parse(
+        "td-ms/v1/unit/t=0.1/k=64/b=128/q=deficit/w=area/dn=0.05:0.005/r=q0.02",
+    )
+    .unwrap();
+    assert_eq!(old.laplacian(), LaplacianKind::Cotan);
+    assert_eq!(DescriptorSpec::parse("td-ms").unwrap(), ms);
+    assert_eq!(DescriptorSpec::parse("shapedna").unwrap().laplacian(), LaplacianKind::Auto);
+    assert_eq!(DescriptorSpec::parse("td-ms/t=0.2").unwrap().laplacian(), LaplacianKind::Cotan);
+    for kind in [DescriptorKind::Td, DescriptorKind::TdPaper] {
+        assert_eq!(DescriptorSpec::default_for(kind).laplacian(), LaplacianKind::Cotan);
+    }
+}
+
 #[test]
 fn partial_ids_override_defaults() {
     let s = DescriptorSpec::parse("td/t=0.003,0.03/w=area/r=p1").unwrap();
@@ -38,14 +62,17 @@ fn partial_ids_override_defaults() {
 #[test]
 fn laplacian_part_is_written_only_when_not_cotan() {
     for kind in DescriptorKind::ALL.into_iter().filter(|k| k.is_spectral()) {
-        let cotan = DescriptorSpec::default_for(kind);
-        assert_eq!(cotan.laplacian(), LaplacianKind::Cotan);
+        let cotan = DescriptorSpec::default_for(kind).with_laplacian(LaplacianKind::Cotan).unwrap();
         assert!(!cotan.id().contains("L="), "{}", cotan.id());
         let robust = cotan.clone().with_laplacian(LaplacianKind::Robust).unwrap();
         assert_eq!(robust.id(), format!("{}/L=robust", cotan.id()));
         assert_eq!(DescriptorSpec::parse(&robust.id()).unwrap(), robust);
         let explicit = DescriptorSpec::parse(&format!("{}/L=cotan", cotan.id())).unwrap();
         assert_eq!(explicit, cotan);
+    }
+    for l in [LaplacianKind::Points, LaplacianKind::Auto] {
+        let s = DescriptorSpec::default_for(DescriptorKind::Td).with_laplacian(l).unwrap();
+        assert_eq!(DescriptorSpec::parse(&s.id()).unwrap(), s);
     }
     let s = DescriptorSpec::parse("shapedna/L=robust").unwrap();
     assert_eq!(s.id(), "shapedna/v1/n=50/b=128/L=robust");

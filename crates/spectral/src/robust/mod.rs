@@ -37,15 +37,21 @@ pub enum LaplacianKind {
     /// builds it on the mesh's vertices; the descriptors build it on a uniform sample of the
     /// surface (`tdsearch_mesh::sample_surface`), which also joins pieces that touch.
     Points,
+    /// Chosen per mesh by the descriptors: [`LaplacianKind::Robust`] when one connected piece
+    /// holds most of the surface (intrinsic, so articulated shapes keep their heat
+    /// diffusion), [`LaplacianKind::Points`] for meshes in many pieces (which an intrinsic
+    /// Laplacian cannot see as one shape). [`build_laplacian`] builds `Robust` for it.
+    Auto,
 }
 
 impl LaplacianKind {
-    /// The name used in descriptor ids and on the command line: `cotan`, `robust` or `points`.
+    /// The name used in descriptor ids and on the command line: `cotan`, `robust`, `points` or `auto`.
     pub fn as_str(self) -> &'static str {
         match self {
             LaplacianKind::Cotan => "cotan",
             LaplacianKind::Robust => "robust",
             LaplacianKind::Points => "points",
+            LaplacianKind::Auto => "auto",
         }
     }
 
@@ -55,6 +61,7 @@ impl LaplacianKind {
             "cotan" => Some(LaplacianKind::Cotan),
             "robust" => Some(LaplacianKind::Robust),
             "points" => Some(LaplacianKind::Points),
+            "auto" => Some(LaplacianKind::Auto),
             _ => None,
         }
     }
@@ -144,7 +151,9 @@ pub fn build_laplacian(
         LaplacianKind::Cotan => {
             Ok((cotan_laplacian(mesh), vertex_lumped_mass(mesh, MassKind::Voronoi)))
         }
-        LaplacianKind::Robust => robust_laplacian(mesh, DEFAULT_MOLLIFY_FACTOR),
+        LaplacianKind::Robust | LaplacianKind::Auto => {
+            robust_laplacian(mesh, DEFAULT_MOLLIFY_FACTOR)
+        }
         LaplacianKind::Points => {
             point_cloud_laplacian(mesh.positions(), DEFAULT_N_NEIGHBORS, DEFAULT_MOLLIFY_FACTOR)
         }
