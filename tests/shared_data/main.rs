@@ -16,15 +16,11 @@ fn shared(rel: &str) -> PathBuf {
     p
 }
 
-/// Failed descriptor jobs of psb_train with the default descriptor: none. (With the cotan
-/// Laplacian 16 failed: zero-mass vertices, and non-converging solves on meshes of many
-/// pieces; the default's `L=auto` describes every mesh that passes validation.)
-const PSB_TRAIN_FAILED_AT_MOST: usize = 0;
-
 /// Every mesh of `psb_train` (151 messy web and CAD meshes: holes, non-manifold edges, many
 /// pieces, repeated vertices, slivers) uploaded over real HTTP to a real server: none is
-/// refused, every job ends (ready or failed with a reason, none stuck), and no more fail than
-/// [`PSB_TRAIN_FAILED_AT_MOST`]. The failures are printed.
+/// refused, every job ends, and none fails (with the cotan Laplacian 16 failed: zero-mass
+/// vertices, and non-converging solves on meshes of many pieces; the default's `L=auto`
+/// describes every mesh that passes validation). The failures are printed.
 #[test]
 #[ignore = "reads ../shared/data (academic-use meshes); scripts/test.sh runs it"]
 fn shared_data_psb_train_every_upload_becomes_ready() {
@@ -66,12 +62,6 @@ fn shared_data_psb_train_every_upload_becomes_ready() {
     }
     eprintln!("{} shapes ready after {:.1} s of waiting", ids.len(), start.elapsed().as_secs_f64());
     eprintln!("{} of {} failed:\n{}", failed.len(), ids.len(), failed.join("\n"));
-    assert!(
-        failed.len() <= PSB_TRAIN_FAILED_AT_MOST,
-        "{} of {} failed (the bound is {PSB_TRAIN_FAILED_AT_MOST}):\n{}",
-        failed.len(),
-        ids.len(),
-        failed.join("\n")
-    );
+    assert!(failed.is_empty(), "{} of {} failed:\n{}", failed.len(), ids.len(), failed.join("\n"));
     server.stop();
 }

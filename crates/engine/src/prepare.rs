@@ -90,7 +90,7 @@ fn collinear(points: &[[f64; 3]]) -> bool {
     let Some(b) = b else { return true };
     let d = sub(b, a);
     let len2 = norm2(d);
-    if !(len2 > 0.0) {
+    if len2.is_nan() || len2 <= 0.0 {
         return true;
     }
     points.iter().all(|&p| {
@@ -114,7 +114,8 @@ mod tests {
 
     #[test]
     fn collinear_points_are_detected() {
-        let line: Vec<[f64; 3]> = (0..40).map(|i| [i as f64, 2.0 * i as f64, 0.5]).collect();
+        let line: Vec<[f64; 3]> =
+            (0..40).map(|i| [f64::from(i), 2.0 * f64::from(i), 0.5]).collect();
         assert!(collinear(&line));
         let mut bent = line.clone();
         bent[17][2] += 0.01;

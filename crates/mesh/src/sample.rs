@@ -68,7 +68,7 @@ pub fn thin_points(points: &[[f64; 3]], n: usize) -> Vec<u32> {
         }
     }
     let diag = (0..3).map(|d| (hi[d] - lo[d]).powi(2)).sum::<f64>().sqrt();
-    if !(diag > 0.0) {
+    if diag.is_nan() || diag <= 0.0 {
         return vec![finite[0]];
     }
     let occupied = |h: f64| -> HashMap<[i64; 3], u32> {

@@ -17,8 +17,6 @@ use crate::cmd::noise::seed_name;
 
 use super::Item;
 
-/// Arguments of `tdsearch eval`.
-
 pub(super) fn mesh_hash(m: &TriMesh) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     let mut eat = |bytes: &[u8]| {

@@ -11,8 +11,6 @@ use tdsearch_eval::{line_chart, pr_chart, Evaluation, Metrics, Series};
 use super::describe::str_hash;
 use super::slug;
 
-/// Arguments of `tdsearch eval`.
-
 pub(super) fn metrics_json(m: &Metrics) -> Value {
     json!({ "nn": m.nn, "ft": m.ft, "st": m.st, "e": m.e, "dcg": m.dcg, "map": m.ap })
 }
