@@ -421,11 +421,11 @@ export class Viewer {
     gl.drawArrays(gl.POINTS, 0, this.count);
   }
 
-  /** Canvas 2D: the points as small squares, far ones first and darker. */
-  render2dPoints(ctx, g, w, h) {
+  /** Canvas 2D projection of every vertex: screen `px` (x, y pairs) and eye-space depth `pz`. */
+  project2d(g, w, h) {
     const mv = modelView(this.yaw, this.pitch, this.dist);
     const f = 1 / Math.tan(0.35), s = Math.min(w, h) / 2;
-    const px = new Float32Array(2 * g.n), pz = new Float32Array(g.n), order = new Uint32Array(g.n);
+    const px = new Float32Array(2 * g.n), pz = new Float32Array(g.n);
     for (let i = 0; i < g.n; i++) {
       const x = g.pos[3 * i], y = g.pos[3 * i + 1], z = g.pos[3 * i + 2];
       const ex = mv[0] * x + mv[4] * y + mv[8] * z + mv[12];
@@ -434,8 +434,14 @@ export class Viewer {
       px[2 * i] = w / 2 + (f * ex / -ez) * s;
       px[2 * i + 1] = h / 2 - (f * ey / -ez) * s;
       pz[i] = ez;
-      order[i] = i;
     }
+    return { mv, px, pz };
+  }
+
+  /** Canvas 2D: the points as small squares, far ones first and darker. */
+  render2dPoints(ctx, g, w, h) {
+    const { px, pz } = this.project2d(g, w, h);
+    const order = Uint32Array.from({ length: g.n }, (_, i) => i);
     order.sort((a, b) => pz[a] - pz[b]);
     const size = Math.max(1, Math.round(pointSize(w, h) * 3 / this.dist));
     for (const i of order) {
@@ -455,18 +461,8 @@ export class Viewer {
     ctx.fillRect(0, 0, w, h);
     if (!g) return;
     if (g.points) { this.render2dPoints(ctx, g, w, h); return; }
-    const mv = modelView(this.yaw, this.pitch, this.dist);
-    const f = 1 / Math.tan(0.35), s = Math.min(w, h) / 2;
-    const px = new Float32Array(2 * g.n), pz = new Float32Array(g.n), nz = new Float32Array(g.m);
-    for (let i = 0; i < g.n; i++) {
-      const x = g.pos[3 * i], y = g.pos[3 * i + 1], z = g.pos[3 * i + 2];
-      const ex = mv[0] * x + mv[4] * y + mv[8] * z + mv[12];
-      const ey = mv[1] * x + mv[5] * y + mv[9] * z + mv[13];
-      const ez = mv[2] * x + mv[6] * y + mv[10] * z + mv[14];
-      px[2 * i] = w / 2 + (f * ex / -ez) * s;
-      px[2 * i + 1] = h / 2 - (f * ey / -ez) * s;
-      pz[i] = ez;
-    }
+    const { mv, px, pz } = this.project2d(g, w, h);
+    const nz = new Float32Array(g.m);
     const order = new Uint32Array(g.m);
     const depth = new Float32Array(g.m);
     for (let t = 0; t < g.m; t++) {

@@ -211,14 +211,18 @@ fn compute_input(
         }
     }
     let name = specs.iter().find(|s| s.kind().is_spectral()).map_or("td", |s| s.name());
-    // A point cloud: one spectrum of its thinned points serves every group.
+    // A point cloud: one spectrum of its thinned points (with the largest k) serves every
+    // spectral spec, whatever its denoising setting and Laplacian.
     let cloud = match input {
         Input::Points(points) => {
+            if let Some(k) = groups.iter().map(|g| g.1).max() {
+                groups.truncate(1);
+                groups[0].1 = k;
+            }
             let kept = thin_points(points, SURFACE_SAMPLES);
-            let thinned: Vec<[f64; 3]> = kept.iter().map(|&i| points[i as usize]).collect();
-            Some(thinned)
+            kept.iter().map(|&i| points[i as usize]).collect()
         }
-        Input::Mesh(_) => None,
+        Input::Mesh(_) => Vec::new(),
     };
     // Huge meshes: the spectrum of a simplified copy (docs/HUGE_MESHES.md).
     let t_simplify = Instant::now();
@@ -239,10 +243,9 @@ fn compute_input(
         let mesh = match input {
             Input::Mesh(full) => simplified.as_ref().map_or(full, |s| &s.0),
             Input::Points(points) => {
-                let thinned = cloud.as_deref().unwrap_or_default();
-                let (spectrum, mass, area) = points_spectrum(thinned, k, opts, name)?;
+                let (spectrum, mass, area) = points_spectrum(&cloud, k, opts, name)?;
                 timings.push(("eigen", t0.elapsed().as_secs_f64()));
-                let to_node = (thinned.len() < points.len()).then(|| nearest_map(thinned, points));
+                let to_node = (cloud.len() < points.len()).then(|| nearest_map(&cloud, points));
                 shared.push(Shared { key, spectrum, mass, area, unit_area: 1.0, to_node, timings });
                 continue;
             }
@@ -310,9 +313,12 @@ fn compute_input(
         let to_node = Some(nearest_map(&samples, source.positions()));
         shared.push(Shared { key, spectrum, mass, area, unit_area: 1.0, to_node, timings });
     }
-    let find = |spec: &DescriptorSpec| {
-        let key = spec.spectrum_key();
-        shared.iter().find(|s| Some(s.key) == key).expect("a spectrum per group")
+    let find = |spec: &DescriptorSpec| match input {
+        Input::Points(_) => shared.first().expect("the point cloud's spectrum"),
+        Input::Mesh(_) => {
+            let key = spec.spectrum_key();
+            shared.iter().find(|s| Some(s.key) == key).expect("a spectrum per group")
+        }
     };
     specs
         .iter()
@@ -354,13 +360,7 @@ fn compute_input(
                 }
                 DescriptorParams::D2(p) => match input {
                     Input::Mesh(full) => (crate::d2::d2(full, p)?, None, "d2"),
-                    Input::Points(points) => {
-                        let thinned = cloud.clone().unwrap_or_else(|| {
-                            let kept = thin_points(points, SURFACE_SAMPLES);
-                            kept.iter().map(|&i| points[i as usize]).collect()
-                        });
-                        (crate::d2::d2_points(&thinned, p)?, None, "d2")
-                    }
+                    Input::Points(_) => (crate::d2::d2_points(&cloud, p)?, None, "d2"),
                 },
                 DescriptorParams::Evd(p) => match input {
                     Input::Mesh(full) => (crate::evd::evd(full, p)?, None, "evd"),

@@ -2,7 +2,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tdsearch_mesh::TriMesh;
+use tdsearch_mesh::{AreaSampler, TriMesh};
 
 use crate::error::DescriptorError;
 use crate::spec::{D2Spec, DIM};
@@ -11,28 +11,13 @@ use crate::spec::{D2Spec, DIM};
 /// surface point pairs (uniform by area, seeded ChaCha8), divided by the largest distance
 /// drawn, as `ref_td.d2(norm="max")`. Invariant to scale and rigid motion.
 pub(crate) fn d2(mesh: &TriMesh, spec: &D2Spec) -> Result<Vec<f32>, DescriptorError> {
-    let unsuitable =
-        |reason: &str| DescriptorError::UnsuitableMesh { descriptor: "d2", reason: reason.into() };
-    let areas = mesh.face_areas();
-    let mut cdf = Vec::with_capacity(areas.len());
-    let mut acc = 0.0;
-    for a in &areas {
-        acc += a;
-        cdf.push(acc);
-    }
-    if !(acc > 0.0 && acc.is_finite()) {
-        return Err(unsuitable("the surface area is zero"));
-    }
-    let pos = mesh.positions();
-    let faces = mesh.faces();
-    let sample = |rng: &mut ChaCha8Rng| -> [f64; 3] {
-        let u: f64 = rng.random::<f64>() * acc;
-        let f = cdf.partition_point(|&c| c < u).min(faces.len() - 1);
-        let [a, b, c] = faces[f].map(|i| pos[i as usize]);
-        let r1 = rng.random::<f64>().sqrt();
-        let r2: f64 = rng.random();
-        std::array::from_fn(|d| (1.0 - r1) * a[d] + r1 * (1.0 - r2) * b[d] + r1 * r2 * c[d])
+    let Some(sampler) = AreaSampler::new(mesh) else {
+        return Err(DescriptorError::UnsuitableMesh {
+            descriptor: "d2",
+            reason: "the surface area is zero".into(),
+        });
     };
+    let sample = |rng: &mut ChaCha8Rng| sampler.sample(rng);
     histogram(sample, spec)
 }
 

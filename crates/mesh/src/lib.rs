@@ -64,7 +64,7 @@ pub use crate::{
         read_geometry, read_geometry_as, read_mesh, read_mesh_as, Limits, LoadedGeometry,
         LoadedMesh,
     },
-    sample::{sample_surface, thin_points},
+    sample::{sample_surface, thin_points, AreaSampler},
     simplify::{
         simplify_to_budget, vertex_transfer, SimplifyMethod, SimplifyReport, MIN_VERTEX_BUDGET,
     },

@@ -16,32 +16,50 @@ use crate::TriMesh;
 /// Random candidates drawn per requested point before thinning.
 const OVERSAMPLING: usize = 4;
 
-/// About `n` points spread evenly over the surface of `mesh` (uniform by area, then thinned
-/// by [`thin_points`]; seeded ChaCha8 with `seed`). Empty when the mesh has no area or
-/// `n == 0`. Time `O(F + n log F)`, memory `O(F + n)`.
+/// Points drawn uniformly by area on a mesh's surface: a face with probability proportional
+/// to its area (binary search in the cumulative areas), then a uniform point of it
+/// (`sqrt` warping of two uniforms). The one surface sampler of the project (D2, `L=points`).
+pub struct AreaSampler<'a> {
+    mesh: &'a TriMesh,
+    cdf: Vec<f64>,
+}
+
+impl<'a> AreaSampler<'a> {
+    /// The sampler of `mesh`; `None` when its area is zero or not finite.
+    pub fn new(mesh: &'a TriMesh) -> Option<Self> {
+        let mut acc = 0.0;
+        let cdf: Vec<f64> = mesh
+            .face_areas()
+            .into_iter()
+            .map(|a| {
+                acc += a;
+                acc
+            })
+            .collect();
+        (acc > 0.0 && acc.is_finite()).then_some(Self { mesh, cdf })
+    }
+
+    /// One point (three draws from `rng`: the face, then the two barycentric uniforms).
+    pub fn sample(&self, rng: &mut impl Rng) -> [f64; 3] {
+        let (pos, faces) = (self.mesh.positions(), self.mesh.faces());
+        let total = self.cdf[self.cdf.len() - 1];
+        let u: f64 = rng.random::<f64>() * total;
+        let f = self.cdf.partition_point(|&c| c < u).min(faces.len() - 1);
+        let [a, b, c] = faces[f].map(|i| pos[i as usize]);
+        let r1 = rng.random::<f64>().sqrt();
+        let r2: f64 = rng.random();
+        std::array::from_fn(|d| (1.0 - r1) * a[d] + r1 * (1.0 - r2) * b[d] + r1 * r2 * c[d])
+    }
+}
+
+/// About `n` points spread evenly over the surface of `mesh` (uniform by area with
+/// [`AreaSampler`], then thinned by [`thin_points`]; seeded ChaCha8 with `seed`). Empty when
+/// the mesh has no area or `n == 0`. Time `O(F + n log F)`, memory `O(F + n)`.
 pub fn sample_surface(mesh: &TriMesh, n: usize, seed: u64) -> Vec<[f64; 3]> {
-    let areas = mesh.face_areas();
-    let mut cdf = Vec::with_capacity(areas.len());
-    let mut acc = 0.0;
-    for a in &areas {
-        acc += if a.is_finite() { *a } else { 0.0 };
-        cdf.push(acc);
-    }
-    if n == 0 || !(acc > 0.0 && acc.is_finite()) {
-        return Vec::new();
-    }
-    let (pos, faces) = (mesh.positions(), mesh.faces());
+    let Some(sampler) = AreaSampler::new(mesh).filter(|_| n > 0) else { return Vec::new() };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let candidates: Vec<[f64; 3]> = (0..n.saturating_mul(OVERSAMPLING))
-        .map(|_| {
-            let u: f64 = rng.random::<f64>() * acc;
-            let f = cdf.partition_point(|&c| c < u).min(faces.len() - 1);
-            let [a, b, c] = faces[f].map(|i| pos[i as usize]);
-            let r1 = rng.random::<f64>().sqrt();
-            let r2: f64 = rng.random();
-            std::array::from_fn(|d| (1.0 - r1) * a[d] + r1 * (1.0 - r2) * b[d] + r1 * r2 * c[d])
-        })
-        .collect();
+    let candidates: Vec<[f64; 3]> =
+        (0..n.saturating_mul(OVERSAMPLING)).map(|_| sampler.sample(&mut rng)).collect();
     thin_points(&candidates, n).into_iter().map(|i| candidates[i as usize]).collect()
 }
 
