@@ -43,18 +43,21 @@ rss = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", t).group(1))
 tm = d["timings"]
 print(json.dumps({"mesh": d["mesh"].split("/")[-1], "budget": int(sys.argv[3]),
     "vertices": d["n_vertices"], "spectral_vertices": d["spectral_vertices"],
+    "laplacian": d["laplacian"],
     "k": d["params"]["k"], "wall_s": round(wall, 2), "rss_gb": round(rss, 3),
-    "load_s": round(tm["load_s"], 2), "simplify_s": round(tm["simplify_s"], 2),
-    "laplacian_s": round(tm["laplacian_s"], 2), "eigensolve_s": round(tm["eigensolve_s"], 2),
-    "descriptor_s": round(tm["descriptor_s"], 2), "simplify": d["simplify"]}))
+    "load_s": round(tm["load_s"], 2), "simplify_s": round(tm.get("simplify_s", 0), 2),
+    "denoise_s": round(tm.get("denoise_s", 0), 2), "eigen_s": round(tm["eigen_s"], 2),
+    "td_s": round(tm.get("td_s", 0), 2)}))
 PY
 }
 
-# (a) the 840k-vertex scan and cat1 subdivided twice: full resolution against the budget.
+# (a) the 840k-vertex scan and cat1 subdivided twice: the default budget three times (read
+# the best), full resolution once (FULL=0 skips it: minutes and GBs).
 if [ "$WHAT" = a ] || [ "$WHAT" = all ]; then
     m=$(subdiv michael11 2); c=$(subdiv cat1 2)
     for mesh in "$m" "$c"; do
-        for budget in 20000 0; do describe "$mesh" "$budget"; done
+        for _ in 1 2 3; do describe "$mesh" 20000; done
+        [ "${FULL:-1}" = 0 ] || describe "$mesh" 0
     done | tee "$OUT/a.jsonl"
 fi
 

@@ -108,6 +108,28 @@ fn eval_lists_a_broken_mesh_and_scores_it_as_a_miss() {
     close(&run["classes"]["heldout_alone"]["mean"]["ft"], 3.0 / 4.0);
     assert!(all["scopes"]["heldout_queries"].as_str().unwrap().contains("whole database"));
 
+    // Six meshes were computed and timed; vectors.jsonl has one line per item, the broken
+    // one with its error.
+    assert_eq!(run["seconds"]["meshes"], 6, "{}", run["seconds"]);
+    let (p50, p99) = (run["seconds"]["p50"].as_f64().unwrap(), run["seconds"]["p99"].as_f64());
+    assert!(p50 > 0.0 && p99.unwrap() >= p50, "{}", run["seconds"]);
+    let lines: Vec<Value> = std::fs::read_to_string(out.join("vectors.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 7);
+    let broken = lines.iter().find(|l| l["item"] == "broken").unwrap();
+    assert!(broken["error"].as_str().unwrap().contains("99") && broken["values"].is_null());
+    let s1 = lines.iter().find(|l| l["item"] == "s1").unwrap();
+    assert_eq!(
+        (s1["class"].as_str(), s1["values"].as_array().map(Vec::len)),
+        (Some("sphere"), Some(128))
+    );
+    // Scaled copies have equal D2 vectors (see D2).
+    let s4 = lines.iter().find(|l| l["item"] == "s4").unwrap();
+    assert_eq!(s1["values"], s4["values"]);
+
     let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(
         summary.contains("| clean | `d2/v1/pairs=4096/seed=0/b=128` | 7 | 1 | 0.857 | 0.714 |"),
@@ -181,4 +203,32 @@ fn describe_computes_the_service_default_unless_told() {
     let o = tdsearch(&["describe", m, "-d", "d2", "--k", "40"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("TD kinds"));
+}
+
+#[test]
+fn describe_takes_a_point_cloud_and_says_which_laplacian_ran() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sphere = geodesic_sphere(8); // 642 vertices
+    let (mesh, cloud) = (tmp.path().join("s.off"), tmp.path().join("s-points.off"));
+    std::fs::write(&mesh, off(&sphere, 1.0)).unwrap();
+    let mut pts = format!("OFF\n{} 0 0\n", sphere.n_vertices());
+    for p in sphere.positions() {
+        pts.push_str(&format!("{} {} {}\n", p[0], p[1], p[2]));
+    }
+    std::fs::write(&cloud, pts).unwrap();
+    let run = |path: &Path| -> Value {
+        let o = tdsearch(&["describe", path.to_str().unwrap(), "--json"]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let (m, c) = (run(&mesh), run(&cloud));
+    assert_eq!((m["kind"].as_str(), m["laplacian"].as_str()), (Some("mesh"), Some("robust")));
+    assert_eq!(m["spectral_vertices"], 642);
+    assert_eq!((c["kind"].as_str(), c["laplacian"].as_str()), (Some("points"), Some("points")));
+    assert_eq!((c["n_vertices"].as_u64(), c["n_faces"].as_u64()), (Some(642), Some(0)));
+    assert_eq!(c["descriptor"].as_array().unwrap().len(), 128);
+    // A field needs faces to be drawn on.
+    let o = tdsearch(&["describe", cloud.to_str().unwrap(), "--field", "/dev/null"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("point cloud"));
 }

@@ -29,6 +29,19 @@ struct Shared {
     /// node its field value comes from; `None` when they are the same.
     to_node: Option<Vec<u32>>,
     timings: Vec<(&'static str, f64)>,
+    /// What the spectrum was computed on.
+    basis: SpectralBasis,
+}
+
+/// What the spectrum of a spectral descriptor was computed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SpectralBasis {
+    /// The Laplacian that ran (`Auto` resolved to `Robust` or `Points`; a point cloud's is
+    /// always `Points`).
+    pub laplacian: LaplacianKind,
+    /// Nodes of that Laplacian: the (simplified) mesh's vertices, or the surface sample's /
+    /// thinned cloud's points.
+    pub nodes: usize,
 }
 
 /// One descriptor of one mesh.
@@ -43,6 +56,9 @@ pub struct Descriptor {
     /// to the points Laplacian, `"eigen"`, then the descriptor's own name). With
     /// [`compute_many`] a shared eigensolve is reported by every descriptor that used it.
     pub timings: Vec<(&'static str, f64)>,
+    /// For the spectral kinds (TD family, ShapeDNA): which Laplacian ran on how many nodes.
+    /// `None` for D2 and EVD.
+    pub basis: Option<SpectralBasis>,
 }
 
 /// The default [`ComputeOptions::max_spectral_vertices`] (docs/HUGE_MESHES.md: the
@@ -246,7 +262,17 @@ fn compute_input(
                 let (spectrum, mass, area) = points_spectrum(&cloud, k, opts, name)?;
                 timings.push(("eigen", t0.elapsed().as_secs_f64()));
                 let to_node = (cloud.len() < points.len()).then(|| nearest_map(&cloud, points));
-                shared.push(Shared { key, spectrum, mass, area, unit_area: 1.0, to_node, timings });
+                let basis = SpectralBasis { laplacian: LaplacianKind::Points, nodes: cloud.len() };
+                shared.push(Shared {
+                    key,
+                    spectrum,
+                    mass,
+                    area,
+                    unit_area: 1.0,
+                    to_node,
+                    timings,
+                    basis,
+                });
                 continue;
             }
         };
@@ -293,7 +319,17 @@ fn compute_input(
                     timings.push(("eigen", t1.elapsed().as_secs_f64()));
                     let unit_area = unit.surface_area();
                     let to_node = None;
-                    shared.push(Shared { key, spectrum, mass, area, unit_area, to_node, timings });
+                    let basis = SpectralBasis { laplacian, nodes: n };
+                    shared.push(Shared {
+                        key,
+                        spectrum,
+                        mass,
+                        area,
+                        unit_area,
+                        to_node,
+                        timings,
+                        basis,
+                    });
                     continue;
                 }
                 // `auto` promises a descriptor for whatever passed validation: a mesh whose
@@ -311,7 +347,8 @@ fn compute_input(
         let (spectrum, mass, area) = points_spectrum(&samples, k, opts, name)?;
         timings.push(("eigen", t1.elapsed().as_secs_f64()));
         let to_node = Some(nearest_map(&samples, source.positions()));
-        shared.push(Shared { key, spectrum, mass, area, unit_area: 1.0, to_node, timings });
+        let basis = SpectralBasis { laplacian, nodes: samples.len() };
+        shared.push(Shared { key, spectrum, mass, area, unit_area: 1.0, to_node, timings, basis });
     }
     let find = |spec: &DescriptorSpec| match input {
         Input::Points(_) => shared.first().expect("the point cloud's spectrum"),
@@ -325,6 +362,7 @@ fn compute_input(
         .map(|spec| {
             let t0 = Instant::now();
             let mut timings = Vec::new();
+            let basis = spec.spectrum_key().map(|_| find(spec).basis);
             let (values, field, stage) = match spec.params() {
                 DescriptorParams::Td(p) => {
                     let g = find(spec);
@@ -374,7 +412,7 @@ fn compute_input(
             };
             timings.push((stage, t0.elapsed().as_secs_f64()));
             debug_assert_eq!(values.len(), DIM);
-            Ok(Descriptor { values, field, timings })
+            Ok(Descriptor { values, field, timings, basis })
         })
         .collect()
 }

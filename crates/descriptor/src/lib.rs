@@ -37,7 +37,7 @@ mod td;
 pub use crate::{
     compute::{
         compute, compute_geometry, compute_many, distance, ComputeOptions, Descriptor,
-        AUTO_ONE_PIECE_AREA, DEFAULT_SPECTRAL_VERTEX_BUDGET, SURFACE_SAMPLES,
+        SpectralBasis, AUTO_ONE_PIECE_AREA, DEFAULT_SPECTRAL_VERTEX_BUDGET, SURFACE_SAMPLES,
     },
     error::DescriptorError,
     spec::{

@@ -67,6 +67,7 @@ pub use crate::{
     sample::{sample_surface, thin_points, AreaSampler},
     simplify::{
         simplify_to_budget, vertex_transfer, SimplifyMethod, SimplifyReport, MIN_VERTEX_BUDGET,
+        PRECLUSTER_FACTOR,
     },
     topology::Components,
     trimesh::{CleanupReport, TriMesh},

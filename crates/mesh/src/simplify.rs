@@ -59,6 +59,9 @@ pub struct SimplifyReport {
     /// The geometric error meshoptimizer reports, relative to the mesh extent (the largest
     /// side of the bounding box): 0.01 is a 1% deformation. 0 when unchanged.
     pub relative_error: f64,
+    /// Vertices left by the clustering pre-pass of a huge input (see [`PRECLUSTER_FACTOR`]);
+    /// 0 when there was none.
+    pub preclustered_vertices: usize,
     /// For each vertex of the result, the index of the input vertex it is (positions are
     /// copied, never moved). Empty when `method` is `Unchanged` (the identity).
     pub source_vertices: Vec<u32>,
@@ -79,17 +82,27 @@ const MAX_PASSES: usize = 4;
 /// Aim this much below the budget so one pass usually suffices (vertices per face vary).
 const TARGET_SLACK: f64 = 0.97;
 
+/// Inputs with more than this many times the budget's vertices are first reduced to about that
+/// many by vertex clustering (`meshopt_simplifySloppy`, one grid pass, tens of millions of
+/// triangles a second), and the quadric edge collapses start from there: on the 840k-vertex
+/// scan of `docs/HUGE_MESHES.md` this cuts the simplification from 4.1 s to a fraction of a
+/// second, while the edge collapses, which keep the shape, still do the last factor of four.
+pub const PRECLUSTER_FACTOR: usize = 4;
+
 /// A mesh with at most `max_vertices` vertices approximating `mesh`.
 ///
 /// A mesh with at most `max_vertices` (raised to [`MIN_VERTEX_BUDGET`]) vertices comes back
 /// unchanged (a clone), with [`SimplifyMethod::Unchanged`]. Otherwise, in order:
 /// 1. vertices with equal single-precision positions are welded;
-/// 2. quadric edge collapse (meshoptimizer, no error limit: the budget is the only goal)
+/// 2. an input with more than [`PRECLUSTER_FACTOR`] times the budget's vertices is first
+///    clustered to about that many (one vertex-clustering pass), and the edge collapses
+///    start from the clustered faces;
+/// 3. quadric edge collapse (meshoptimizer, no error limit: the budget is the only goal)
 ///    (with meshoptimizer's `Regularize`, for rounder triangles) aims at `3 F max_vertices / V` indices and is retried from the input with a retargeted
 ///    index count while the vertex count is above the budget, up to four times;
-/// 3. if it stalls above the budget (the index count it reaches is well above its target),
-///    vertex clustering is tried the same way;
-/// 4. degenerate faces (a repeated vertex, or collinear corners, as [`TriMesh::new`] defines
+/// 4. if it stalls above the budget (the index count it reaches is well above its target),
+///    vertex clustering is tried the same way, from the input;
+/// 5. degenerate faces (a repeated vertex, or collinear corners, as [`TriMesh::new`] defines
 ///    them), slivers (a corner angle under about 0.06 degrees, whose cotangent weight breaks
 ///    the Laplacian's factorisation) and duplicate faces are dropped and the unused vertices removed, so the result is
 ///    a valid `TriMesh` that [`TriMesh::new`] would leave as it is.
@@ -118,6 +131,7 @@ fn simplify_with(
         passes: 0,
         welded_vertices: 0,
         relative_error: 0.0,
+        preclustered_vertices: 0,
         source_vertices: Vec::new(),
     };
     if nv <= budget {
@@ -152,20 +166,40 @@ fn simplify_with(
     };
     let mut best: Option<(Vec<u32>, usize, f32, SimplifyMethod)> = None;
     let mut seen = vec![false; compact32.len()];
+    // The clustering pre-pass of huge inputs (kept only if it stays above the budget, so the
+    // edge collapses still have the last word).
+    let mut preclustered: Option<(Vec<u32>, usize, f32)> = None;
+    if methods.contains(&SimplifyMethod::EdgeCollapse)
+        && weld.representatives > PRECLUSTER_FACTOR * budget
+    {
+        let target = retarget(indices.len(), weld.representatives, PRECLUSTER_FACTOR * budget);
+        let mut err = 0.0f32;
+        let out = meshopt::simplify_sloppy(&indices, &adapter, target, 1.0, Some(&mut err));
+        report.passes += 1;
+        let got = count_used(&out, &mut seen);
+        if got > budget {
+            report.preclustered_vertices = got;
+            preclustered = Some((out, got, err));
+        }
+    }
     'methods: for &method in methods {
-        let mut target = retarget(indices.len(), weld.representatives, budget);
+        let (base, base_vertices, base_err) = match (&preclustered, method) {
+            (Some((pre, got, e)), SimplifyMethod::EdgeCollapse) => (pre.as_slice(), *got, *e),
+            _ => (indices.as_slice(), weld.representatives, 0.0),
+        };
+        let mut target = retarget(base.len(), base_vertices, budget);
         for _ in 0..MAX_PASSES {
             let mut err = 0.0f32;
             let out = match method {
                 SimplifyMethod::EdgeCollapse => meshopt::simplify(
-                    &indices,
+                    base,
                     &adapter,
                     target,
                     1.0,
                     EDGE_COLLAPSE_OPTIONS,
                     Some(&mut err),
                 ),
-                _ => meshopt::simplify_sloppy(&indices, &adapter, target, 1.0, Some(&mut err)),
+                _ => meshopt::simplify_sloppy(base, &adapter, target, 1.0, Some(&mut err)),
             };
             report.passes += 1;
             let got = count_used(&out, &mut seen);
@@ -174,7 +208,8 @@ fn simplify_with(
             }
             let stalled = out.len() as f64 > 1.1 * target as f64;
             if best.as_ref().is_none_or(|b| got < b.1) {
-                best = Some((out.clone(), got, err, method));
+                // The two passes' errors add at most (a bound, as meshoptimizer's is).
+                best = Some((out.clone(), got, err + base_err, method));
             }
             if got <= budget {
                 break 'methods;
@@ -462,6 +497,29 @@ mod tests {
             }
             assert!(r.relative_error < 0.05, "{}", summary(&r));
         }
+    }
+
+    #[test]
+    fn huge_inputs_are_clustered_first_then_collapsed_to_the_budget() {
+        let sphere = geodesic_sphere(64); // 40,962 vertices
+        let budget = 2_000;
+        let (s, r) = simplify_to_budget(&sphere, budget);
+        assert_eq!(r.method, SimplifyMethod::EdgeCollapse, "{}", summary(&r));
+        // The pre-pass left between the budget and about PRECLUSTER_FACTOR times it.
+        let pre = r.preclustered_vertices;
+        assert!(pre > budget && pre as f64 <= 1.2 * (PRECLUSTER_FACTOR * budget) as f64, "{pre}");
+        assert!(s.n_vertices() <= budget && s.n_vertices() > budget / 2, "{}", summary(&r));
+        assert_valid(&sphere, &s, &r);
+        let rel_area = (s.surface_area() - sphere.surface_area()).abs() / sphere.surface_area();
+        assert!(rel_area < 0.01, "area off by {rel_area}");
+        // Every kept vertex is still on the unit sphere (positions are copied, never moved).
+        assert!(s
+            .positions()
+            .iter()
+            .all(|p| ((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 1.0).abs() < 1e-9));
+        // Within the factor, no pre-pass.
+        let (_, r) = simplify_to_budget(&sphere, sphere.n_vertices() / 2);
+        assert_eq!(r.preclustered_vertices, 0);
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! `tdsearch describe`: one descriptor of a mesh file, by default the service's
+//! `tdsearch describe`: one descriptor of a mesh or point-cloud file, by default the service's
 //! (`DescriptorSpec::default()`, so a vector printed here can be sent to `POST /v1/search`
 //! and compared with the stored ones), optionally with the TD field written as a coloured PLY.
 //!
@@ -14,12 +14,12 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use serde_json::{json, Value};
 use tdsearch_descriptor::{
-    compute_many, ComputeOptions, DescriptorKind, DescriptorParams, DescriptorSpec, TdScaling,
+    compute_geometry, ComputeOptions, DescriptorKind, DescriptorParams, DescriptorSpec, TdScaling,
     TdSpec,
 };
 use tdsearch_mesh::write_ply;
 
-use super::eigen::load_mesh;
+use super::eigen::load_geometry;
 
 /// The scaling of a TD kind.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -137,21 +137,24 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let t0 = Instant::now();
-    let mesh = load_mesh(&path)?;
+    let geometry = load_geometry(&path)?;
     let load_s = t0.elapsed().as_secs_f64();
     let id = spec.id();
     let opts = ComputeOptions { max_spectral_vertices: max_vertices, ..ComputeOptions::default() };
-    let d = compute_many(&mesh, std::slice::from_ref(&spec), &opts)
+    let d = compute_geometry(&geometry, std::slice::from_ref(&spec), &opts)
         .map(|mut v| v.remove(0))
         .with_context(|| format!("describing {} with {id}", path.display()))?;
     if let Some(out) = &field {
+        let Some(mesh) = geometry.as_mesh() else {
+            bail!("--field writes a coloured mesh; {} is a point cloud", path.display());
+        };
         let values = d.field.as_deref().unwrap_or_default();
         if values.len() != mesh.n_vertices() {
             bail!("the TD field has {} values for {} vertices", values.len(), mesh.n_vertices());
         }
         let scalar: Vec<f64> = values.iter().map(|&v| f64::from(v)).collect();
         let colors: Vec<[u8; 3]> = scalar.iter().map(|&v| blue_to_red(v)).collect();
-        let bytes = write_ply(&mesh, &[("td_field", &scalar)], Some(&colors));
+        let bytes = write_ply(mesh, &[("td_field", &scalar)], Some(&colors));
         std::fs::write(out, bytes).with_context(|| format!("writing {}", out.display()))?;
     }
     let stdout = std::io::stdout();
@@ -165,7 +168,13 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         timings.insert("total_s".into(), json!(t0.elapsed().as_secs_f64()));
         let out = json!({
             "mesh": path.display().to_string(),
-            "n_vertices": mesh.n_vertices(),
+            "kind": geometry.kind_str(),
+            "n_vertices": geometry.n_vertices(),
+            "n_faces": geometry.n_faces(),
+            // What the spectrum ran on (the spectral kinds): the Laplacian `auto` chose and
+            // its node count (the simplified mesh's vertices, or the surface sample's points).
+            "laplacian": d.basis.map(|b| b.laplacian.as_str()),
+            "spectral_vertices": d.basis.map(|b| b.nodes),
             "descriptor_id": id,
             "service_default": spec == DescriptorSpec::default(),
             "descriptor": d.values,
@@ -178,9 +187,10 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let default = if spec == DescriptorSpec::default() { " (the service default)" } else { "" };
     writeln!(
         stdout,
-        "{}: {} vertices, {id}{default}, {:.2} s",
+        "{}: {} {}, {id}{default}, {:.2} s",
         path.display(),
-        mesh.n_vertices(),
+        geometry.n_vertices(),
+        if geometry.as_mesh().is_some() { "vertices" } else { "points" },
         t0.elapsed().as_secs_f64()
     )?;
     let line: Vec<String> = d.values.iter().map(|v| format!("{v:.6}")).collect();

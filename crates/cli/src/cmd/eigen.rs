@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use serde_json::json;
-use tdsearch_mesh::{read_mesh, Format, Limits, TriMesh};
+use tdsearch_mesh::{read_geometry, read_mesh, Format, Geometry, Limits, TriMesh};
 use tdsearch_spectral::{laplace_beltrami_spectrum, EigenConfig, SolveStats, SpectralError};
 
 /// Arguments of `tdsearch eigen`.
@@ -53,6 +53,15 @@ pub(crate) fn load_mesh(path: &Path) -> anyhow::Result<TriMesh> {
     let loaded = read_mesh(&bytes, hint, &Limits::default())
         .with_context(|| format!("parsing {}", path.display()))?;
     Ok(loaded.mesh)
+}
+
+/// Reads and validates a mesh or a point cloud (a file with vertices and no faces).
+pub(crate) fn load_geometry(path: &Path) -> anyhow::Result<Geometry> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let hint = path.extension().and_then(|e| e.to_str()).and_then(Format::from_extension);
+    let loaded = read_geometry(&bytes, hint, &Limits::default())
+        .with_context(|| format!("parsing {}", path.display()))?;
+    Ok(loaded.geometry)
 }
 
 /// Solver timings and counters as JSON.

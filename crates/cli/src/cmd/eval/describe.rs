@@ -8,16 +8,16 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::{json, Value};
-use tdsearch_descriptor::{compute_many, ComputeOptions, Descriptor, DescriptorSpec};
+use tdsearch_descriptor::{compute_geometry, ComputeOptions, Descriptor, DescriptorSpec};
 use tdsearch_eval::{add_noise, noise_seed};
-use tdsearch_mesh::TriMesh;
+use tdsearch_mesh::Geometry;
 
-use crate::cmd::eigen::load_mesh;
+use crate::cmd::eigen::load_geometry;
 use crate::cmd::noise::seed_name;
 
 use super::Item;
 
-pub(super) fn mesh_hash(m: &TriMesh) -> u64 {
+pub(super) fn mesh_hash(m: &Geometry) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     let mut eat = |bytes: &[u8]| {
         for &b in bytes {
@@ -66,9 +66,27 @@ pub(super) fn cache_put(path: &Path, id: &str, values: &[f32]) -> anyhow::Result
     Ok(())
 }
 
-/// Seconds spent per spec (summed over its stages; a shared eigensolve counts for every spec
-/// that used it) and the number of meshes it was computed for (not cached).
-pub(super) type Timing = Vec<(f64, usize)>;
+/// Per spec, the seconds each mesh it was computed for (not cached) took (summed over its
+/// stages; a shared eigensolve counts for every spec that used it).
+pub(super) type Timing = Vec<Vec<f64>>;
+
+/// `seconds` summarised: count, mean, median, 95th and 99th percentile (nearest rank), max.
+pub(super) fn timing_summary(seconds: &[f64]) -> Value {
+    if seconds.is_empty() {
+        return Value::Null;
+    }
+    let mut v = seconds.to_vec();
+    v.sort_by(f64::total_cmp);
+    let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    json!({
+        "meshes": v.len(),
+        "mean": v.iter().sum::<f64>() / v.len() as f64,
+        "p50": rank(0.5),
+        "p95": rank(0.95),
+        "p99": rank(0.99),
+        "max": v[v.len() - 1],
+    })
+}
 
 /// Every spec's vector for one item, or why it could not be computed.
 pub(super) type ItemVectors = Vec<Result<Vec<f32>, String>>;
@@ -81,15 +99,15 @@ pub(super) fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
         .unwrap_or_else(|| "unknown panic".into())
 }
 
-/// `compute_many`, with a panic turned into an error (a bug, but one bad mesh must not stop
+/// `compute_geometry`, with a panic turned into an error (a bug, but one bad mesh must not stop
 /// an evaluation of hundreds).
 pub(super) fn compute_caught(
-    mesh: &TriMesh,
+    mesh: &Geometry,
     specs: &[DescriptorSpec],
     opts: &ComputeOptions,
 ) -> Result<Vec<Descriptor>, String> {
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| compute_many(mesh, specs, opts)))
-    {
+    let run = || compute_geometry(mesh, specs, opts);
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)) {
         Ok(Ok(v)) => Ok(v),
         Ok(Err(e)) => Err(e.to_string()),
         Err(p) => Err(format!("panicked: {}", panic_text(p.as_ref()))),
@@ -101,7 +119,7 @@ pub(super) fn compute_caught(
 /// D2 or EVD with it and each failure carries its own reason. The groups are those
 /// `compute_many` forms, so a spec's vector is the same either way.
 pub(super) fn compute_each(
-    mesh: &TriMesh,
+    mesh: &Geometry,
     specs: &[DescriptorSpec],
     opts: &ComputeOptions,
 ) -> Vec<Result<Descriptor, String>> {
@@ -140,13 +158,21 @@ pub(super) fn compute_each(
     out.into_iter().map(|r| r.unwrap_or_else(|| Err(err.clone()))).collect()
 }
 
-/// The mesh of one item: read, then perturbed for a noisy copy.
-pub(super) fn item_mesh(item: &Item) -> anyhow::Result<TriMesh> {
-    let clean = load_mesh(&item.file)?;
-    if item.nr > 0.0 {
-        Ok(add_noise(&clean, item.nr, noise_seed(&seed_name(&item.file), item.nr))?)
-    } else {
-        Ok(clean)
+/// The mesh or point cloud of one item: read, then perturbed for a noisy copy (noise moves
+/// vertices along their normals, so a point cloud has no noisy copy).
+pub(super) fn item_mesh(item: &Item) -> anyhow::Result<Geometry> {
+    let clean = load_geometry(&item.file)?;
+    if item.nr <= 0.0 {
+        return Ok(clean);
+    }
+    match clean {
+        Geometry::Mesh(m) => {
+            let seed = noise_seed(&seed_name(&item.file), item.nr);
+            Ok(Geometry::Mesh(add_noise(&m, item.nr, seed)?))
+        }
+        Geometry::Points(_) => {
+            anyhow::bail!("a point cloud has no normals to add noise along (--noise needs meshes)")
+        }
     }
 }
 
@@ -156,8 +182,9 @@ pub(super) fn describe_all(
     items: &[Item],
     specs: &[DescriptorSpec],
     cache: &Path,
+    opts: &ComputeOptions,
 ) -> anyhow::Result<(Vec<ItemVectors>, Timing)> {
-    let timing = std::sync::Mutex::new(vec![(0.0f64, 0usize); specs.len()]);
+    let timing = std::sync::Mutex::new(vec![Vec::<f64>::new(); specs.len()]);
     let ids: Vec<String> = specs.iter().map(DescriptorSpec::id).collect();
     let pb = ProgressBar::new(items.len() as u64);
     pb.set_style(
@@ -169,7 +196,6 @@ pub(super) fn describe_all(
     );
     let computed = AtomicUsize::new(0);
     let failed = AtomicUsize::new(0);
-    let opts = ComputeOptions { parallel_eigen: false, ..ComputeOptions::default() };
     let out: anyhow::Result<Vec<ItemVectors>> = items
         .par_iter()
         .map(|item| {
@@ -190,13 +216,12 @@ pub(super) fn describe_all(
             let missing: Vec<usize> = (0..specs.len()).filter(|&i| values[i].is_none()).collect();
             if !missing.is_empty() {
                 let todo: Vec<DescriptorSpec> = missing.iter().map(|&i| specs[i].clone()).collect();
-                let got = compute_each(&mesh, &todo, &opts);
+                let got = compute_each(&mesh, &todo, opts);
                 for (&i, d) in missing.iter().zip(got) {
                     match d {
                         Ok(d) => {
                             if let Ok(mut t) = timing.lock() {
-                                t[i].0 += d.timings.iter().map(|x| x.1).sum::<f64>();
-                                t[i].1 += 1;
+                                t[i].push(d.timings.iter().map(|x| x.1).sum::<f64>());
                             }
                             cache_put(&cache_path(cache, h, &ids[i]), &ids[i], &d.values)?;
                             values[i] = Some(Ok(d.values));

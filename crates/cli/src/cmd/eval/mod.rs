@@ -9,8 +9,10 @@
 //!   mAP, the PR curve, every shape whose descriptor failed and why, and the scopes of
 //!   `SCOPES`: all shapes (failures count as misses), the described shapes alone, and with
 //!   `--heldout` the held-out classes' and the other classes' queries against the whole
-//!   database (and the held-out shapes ranked among themselves alone, for comparison);
+//!   database (and the held-out shapes ranked among themselves alone, for comparison), and
+//!   the seconds per mesh (mean, p50, p95, p99, max of the meshes this run computed);
 //! - `summary.md`: those runs as one table, then the failures;
+//! - `vectors.jsonl`: this run's vectors (or failures), one line per item and descriptor;
 //! - `pr-<setting>.svg`: the precision-recall curves of every run of a setting (Figure 7);
 //! - `t-sensitivity-<setting>.svg`: NN/FT/ST/DCG against t for single-time TD runs that
 //!   differ only in t;
@@ -28,7 +30,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use serde_json::{json, Value};
-use tdsearch_descriptor::{DescriptorSpec, DIM};
+use tdsearch_descriptor::{ComputeOptions, DescriptorSpec, DEFAULT_SPECTRAL_VERTEX_BUDGET, DIM};
 use tdsearch_eval::{
     class_overlays, distance_heatmap, distance_matrix, evaluate, evaluate_queries, submatrix,
     top_k_table,
@@ -37,7 +39,7 @@ use tdsearch_eval::{
 mod describe;
 mod report;
 
-use describe::describe_all;
+use describe::{describe_all, timing_summary};
 use report::{eval_json, read_runs, write_plots, write_summary, METRICS_VERSION, SCOPES};
 
 /// Arguments of `tdsearch eval`.
@@ -76,6 +78,10 @@ pub(crate) struct Args {
     /// Worker threads of this run's own pool (default: all cores).
     #[arg(long)]
     jobs: Option<usize>,
+    /// Vertex budget of the spectral step (docs/HUGE_MESHES.md; 0 = full resolution). The
+    /// cache is keyed by mesh and descriptor id only: give each budget its own `--cache`.
+    #[arg(long, hide = true, default_value_t = DEFAULT_SPECTRAL_VERTEX_BUDGET)]
+    max_spectral_vertices: usize,
 }
 
 /// One item of the ranking: a mesh file at one noise level.
@@ -153,8 +159,52 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
+/// `vectors.jsonl`: one line per item and descriptor of this run (`item`, `class`, `file`,
+/// `noise`, `descriptor`, and `values` or the failure's `error`), for analyses of one's own.
+fn write_vectors(
+    path: &Path,
+    items: &[Item],
+    specs: &[DescriptorSpec],
+    vectors: &[describe::ItemVectors],
+) -> anyhow::Result<()> {
+    use std::io::Write;
+    let ids: Vec<String> = specs.iter().map(DescriptorSpec::id).collect();
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    for (item, got) in items.iter().zip(vectors) {
+        for (id, v) in ids.iter().zip(got) {
+            let mut line = json!({
+                "item": item.name,
+                "class": item.class,
+                "file": item.file.display().to_string(),
+                "noise": item.nr,
+                "descriptor": id,
+            });
+            match v {
+                Ok(values) => line["values"] = json!(values),
+                Err(e) => line["error"] = json!(e),
+            }
+            writeln!(w, "{line}")?;
+        }
+    }
+    w.flush()?;
+    Ok(())
+}
+
 fn run_in_pool(args: Args) -> anyhow::Result<()> {
-    let Args { dataset, labels, descriptors, noise, mix, out, cache, heldout, jobs: _ } = args;
+    let Args {
+        dataset,
+        labels,
+        descriptors,
+        noise,
+        mix,
+        out,
+        cache,
+        heldout,
+        jobs: _,
+        max_spectral_vertices,
+    } = args;
     let t0 = Instant::now();
     let specs = parse_specs(&descriptors)?;
     if let Some(nr) = noise.iter().find(|n| !(n.is_finite() && **n > 0.0)) {
@@ -193,7 +243,9 @@ fn run_in_pool(args: Args) -> anyhow::Result<()> {
         items.len(),
         specs.len()
     );
-    let (vectors, timing) = describe_all(&items, &specs, &cache)?;
+    let opts = ComputeOptions { parallel_eigen: false, max_spectral_vertices };
+    let (vectors, timing) = describe_all(&items, &specs, &cache, &opts)?;
+    write_vectors(&out.join("vectors.jsonl"), &items, &specs, &vectors)?;
 
     // Order by class (then name) for the pictures.
     let mut order: Vec<usize> = (0..items.len()).collect();
@@ -262,8 +314,14 @@ fn run_in_pool(args: Args) -> anyhow::Result<()> {
             "described": present.len(),
             "failed": failures.len(),
             "failures": failures,
-            "seconds_per_mesh": timing.get(s).filter(|t| t.1 > 0).map(|t| t.0 / t.1 as f64),
-            "meshes_computed": timing.get(s).map_or(0, |t| t.1),
+            "seconds_per_mesh": timing
+                .get(s)
+                .filter(|t| !t.is_empty())
+                .map(|t| t.iter().sum::<f64>() / t.len() as f64),
+            "meshes_computed": timing.get(s).map_or(0, Vec::len),
+            // Of the meshes computed by this run (cached ones are not timed), one mesh per
+            // thread (`--jobs`), the eigensolver on one thread.
+            "seconds": timing.get(s).map_or(Value::Null, |t| timing_summary(t)),
             "classes": scopes,
         });
         if !heldout.is_empty() {
