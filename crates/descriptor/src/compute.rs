@@ -12,7 +12,7 @@ use tdsearch_spectral::{
 
 use crate::error::DescriptorError;
 use crate::smooth::denoise;
-use crate::spec::{Denoise, DescriptorParams, DescriptorSpec, SpectrumKey, DIM};
+use crate::spec::{DescriptorParams, DescriptorSpec, SpectrumKey, DIM};
 use crate::td::{td, UnitSpectrum};
 
 /// Most Taubin pairs of the denoising step (each is two umbrella averages, O(edges)).
@@ -292,8 +292,8 @@ fn compute_input(
         }
         let denoised;
         let source = match key.denoise() {
-            Some(Denoise { start, stop }) => {
-                let (m, _pairs) = denoise(mesh, start, stop, MAX_DENOISE_PAIRS);
+            Some(d) => {
+                let (m, _pairs) = denoise(mesh, &d, MAX_DENOISE_PAIRS);
                 denoised = m;
                 timings.push(("denoise", t0.elapsed().as_secs_f64()));
                 &denoised

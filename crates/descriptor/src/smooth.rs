@@ -12,6 +12,7 @@
 use tdsearch_mesh::TriMesh;
 
 use crate::adjacency::neighbours;
+use crate::spec::Denoise;
 
 const LAMBDA: f64 = 0.5;
 const MU: f64 = -0.53;
@@ -58,8 +59,64 @@ fn area(p: &[[f64; 3]], faces: &[[u32; 3]]) -> f64 {
 /// well above the floor.
 const MIN_AREA_FRACTION: f64 = 0.02;
 
-/// The smoothed mesh and the number of lambda|mu pairs applied (at most `max_pairs`).
-pub(crate) fn denoise(mesh: &TriMesh, start: f64, stop: f64, max_pairs: usize) -> (TriMesh, usize) {
+/// The 25th percentile, weighted by edge length, of the angle in degrees (0 to 90, the
+/// orientation of the faces ignored) between the normals of the two faces at each edge: how
+/// much even the flattest quarter of the surface bends from face to face. An edge of more
+/// than two faces counts each consecutive pair (in the faces' order); boundary edges and
+/// zero-area faces do not count. 0 when no edge counts.
+pub(crate) fn bend_p25_degrees(mesh: &TriMesh) -> f64 {
+    let p = mesh.positions();
+    let normal = |f: &[u32; 3]| {
+        let [a, b, c] = f.map(|i| p[i as usize]);
+        let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+        let n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+        let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        (l > 0.0).then(|| n.map(|x| x / l))
+    };
+    let normals: Vec<Option<[f64; 3]>> = mesh.faces().iter().map(normal).collect();
+    let mut edges: Vec<(u32, u32, u32)> = Vec::with_capacity(3 * mesh.n_faces());
+    for (fi, f) in mesh.faces().iter().enumerate() {
+        for k in 0..3 {
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            edges.push((a.min(b), a.max(b), fi as u32));
+        }
+    }
+    edges.sort_unstable();
+    let mut bends: Vec<(f64, f64)> = Vec::new();
+    for w in edges.windows(2) {
+        let ((a, b, f), (c, d, g)) = (w[0], w[1]);
+        if (a, b) != (c, d) {
+            continue;
+        }
+        if let (Some(n), Some(m)) = (normals[f as usize], normals[g as usize]) {
+            let cos = (n[0] * m[0] + n[1] * m[1] + n[2] * m[2]).abs().min(1.0);
+            let (pa, pb) = (p[a as usize], p[b as usize]);
+            let len = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2))
+                .sqrt();
+            bends.push((cos.acos().to_degrees(), len));
+        }
+    }
+    bends.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
+    let total: f64 = bends.iter().map(|b| b.1).sum();
+    let mut acc = 0.0;
+    for &(angle, len) in &bends {
+        acc += len;
+        if acc >= 0.25 * total {
+            return angle;
+        }
+    }
+    0.0
+}
+
+/// The smoothed mesh and the number of lambda|mu pairs applied (at most `max_pairs`): none
+/// unless the first pair removes at least `d.start` of the area and the surface bends at
+/// least `d.gate_degrees` ([`bend_p25_degrees`]); then pairs while each removes `d.stop`.
+pub(crate) fn denoise(mesh: &TriMesh, d: &Denoise, max_pairs: usize) -> (TriMesh, usize) {
+    let (start, stop) = (d.start, d.stop);
+    if d.gate_degrees > 0.0 && bend_p25_degrees(mesh) < d.gate_degrees {
+        return (mesh.clone(), 0);
+    }
     let (row, nbr) = neighbours(mesh);
     let faces = mesh.faces();
     let mut p = mesh.positions().to_vec();
@@ -91,6 +148,8 @@ pub(crate) fn denoise(mesh: &TriMesh, start: f64, stop: f64, max_pairs: usize) -
 mod tests {
     use super::*;
 
+    const TD_MS: Denoise = Denoise { start: 0.05, stop: 0.005, gate_degrees: 0.0 };
+
     #[test]
     fn open_and_tiny_meshes_do_not_collapse_to_a_point() {
         // RELIABILITY.md F5: a flat unit square (all vertices on the boundary) and disjoint
@@ -116,7 +175,7 @@ mod tests {
         let tets = TriMesh::from_raw(p, f).unwrap();
         for mesh in [square, tets] {
             let a0 = mesh.surface_area();
-            let (m, _) = denoise(&mesh, 0.05, 0.005, 100);
+            let (m, _) = denoise(&mesh, &TD_MS, 100);
             let a = m.surface_area();
             assert!(a >= MIN_AREA_FRACTION * a0 * 0.999, "area {a} of {a0}");
             assert!(m.face_areas().iter().all(|&x| x > 0.0), "a face collapsed");
@@ -128,14 +187,14 @@ mod tests {
     #[test]
     fn smooth_meshes_are_left_alone_and_rough_ones_smoothed() {
         let s = geodesic_sphere(12);
-        let (same, used) = denoise(&s, 0.05, 0.005, 100);
+        let (same, used) = denoise(&s, &TD_MS, 100);
         assert_eq!(used, 0);
         assert_eq!(same, s);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let rough: Vec<[f64; 3]> =
             s.positions().iter().map(|p| p.map(|x| x + rng.random_range(-0.05..0.05))).collect();
         let rough = s.with_positions(rough).unwrap();
-        let (smooth, used) = denoise(&rough, 0.05, 0.005, 100);
+        let (smooth, used) = denoise(&rough, &TD_MS, 100);
         assert!(used > 0 && used < 100, "{used} pairs");
         // Closer to the unit sphere than the noisy input (radius error).
         let err = |m: &TriMesh| {
@@ -146,5 +205,49 @@ mod tests {
         };
         assert!(err(&smooth) < 0.5 * err(&rough), "{} vs {}", err(&smooth), err(&rough));
         assert!(smooth.surface_area() < rough.surface_area());
+    }
+
+    #[test]
+    fn the_gate_tells_noise_from_flat_and_coarse_surfaces() {
+        // A cube: its six face diagonals are flat (0 degrees) and outweigh a quarter of the
+        // edge length, so it does not count as rough, however much smoothing would shrink it.
+        let cube = TriMesh::from_raw(
+            (0..8)
+                .map(|i| [f64::from(i & 1), f64::from((i >> 1) & 1), f64::from(i >> 2)])
+                .collect(),
+            vec![
+                [0, 2, 1],
+                [1, 2, 3],
+                [4, 5, 6],
+                [5, 7, 6],
+                [0, 1, 4],
+                [1, 5, 4],
+                [2, 6, 3],
+                [3, 6, 7],
+                [0, 4, 2],
+                [2, 4, 6],
+                [1, 3, 5],
+                [3, 7, 5],
+            ],
+        )
+        .unwrap();
+        assert_eq!(bend_p25_degrees(&cube), 0.0);
+        let gated = Denoise { gate_degrees: 12.0, ..TD_MS };
+        let (same, used) = denoise(&cube, &gated, 100);
+        assert_eq!((used, &same), (0, &cube));
+        assert!(denoise(&cube, &TD_MS, 100).1 > 0, "without the gate the cube is smoothed");
+        // A fine sphere bends a few degrees per edge; the same sphere with noise of a tenth
+        // of its edge length bends far more, and is smoothed through the gate.
+        let s = geodesic_sphere(12);
+        let smooth_bend = bend_p25_degrees(&s);
+        assert!(smooth_bend > 0.0 && smooth_bend < 12.0, "{smooth_bend}");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let rough: Vec<[f64; 3]> =
+            s.positions().iter().map(|p| p.map(|x| x + rng.random_range(-0.05..0.05))).collect();
+        let rough = s.with_positions(rough).unwrap();
+        assert!(bend_p25_degrees(&rough) > 12.0, "{}", bend_p25_degrees(&rough));
+        assert!(denoise(&rough, &gated, 100).1 > 0);
+        // Flat: nothing bends.
+        assert_eq!(bend_p25_degrees(&tdsearch_mesh::primitives::grid_rect(5, 5)), 0.0);
     }
 }

@@ -149,13 +149,25 @@ pub struct Denoise {
     pub start: f64,
     /// Then keep smoothing while a pair removes at least this fraction.
     pub stop: f64,
+    /// And only if the surface is rough everywhere: the 25th percentile (by edge length) of
+    /// the angle between the normals of the faces at each edge is at least this many degrees
+    /// (id part `dn=START:STOP:GATE`; 0 = no gate, what `dn=START:STOP` means). Noise makes
+    /// every edge bend (TOSCA with the paper's noise NR 0.001 and 0.008: 13.6 to 28 degrees);
+    /// coarse, flat-sided or thin web and CAD meshes lose area to smoothing too, but they
+    /// have flat or gently bent edges (psb_train, shrec10, clean TOSCA: at most 11.8 degrees),
+    /// and smoothing them destroys the shape the descriptor should see.
+    pub gate_degrees: f64,
 }
 
 /// Parameters of ShapeDNA.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ShapeDnaSpec {
     /// Number of nonzero eigenvalues kept (at most [`DIM`]); the rest of the vector is zero.
     pub n: usize,
+    /// Adaptive Taubin denoising before the spectrum, as `td-ms`'s (id part `dn=START:STOP`;
+    /// `None`: the mesh as given). With the same setting and Laplacian as a TD spec, the two
+    /// share one eigensolve.
+    pub denoise: Option<Denoise>,
 }
 
 /// Parameters of D2.
@@ -209,15 +221,19 @@ const VERSION: &str = "v1";
 /// computed on (denoised or not, and how) and the Laplacian.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct SpectrumKey {
-    /// The denoising setting as the bits of `(start, stop)`, `None` for none.
-    denoise: Option<(u64, u64)>,
+    /// The denoising setting as the bits of `(start, stop, gate_degrees)`, `None` for none.
+    denoise: Option<(u64, u64, u64)>,
     laplacian: LaplacianKind,
 }
 
 impl SpectrumKey {
     /// The denoising setting, if any.
     pub fn denoise(&self) -> Option<Denoise> {
-        self.denoise.map(|(a, b)| Denoise { start: f64::from_bits(a), stop: f64::from_bits(b) })
+        self.denoise.map(|(a, b, g)| Denoise {
+            start: f64::from_bits(a),
+            stop: f64::from_bits(b),
+            gate_degrees: f64::from_bits(g),
+        })
     }
 
     /// The Laplacian.
@@ -262,9 +278,11 @@ impl DescriptorSpec {
                 quantity: TdQuantity::AvgDeficit,
                 weights: TdWeights::Area,
                 range: TdRange::Quantiles(0.02),
-                denoise: Some(Denoise { start: 0.05, stop: 0.005 }),
+                denoise: Some(Denoise { start: 0.05, stop: 0.005, gate_degrees: 12.0 }),
             }),
-            DescriptorKind::ShapeDna => DescriptorParams::ShapeDna(ShapeDnaSpec { n: 50 }),
+            DescriptorKind::ShapeDna => {
+                DescriptorParams::ShapeDna(ShapeDnaSpec { n: 50, denoise: None })
+            }
             DescriptorKind::D2 => DescriptorParams::D2(D2Spec { pairs: 1 << 20, seed: 0 }),
             DescriptorKind::Evd => DescriptorParams::Evd(EvdSpec { m: 256 }),
         };
@@ -288,8 +306,8 @@ impl DescriptorSpec {
     /// denoising setting and Laplacian, ShapeDNA with the undenoised TD kinds of its Laplacian.
     pub fn spectrum_key(&self) -> Option<SpectrumKey> {
         let denoise = match &self.params {
-            DescriptorParams::Td(p) => p.denoise.map(|d| (d.start.to_bits(), d.stop.to_bits())),
-            DescriptorParams::ShapeDna(_) => None,
+            DescriptorParams::Td(p) => p.denoise.map(Denoise::key_bits),
+            DescriptorParams::ShapeDna(p) => p.denoise.map(Denoise::key_bits),
             DescriptorParams::D2(_) | DescriptorParams::Evd(_) => return None,
         };
         Some(SpectrumKey { denoise, laplacian: self.laplacian })
@@ -358,21 +376,13 @@ impl DescriptorSpec {
                     TdRange::Quantiles(q) if (0.0..0.5).contains(&q) => {}
                     r => return bad(format!("invalid histogram range {r:?}")),
                 }
-                if let Some(d) = p.denoise {
-                    let ok = |e: f64| e > 0.0 && e < 1.0;
-                    if !(ok(d.start) && ok(d.stop) && d.stop <= d.start) {
-                        return bad(format!(
-                            "denoise thresholds must be in (0, 1) with stop <= start, got {d:?}"
-                        ));
-                    }
-                }
-                Ok(())
+                validate_denoise(p.denoise)
             }
             (DescriptorKind::ShapeDna, DescriptorParams::ShapeDna(p)) => {
                 if p.n == 0 || p.n > DIM {
                     return bad(format!("shapedna n must be in 1..={DIM}, got {}", p.n));
                 }
-                Ok(())
+                validate_denoise(p.denoise)
             }
             (DescriptorKind::D2, DescriptorParams::D2(p)) => {
                 if p.pairs == 0 || p.pairs > 1 << 26 {
@@ -411,7 +421,7 @@ impl DescriptorSpec {
                     s.push_str("/w=area");
                 }
                 if let Some(d) = p.denoise {
-                    let _ = write!(s, "/dn={}:{}", fmt_f64(d.start), fmt_f64(d.stop));
+                    let _ = write!(s, "/dn={}", d.id_value());
                 }
                 match p.range {
                     TdRange::MinMax => {}
@@ -428,6 +438,9 @@ impl DescriptorSpec {
             }
             DescriptorParams::ShapeDna(p) => {
                 let _ = write!(s, "/n={}/b={DIM}", p.n);
+                if let Some(d) = p.denoise {
+                    let _ = write!(s, "/dn={}", d.id_value());
+                }
             }
             DescriptorParams::D2(p) => {
                 let _ = write!(s, "/pairs={}/seed={}/b={DIM}", p.pairs, p.seed);
@@ -496,14 +509,24 @@ impl DescriptorSpec {
                 (DescriptorParams::Td(p), "unit") => p.scaling = TdScaling::UnitArea,
                 (DescriptorParams::Td(p), "orig") => p.scaling = TdScaling::Original,
                 (DescriptorParams::Td(p), "k") => p.k = int(value)?,
-                (DescriptorParams::Td(p), "dn") => {
-                    p.denoise = if value == "none" {
+                (DescriptorParams::Td(TdSpec { denoise, .. }), "dn")
+                | (DescriptorParams::ShapeDna(ShapeDnaSpec { denoise, .. }), "dn") => {
+                    *denoise = if value == "none" {
                         None
-                    } else if let Some((a, b)) = value.split_once(':') {
-                        Some(Denoise { start: num(a)?, stop: num(b)? })
                     } else {
-                        let e = num(value)?;
-                        Some(Denoise { start: e, stop: e })
+                        let v: Vec<f64> = value.split(':').map(num).collect::<Result<_, _>>()?;
+                        match v[..] {
+                            [e] => Some(Denoise { start: e, stop: e, gate_degrees: 0.0 }),
+                            [start, stop] => Some(Denoise { start, stop, gate_degrees: 0.0 }),
+                            [start, stop, gate_degrees] => {
+                                Some(Denoise { start, stop, gate_degrees })
+                            }
+                            _ => {
+                                return Err(bad(format!(
+                                    "dn: expected START:STOP[:GATE], got {value:?}"
+                                )))
+                            }
+                        }
                     };
                 }
                 (DescriptorParams::Td(p), "t") => {
@@ -560,6 +583,40 @@ impl std::str::FromStr for DescriptorSpec {
     type Err = DescriptorError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         Self::parse(s)
+    }
+}
+
+impl Denoise {
+    fn key_bits(self) -> (u64, u64, u64) {
+        (self.start.to_bits(), self.stop.to_bits(), self.gate_degrees.to_bits())
+    }
+
+    /// `START:STOP`, or `START:STOP:GATE` with a gate.
+    fn id_value(&self) -> String {
+        let mut v = format!("{}:{}", fmt_f64(self.start), fmt_f64(self.stop));
+        if self.gate_degrees != 0.0 {
+            let _ = write!(v, ":{}", fmt_f64(self.gate_degrees));
+        }
+        v
+    }
+}
+
+/// Denoising thresholds in (0, 1) with `stop <= start`, a gate in [0, 90) degrees.
+fn validate_denoise(d: Option<Denoise>) -> Result<(), DescriptorError> {
+    let ok = |e: f64| e > 0.0 && e < 1.0;
+    match d {
+        Some(d)
+            if !(ok(d.start)
+                && ok(d.stop)
+                && d.stop <= d.start
+                && (0.0..90.0).contains(&d.gate_degrees)) =>
+        {
+            Err(DescriptorError::InvalidSpec(format!(
+                "denoise thresholds must be in (0, 1) with stop <= start and the gate in [0, 90) \
+                 degrees, got {d:?}"
+            )))
+        }
+        _ => Ok(()),
     }
 }
 

@@ -33,8 +33,24 @@ fn default_laplacians_and_ids_without_an_l_part() {
     assert_eq!(ms.laplacian(), LaplacianKind::Auto);
     assert_eq!(
         ms.id(),
-        "td-ms/v1/unit/t=0.1/k=64/b=128/q=deficit/w=area/dn=0.05:0.005/r=q0.02/L=auto"
+        "td-ms/v1/unit/t=0.1/k=64/b=128/q=deficit/w=area/dn=0.05:0.005:12/r=q0.02/L=auto"
     );
+    // The session-4 default (no denoising gate) keeps its meaning: a different descriptor.
+    let ungated = DescriptorSpec::parse(
+        "td-ms/v1/unit/t=0.1/k=64/b=128/q=deficit/w=area/dn=0.05:0.005/r=q0.02/L=auto",
+    )
+    .unwrap();
+    let DescriptorParams::Td(p) = ungated.params() else { panic!("not td") };
+    assert_eq!(p.denoise.map(|d| d.gate_degrees), Some(0.0));
+    assert_ne!(ungated, ms);
+    assert_ne!(ungated.spectrum_key(), ms.spectrum_key());
+    assert_eq!(DescriptorSpec::parse(&ungated.id()).unwrap(), ungated);
+    assert!(DescriptorSpec::parse("td-ms/dn=0.05:0.005:95").is_err());
+    assert!(DescriptorSpec::parse("td-ms/dn=0.05:0.005:1:2").is_err());
+    // ShapeDNA takes a denoising setting too, and then shares td-ms's eigensolve.
+    let dna = DescriptorSpec::parse("shapedna/dn=0.05:0.005:12/L=auto").unwrap();
+    assert_eq!(dna.id(), "shapedna/v1/n=50/b=128/dn=0.05:0.005:12/L=auto");
+    assert_eq!(dna.spectrum_key(), ms.spectrum_key());
     let old = DescriptorSpec::parse(
         "td-ms/v1/unit/t=0.1/k=64/b=128/q=deficit/w=area/dn=0.05:0.005/r=q0.02",
     )
