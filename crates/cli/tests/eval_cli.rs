@@ -129,6 +129,7 @@ fn eval_lists_a_broken_mesh_and_scores_it_as_a_miss() {
     // Scaled copies have equal D2 vectors (see D2).
     let s4 = lines.iter().find(|l| l["item"] == "s4").unwrap();
     assert_eq!(s1["values"], s4["values"]);
+    assert!(s1["seconds"].as_f64().is_some_and(|x| x > 0.0), "{s1}");
 
     let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(

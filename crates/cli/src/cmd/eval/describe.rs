@@ -66,9 +66,9 @@ pub(super) fn cache_put(path: &Path, id: &str, values: &[f32]) -> anyhow::Result
     Ok(())
 }
 
-/// Per spec, the seconds each mesh it was computed for (not cached) took (summed over its
-/// stages; a shared eigensolve counts for every spec that used it).
-pub(super) type Timing = Vec<Vec<f64>>;
+/// Per spec, `(item index, seconds)` of each item it was computed for (not cached; summed
+/// over its stages, a shared eigensolve counting for every spec that used it).
+pub(super) type Timing = Vec<Vec<(usize, f64)>>;
 
 /// `seconds` summarised: count, mean, median, 95th and 99th percentile (nearest rank), max.
 pub(super) fn timing_summary(seconds: &[f64]) -> Value {
@@ -184,7 +184,7 @@ pub(super) fn describe_all(
     cache: &Path,
     opts: &ComputeOptions,
 ) -> anyhow::Result<(Vec<ItemVectors>, Timing)> {
-    let timing = std::sync::Mutex::new(vec![Vec::<f64>::new(); specs.len()]);
+    let timing = std::sync::Mutex::new(vec![Vec::<(usize, f64)>::new(); specs.len()]);
     let ids: Vec<String> = specs.iter().map(DescriptorSpec::id).collect();
     let pb = ProgressBar::new(items.len() as u64);
     pb.set_style(
@@ -198,7 +198,8 @@ pub(super) fn describe_all(
     let failed = AtomicUsize::new(0);
     let out: anyhow::Result<Vec<ItemVectors>> = items
         .par_iter()
-        .map(|item| {
+        .enumerate()
+        .map(|(index, item)| {
             pb.set_message(item.name.clone());
             let mesh = match item_mesh(item) {
                 Ok(m) => m,
@@ -221,7 +222,7 @@ pub(super) fn describe_all(
                     match d {
                         Ok(d) => {
                             if let Ok(mut t) = timing.lock() {
-                                t[i].push(d.timings.iter().map(|x| x.1).sum::<f64>());
+                                t[i].push((index, d.timings.iter().map(|x| x.1).sum::<f64>()));
                             }
                             cache_put(&cache_path(cache, h, &ids[i]), &ids[i], &d.values)?;
                             values[i] = Some(Ok(d.values));

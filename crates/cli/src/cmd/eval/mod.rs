@@ -160,20 +160,28 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// `vectors.jsonl`: one line per item and descriptor of this run (`item`, `class`, `file`,
-/// `noise`, `descriptor`, and `values` or the failure's `error`), for analyses of one's own.
+/// `noise`, `descriptor`, and `values` or the failure's `error`, and `seconds` when this run
+/// computed it), for analyses of one's own.
 fn write_vectors(
     path: &Path,
     items: &[Item],
     specs: &[DescriptorSpec],
     vectors: &[describe::ItemVectors],
+    timing: &describe::Timing,
 ) -> anyhow::Result<()> {
     use std::io::Write;
     let ids: Vec<String> = specs.iter().map(DescriptorSpec::id).collect();
     let file =
         std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut w = std::io::BufWriter::new(file);
-    for (item, got) in items.iter().zip(vectors) {
-        for (id, v) in ids.iter().zip(got) {
+    let mut seconds = vec![vec![None; specs.len()]; items.len()];
+    for (s, t) in timing.iter().enumerate() {
+        for &(i, secs) in t {
+            seconds[i][s] = Some(secs);
+        }
+    }
+    for ((item, got), secs) in items.iter().zip(vectors).zip(&seconds) {
+        for ((id, v), secs) in ids.iter().zip(got).zip(secs) {
             let mut line = json!({
                 "item": item.name,
                 "class": item.class,
@@ -184,6 +192,9 @@ fn write_vectors(
             match v {
                 Ok(values) => line["values"] = json!(values),
                 Err(e) => line["error"] = json!(e),
+            }
+            if let Some(secs) = secs {
+                line["seconds"] = json!(secs);
             }
             writeln!(w, "{line}")?;
         }
@@ -245,7 +256,7 @@ fn run_in_pool(args: Args) -> anyhow::Result<()> {
     );
     let opts = ComputeOptions { parallel_eigen: false, max_spectral_vertices };
     let (vectors, timing) = describe_all(&items, &specs, &cache, &opts)?;
-    write_vectors(&out.join("vectors.jsonl"), &items, &specs, &vectors)?;
+    write_vectors(&out.join("vectors.jsonl"), &items, &specs, &vectors, &timing)?;
 
     // Order by class (then name) for the pictures.
     let mut order: Vec<usize> = (0..items.len()).collect();
@@ -317,11 +328,13 @@ fn run_in_pool(args: Args) -> anyhow::Result<()> {
             "seconds_per_mesh": timing
                 .get(s)
                 .filter(|t| !t.is_empty())
-                .map(|t| t.iter().sum::<f64>() / t.len() as f64),
+                .map(|t| t.iter().map(|x| x.1).sum::<f64>() / t.len() as f64),
             "meshes_computed": timing.get(s).map_or(0, Vec::len),
             // Of the meshes computed by this run (cached ones are not timed), one mesh per
             // thread (`--jobs`), the eigensolver on one thread.
-            "seconds": timing.get(s).map_or(Value::Null, |t| timing_summary(t)),
+            "seconds": timing.get(s).map_or(Value::Null, |t| {
+                timing_summary(&t.iter().map(|x| x.1).collect::<Vec<_>>())
+            }),
             "classes": scopes,
         });
         if !heldout.is_empty() {
