@@ -66,15 +66,7 @@ const MIN_AREA_FRACTION: f64 = 0.02;
 /// zero-area faces do not count. 0 when no edge counts.
 pub(crate) fn bend_p25_degrees(mesh: &TriMesh) -> f64 {
     let p = mesh.positions();
-    let normal = |f: &[u32; 3]| {
-        let [a, b, c] = f.map(|i| p[i as usize]);
-        let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-        let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-        let n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
-        let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-        (l > 0.0).then(|| n.map(|x| x / l))
-    };
-    let normals: Vec<Option<[f64; 3]>> = mesh.faces().iter().map(normal).collect();
+    let normals = mesh.face_normals();
     let mut edges: Vec<(u32, u32, u32)> = Vec::with_capacity(3 * mesh.n_faces());
     for (fi, f) in mesh.faces().iter().enumerate() {
         for k in 0..3 {
@@ -114,9 +106,6 @@ pub(crate) fn bend_p25_degrees(mesh: &TriMesh) -> f64 {
 /// least `d.gate_degrees` ([`bend_p25_degrees`]); then pairs while each removes `d.stop`.
 pub(crate) fn denoise(mesh: &TriMesh, d: &Denoise, max_pairs: usize) -> (TriMesh, usize) {
     let (start, stop) = (d.start, d.stop);
-    if d.gate_degrees > 0.0 && bend_p25_degrees(mesh) < d.gate_degrees {
-        return (mesh.clone(), 0);
-    }
     let (row, nbr) = neighbours(mesh);
     let faces = mesh.faces();
     let mut p = mesh.positions().to_vec();
@@ -128,6 +117,10 @@ pub(crate) fn denoise(mesh: &TriMesh, d: &Denoise, max_pairs: usize) -> (TriMesh
         let b = area(&q, faces);
         let eps = if used == 0 { start } else { stop };
         if !(b.is_finite() && b < (1.0 - eps) * a) || b < floor {
+            break;
+        }
+        // The gate is asked only of a surface the area test would smooth (most are not).
+        if used == 0 && d.gate_degrees > 0.0 && bend_p25_degrees(mesh) < d.gate_degrees {
             break;
         }
         p = q;

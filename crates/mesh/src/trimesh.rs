@@ -199,6 +199,24 @@ impl TriMesh {
         self.faces.iter().map(|f| triangle_area(&self.positions, f)).collect()
     }
 
+    /// Unit normal of each face (right-handed in the face's vertex order), `#F`; `None` for a
+    /// face whose normal has no direction (zero area).
+    pub fn face_normals(&self) -> Vec<Option<[f64; 3]>> {
+        let p = &self.positions;
+        self.faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|i| p[i as usize]);
+                let n = cross(
+                    [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+                    [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
+                );
+                let l = dot(n, n).sqrt();
+                (l > 0.0 && l.is_finite()).then(|| n.map(|x| x / l))
+            })
+            .collect()
+    }
+
     /// Total surface area.
     pub fn surface_area(&self) -> f64 {
         self.faces.iter().map(|f| triangle_area(&self.positions, f)).sum()

@@ -48,8 +48,7 @@ pub(crate) struct Args {
 /// Reads and validates a mesh file, the format detected from the bytes (the extension as a
 /// fallback).
 pub(crate) fn load_mesh(path: &Path) -> anyhow::Result<TriMesh> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let hint = path.extension().and_then(|e| e.to_str()).and_then(Format::from_extension);
+    let (bytes, hint) = read_file(path)?;
     let loaded = read_mesh(&bytes, hint, &Limits::default())
         .with_context(|| format!("parsing {}", path.display()))?;
     Ok(loaded.mesh)
@@ -57,11 +56,17 @@ pub(crate) fn load_mesh(path: &Path) -> anyhow::Result<TriMesh> {
 
 /// Reads and validates a mesh or a point cloud (a file with vertices and no faces).
 pub(crate) fn load_geometry(path: &Path) -> anyhow::Result<Geometry> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let hint = path.extension().and_then(|e| e.to_str()).and_then(Format::from_extension);
+    let (bytes, hint) = read_file(path)?;
     let loaded = read_geometry(&bytes, hint, &Limits::default())
         .with_context(|| format!("parsing {}", path.display()))?;
     Ok(loaded.geometry)
+}
+
+/// A file's bytes and the format its extension suggests.
+fn read_file(path: &Path) -> anyhow::Result<(Vec<u8>, Option<Format>)> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let hint = path.extension().and_then(|e| e.to_str()).and_then(Format::from_extension);
+    Ok((bytes, hint))
 }
 
 /// Solver timings and counters as JSON.
