@@ -12,8 +12,8 @@ use tdsearch_spectral::{
 
 use crate::error::DescriptorError;
 use crate::smooth::denoise;
-use crate::spec::{DescriptorParams, DescriptorSpec, SpectrumKey, DIM};
-use crate::td::{td, UnitSpectrum};
+use crate::spec::{DescriptorParams, DescriptorSpec, HybridSpec, SpectrumKey, DIM};
+use crate::td::{td, td_len, UnitSpectrum};
 
 /// Most Taubin pairs of the denoising step (each is two umbrella averages, O(edges)).
 const MAX_DENOISE_PAIRS: usize = 100;
@@ -217,6 +217,7 @@ fn compute_input(
         let k = match s.params() {
             DescriptorParams::Td(p) => p.k,
             DescriptorParams::ShapeDna(p) => p.n + 1,
+            DescriptorParams::Hybrid(p) => p.td.k.max(p.dna + 1),
             _ => 0,
         };
         if let Some(key) = s.spectrum_key() {
@@ -363,23 +364,31 @@ fn compute_input(
             let t0 = Instant::now();
             let mut timings = Vec::new();
             let basis = spec.spectrum_key().map(|_| find(spec).basis);
+            // Spectrum nodes -> working vertices (samples, thinned points) -> input vertices
+            // (simplification).
+            let to_input = |g: &Shared, f: Vec<f32>| -> Vec<f32> {
+                let f = match &g.to_node {
+                    Some(map) => map.iter().map(|&j| f[j as usize]).collect(),
+                    None => f,
+                };
+                match &simplified {
+                    Some((_, transfer)) => transfer.iter().map(|&j| f[j as usize]).collect(),
+                    None => f,
+                }
+            };
             let (values, field, stage) = match spec.params() {
                 DescriptorParams::Td(p) => {
                     let g = find(spec);
                     timings.extend_from_slice(&g.timings);
                     let u = UnitSpectrum { spectrum: &g.spectrum, mass: &g.mass, area: g.area };
                     let (v, f) = td(&u, p);
-                    // Spectrum nodes -> working vertices (samples, thinned points) -> input
-                    // vertices (simplification).
-                    let f = match &g.to_node {
-                        Some(map) => map.iter().map(|&j| f[j as usize]).collect(),
-                        None => f,
-                    };
-                    let f = match &simplified {
-                        Some((_, transfer)) => transfer.iter().map(|&j| f[j as usize]).collect(),
-                        None => f,
-                    };
-                    (v, Some(f), "td")
+                    (v, Some(to_input(g, f)), "td")
+                }
+                DescriptorParams::Hybrid(p) => {
+                    let g = find(spec);
+                    timings.extend_from_slice(&g.timings);
+                    let (v, f) = hybrid(g, p);
+                    (v, Some(to_input(g, f)), "hybrid")
                 }
                 DescriptorParams::ShapeDna(p) => {
                     let g = find(spec);
@@ -415,6 +424,30 @@ fn compute_input(
             Ok(Descriptor { values, field, timings, basis })
         })
         .collect()
+}
+
+/// Entries of the hybrid's spectrum block are clamped to `[-HYBRID_LOG_CLAMP, HYBRID_LOG_CLAMP]`
+/// (a ratio of `e^5 = 148` to Weyl's law either way; on the shared sets the block's entries
+/// stay within `[-4.4, 3.1]` except where a mesh in loose pieces has near-zero eigenvalues).
+const HYBRID_LOG_CLAMP: f64 = 5.0;
+
+/// The hybrid vector ([`HybridSpec`]'s two blocks) and the TD block's per-vertex field.
+fn hybrid(g: &Shared, p: &HybridSpec) -> (Vec<f32>, Vec<f32>) {
+    let n_td = DIM - p.dna;
+    let u = UnitSpectrum { spectrum: &g.spectrum, mass: &g.mass, area: g.area };
+    let (quantiles, field) = td_len(&u, &p.td, n_td);
+    let td_scale = 1.0 / (n_td as f64).sqrt();
+    let mut v: Vec<f32> = quantiles.iter().map(|&q| (f64::from(q) * td_scale) as f32).collect();
+    let dna_scale = p.dna_weight / (p.dna as f64).sqrt();
+    let lambda_a = shape_dna(&g.spectrum, g.unit_area, p.dna);
+    v.extend((0..p.dna).map(|i| {
+        // lambda_i A / (4 pi i), i = 1.. (Weyl: about 1); a missing eigenvalue counts as 1.
+        let weyl =
+            lambda_a.get(i).map_or(1.0, |la| la / (4.0 * std::f64::consts::PI * (i + 1) as f64));
+        let log = if weyl > 0.0 { weyl.ln() } else { -HYBRID_LOG_CLAMP };
+        (dna_scale * log.clamp(-HYBRID_LOG_CLAMP, HYBRID_LOG_CLAMP)) as f32
+    }));
+    (v, field)
 }
 
 /// Euclidean (L2) distance between two descriptors; a length mismatch counts the missing

@@ -41,8 +41,8 @@ pub use crate::{
     },
     error::DescriptorError,
     spec::{
-        D2Spec, Denoise, DescriptorKind, DescriptorParams, DescriptorSpec, EvdSpec, ShapeDnaSpec,
-        SpectrumKey, TdQuantity, TdRange, TdScaling, TdSpec, TdWeights, DIM,
+        D2Spec, Denoise, DescriptorKind, DescriptorParams, DescriptorSpec, EvdSpec, HybridSpec,
+        ShapeDnaSpec, SpectrumKey, TdQuantity, TdRange, TdScaling, TdSpec, TdWeights, DIM,
     },
 };
 /// The Laplacian a spectral descriptor is computed on ([`DescriptorSpec::laplacian`]).

@@ -14,8 +14,13 @@ pub(crate) struct UnitSpectrum<'a> {
 
 /// The TD vector ([`DIM`] numbers) and the per-vertex field in `[0, 1]` of `times[len / 2]`.
 pub(crate) fn td(u: &UnitSpectrum<'_>, p: &TdSpec) -> (Vec<f32>, Vec<f32>) {
-    let per = DIM / p.times.len();
-    let mut out = Vec::with_capacity(DIM);
+    td_len(u, p, DIM)
+}
+
+/// [`td`] with `len` numbers (`len / times` per heat time, zero-padded to `len`).
+pub(crate) fn td_len(u: &UnitSpectrum<'_>, p: &TdSpec, len: usize) -> (Vec<f32>, Vec<f32>) {
+    let per = len / p.times.len();
+    let mut out = Vec::with_capacity(len);
     let mut field = Vec::new();
     let ones;
     let weights: &[f64] = match p.weights {
@@ -46,7 +51,7 @@ pub(crate) fn td(u: &UnitSpectrum<'_>, p: &TdSpec) -> (Vec<f32>, Vec<f32>) {
             field = unit.into_iter().map(|x| x as f32).collect();
         }
     }
-    out.resize(DIM, 0.0);
+    out.resize(len, 0.0);
     (out, field)
 }
 

@@ -22,11 +22,16 @@ fn transformed(m: &TriMesh, scale: f64) -> TriMesh {
 }
 
 fn specs() -> Vec<DescriptorSpec> {
-    let mut v: Vec<DescriptorSpec> =
-        [DescriptorKind::Td, DescriptorKind::TdMs, DescriptorKind::ShapeDna, DescriptorKind::Evd]
-            .into_iter()
-            .map(DescriptorSpec::default_for)
-            .collect();
+    let mut v: Vec<DescriptorSpec> = [
+        DescriptorKind::Td,
+        DescriptorKind::TdMs,
+        DescriptorKind::ShapeDna,
+        DescriptorKind::Evd,
+        DescriptorKind::Hybrid,
+    ]
+    .into_iter()
+    .map(DescriptorSpec::default_for)
+    .collect();
     v.push(DescriptorSpec::parse("d2/pairs=200000").unwrap());
     v.push(DescriptorSpec::parse("td-ms/k=60").unwrap());
     v
@@ -40,8 +45,13 @@ fn every_descriptor_has_dim_entries_and_td_has_a_field() {
     for (s, d) in specs.iter().zip(&out) {
         assert_eq!(d.values.len(), DIM, "{}", s.id());
         assert!(d.values.iter().all(|x| x.is_finite()), "{}", s.id());
-        let is_td =
-            matches!(s.kind(), DescriptorKind::Td | DescriptorKind::TdPaper | DescriptorKind::TdMs);
+        let is_td = matches!(
+            s.kind(),
+            DescriptorKind::Td
+                | DescriptorKind::TdPaper
+                | DescriptorKind::TdMs
+                | DescriptorKind::Hybrid
+        );
         assert_eq!(d.field.is_some(), is_td, "{}", s.id());
         if let Some(f) = &d.field {
             assert_eq!(f.len(), m.n_vertices());
@@ -124,4 +134,44 @@ fn default_descriptor_survives_vertex_noise() {
     let (rw, ro) = (ratio(&with), ratio(&without));
     assert!(rw < 1.0, "denoised noisy copy is farther than another shape: {rw}");
     assert!(rw < ro, "denoising did not help: {rw} vs {ro} without");
+}
+
+/// The hybrid default on the round sphere, against its analytic spectrum: eigenvalues
+/// `l (l + 1) / R^2` with multiplicity `2l + 1`, `R^2 = 1 / (4 pi)` at unit area. The TD block
+/// is constant (every point is alike) at `log10(4 pi t (H_t(x,x) - 1))`,
+/// `H_t(x,x) = sum_{l <= 7} (2l + 1) exp(-4 pi l (l + 1) t)` for the 64 eigenpairs of
+/// `l <= 7`, over `sqrt(DIM - dna)`; the spectrum block is
+/// `wdna log(l (l + 1) / i) / sqrt(dna)` for the i-th nonzero eigenvalue.
+#[test]
+fn hybrid_matches_the_analytic_sphere() {
+    use std::f64::consts::PI;
+    use tdsearch_descriptor::DescriptorParams;
+    let spec = DescriptorSpec::default();
+    assert_eq!(spec.kind(), DescriptorKind::Hybrid);
+    let DescriptorParams::Hybrid(p) = spec.params() else { panic!("not hybrid") };
+    assert_eq!((p.td.k, p.td.times.as_slice()), (64, &[0.1][..]));
+    let d = compute(&geodesic_sphere(16), &spec).unwrap();
+    let n_td = DIM - p.dna;
+    let t = p.td.times[0];
+    let h: f64 = (1..=7)
+        .map(|l: i32| f64::from(2 * l + 1) * (-4.0 * PI * f64::from(l * (l + 1)) * t).exp())
+        .sum();
+    let td_expected = (4.0 * PI * t * h).log10() / (n_td as f64).sqrt();
+    for (j, &v) in d.values[..n_td].iter().enumerate() {
+        assert!((f64::from(v) - td_expected).abs() < 2e-3, "TD entry {j}: {v} vs {td_expected}");
+    }
+    let mut l = 1;
+    for i in 1..=p.dna {
+        if i > l * (l + 2) {
+            l += 1; // the nonzero eigenvalues of degree l are the indices l^2 .. l^2 + 2l
+        }
+        let expected =
+            p.dna_weight * ((l * (l + 1)) as f64 / i as f64).ln() / (p.dna as f64).sqrt();
+        let got = f64::from(d.values[n_td + i - 1]);
+        // The mesh's eigenvalues approach the sphere's from below, by < 1% up to l = 4.
+        assert!(
+            (got - expected).abs() < 0.01 * p.dna_weight,
+            "eigenvalue {i} (l = {l}): {got} vs {expected}"
+        );
+    }
 }

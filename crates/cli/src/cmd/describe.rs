@@ -2,10 +2,11 @@
 //! (`DescriptorSpec::default()`, so a vector printed here can be sent to `POST /v1/search`
 //! and compared with the stored ones), optionally with the TD field written as a coloured PLY.
 //!
-//! `--t`, `--k` and `--mode` adjust a TD kind (`td`, `td-paper`, `td-ms`): they replace the
-//! heat times, the eigenpair count and the scaling of the chosen spec, exactly as the id parts
-//! `t=`, `k=` and `unit`/`orig` do (the printed id says what was computed). They are refused
-//! for the other kinds, whose parameters are set in their id (`shapedna/n=30`).
+//! `--t`, `--k` and `--mode` adjust a TD kind (`td`, `td-paper`, `td-ms`) or the TD block of
+//! `hybrid`: they replace the heat times, the eigenpair count and the scaling of the chosen
+//! spec, exactly as the id parts `t=`, `k=` and `unit`/`orig` do (the printed id says what was
+//! computed). They are refused for the other kinds, whose parameters are set in their id
+//! (`shapedna/n=30`).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -14,8 +15,7 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use serde_json::{json, Value};
 use tdsearch_descriptor::{
-    compute_geometry, ComputeOptions, DescriptorKind, DescriptorParams, DescriptorSpec, TdScaling,
-    TdSpec,
+    compute_geometry, ComputeOptions, DescriptorKind, DescriptorSpec, TdScaling,
 };
 use tdsearch_mesh::write_ply;
 
@@ -36,7 +36,7 @@ pub(crate) enum Mode {
 pub(crate) struct Args {
     /// Mesh file (PLY, OFF, OBJ or STL).
     mesh: PathBuf,
-    /// Descriptor name (`td-ms`, `td`, `td-paper`, `shapedna`, `d2`, `evd`) or id
+    /// Descriptor name (`hybrid`, `td-ms`, `td`, `td-paper`, `shapedna`, `d2`, `evd`) or id
     /// (`td/t=0.003`). Default: the service's default descriptor.
     #[arg(long, short = 'd', value_name = "NAME_OR_ID")]
     descriptor: Option<String>,
@@ -91,15 +91,15 @@ fn select_spec(
     if t.is_none() && k.is_none() && mode.is_none() {
         return Ok(base);
     }
-    let DescriptorParams::Td(p) = base.params() else {
+    let mut params = base.params().clone();
+    let Some(p) = params.td_mut() else {
         bail!(
-            "--t, --k and --mode apply to the TD kinds (td, td-paper, td-ms), not {}; set its \
-             parameters in the id instead (e.g. {})",
+            "--t, --k and --mode apply to the TD kinds (td, td-paper, td-ms, hybrid), not {}; \
+             set its parameters in the id instead (e.g. {})",
             base.name(),
             base.id()
         );
     };
-    let mut p: TdSpec = p.clone();
     if let Some(t) = t {
         p.times = vec![t];
     }
@@ -111,28 +111,27 @@ fn select_spec(
         Some(Mode::Paper) => p.scaling = TdScaling::Original,
         None => {}
     }
-    DescriptorSpec::new(base.kind(), DescriptorParams::Td(p))
-        .context("--t, --k and --mode give invalid parameters")
+    DescriptorSpec::new(base.kind(), params).context("--t, --k and --mode give invalid parameters")
 }
 
 /// The TD parameters as JSON (`null` for the other kinds).
 fn td_params_json(spec: &DescriptorSpec) -> Value {
-    match spec.params() {
-        DescriptorParams::Td(p) => json!({
+    match spec.params().td() {
+        Some(p) => json!({
             "k": p.k,
             "t": p.times,
             "scaling": match p.scaling { TdScaling::UnitArea => "unit-area", TdScaling::Original => "original" },
         }),
-        _ => Value::Null,
+        None => Value::Null,
     }
 }
 
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let Args { mesh: path, descriptor, t, k, mode, json, field, max_vertices } = args;
     let spec = select_spec(descriptor.as_deref(), t, k, mode)?;
-    if field.is_some() && !matches!(spec.params(), DescriptorParams::Td(_)) {
+    if field.is_some() && spec.params().td().is_none() {
         bail!(
-            "--field needs a TD kind (td, td-paper, td-ms); {} has no per-vertex field",
+            "--field needs a TD kind (td, td-paper, td-ms, hybrid); {} has no per-vertex field",
             spec.id()
         );
     }
@@ -219,8 +218,8 @@ mod tests {
         let s = select_spec(Some("td"), Some(0.05), Some(100), None).unwrap();
         assert_eq!(s.id(), "td/v1/unit/t=0.05/k=100/b=128");
         let s = select_spec(None, Some(0.2), None, None).unwrap();
-        assert_eq!(s.kind(), DescriptorKind::TdMs);
-        assert_eq!(s, DescriptorSpec::parse("td-ms/t=0.2").unwrap());
+        assert_eq!(s.kind(), DescriptorKind::Hybrid);
+        assert_eq!(s, DescriptorSpec::parse("hybrid/t=0.2").unwrap());
         let s = select_spec(Some("td"), None, None, Some(Mode::Paper)).unwrap();
         assert_eq!(s.id(), "td/v1/orig/t=0.01/k=200/b=128");
         let s = select_spec(None, Some(1.5), None, Some(Mode::Paper)).unwrap();

@@ -28,17 +28,23 @@ pub enum DescriptorKind {
     D2,
     /// EVD (Jain and Zhang 2007): eigenvalues of a geodesic affinity matrix.
     Evd,
+    /// The service default: `td-ms`'s temperature quantiles and the log-Weyl spectrum
+    /// (`log(lambda_i A / (4 pi i))`, ShapeDNA's information on a scale where every
+    /// eigenvalue weighs alike) of one shared eigensolve, as two blocks of one vector.
+    /// docs/EVALUATION.md ("The hybrid descriptor") has the study that chose it.
+    Hybrid,
 }
 
 impl DescriptorKind {
     /// Every kind, in display order.
-    pub const ALL: [DescriptorKind; 6] = [
+    pub const ALL: [DescriptorKind; 7] = [
         DescriptorKind::Td,
         DescriptorKind::TdPaper,
         DescriptorKind::TdMs,
         DescriptorKind::ShapeDna,
         DescriptorKind::D2,
         DescriptorKind::Evd,
+        DescriptorKind::Hybrid,
     ];
 
     /// The short name used on the command line and as the first part of the identifier.
@@ -50,6 +56,7 @@ impl DescriptorKind {
             DescriptorKind::ShapeDna => "shapedna",
             DescriptorKind::D2 => "d2",
             DescriptorKind::Evd => "evd",
+            DescriptorKind::Hybrid => "hybrid",
         }
     }
 
@@ -66,6 +73,7 @@ impl DescriptorKind {
                 | DescriptorKind::TdPaper
                 | DescriptorKind::TdMs
                 | DescriptorKind::ShapeDna
+                | DescriptorKind::Hybrid
         )
     }
 }
@@ -170,6 +178,31 @@ pub struct ShapeDnaSpec {
     pub denoise: Option<Denoise>,
 }
 
+/// Parameters of the hybrid descriptor ([`DescriptorKind::Hybrid`]).
+///
+/// The vector is two blocks, each scaled so that its L2 distance does not depend on how many
+/// numbers it has:
+/// - `DIM - dna` numbers: the TD quantile function of `td` (one heat time, quantile range)
+///   at `DIM - dna` probabilities, divided by `sqrt(DIM - dna)`, so the block's L2 distance is
+///   the 2-Wasserstein distance between the two temperature distributions;
+/// - `dna` numbers: `dna_weight * clamp(log(lambda_i A / (4 pi i)), -5, 5) / sqrt(dna)` for
+///   the first `dna` nonzero eigenvalues of the same spectrum (`A` the area, 1 for the
+///   unit-area shape), so the block's L2 distance is `dna_weight` times the RMS log ratio of
+///   the two spectra. By Weyl's law every entry is about 0 for any surface; a missing
+///   eigenvalue (a mesh with fewer vertices) is written as 0, and the clamp keeps a
+///   near-zero eigenvalue of a mesh in loose pieces from swamping the distance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HybridSpec {
+    /// The TD block (and the eigensolve: its `k`, denoising and, with the spec's Laplacian,
+    /// its [`SpectrumKey`]).
+    pub td: TdSpec,
+    /// Eigenvalues in the spectrum block (`1..=DIM / 2`; the eigensolve computes at least
+    /// `dna + 1` eigenpairs).
+    pub dna: usize,
+    /// Weight of the spectrum block against the TD block.
+    pub dna_weight: f64,
+}
+
 /// Parameters of D2.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct D2Spec {
@@ -198,6 +231,28 @@ pub enum DescriptorParams {
     D2(D2Spec),
     /// [`DescriptorKind::Evd`].
     Evd(EvdSpec),
+    /// [`DescriptorKind::Hybrid`].
+    Hybrid(HybridSpec),
+}
+
+impl DescriptorParams {
+    /// The TD parameters of a TD kind, or of the hybrid's TD block; `None` for the others.
+    pub fn td(&self) -> Option<&TdSpec> {
+        match self {
+            DescriptorParams::Td(p) => Some(p),
+            DescriptorParams::Hybrid(p) => Some(&p.td),
+            _ => None,
+        }
+    }
+
+    /// [`DescriptorParams::td`], mutable.
+    pub fn td_mut(&mut self) -> Option<&mut TdSpec> {
+        match self {
+            DescriptorParams::Td(p) => Some(p),
+            DescriptorParams::Hybrid(p) => Some(&mut p.td),
+            _ => None,
+        }
+    }
 }
 
 /// A descriptor kind with its exact parameters. [`DescriptorSpec::id`] is the stable string
@@ -243,9 +298,23 @@ impl SpectrumKey {
 }
 
 impl Default for DescriptorSpec {
-    /// The service default: the best TD-family descriptor measured (docs/EVALUATION.md).
+    /// The service default: the hybrid descriptor, best or near-best on every collection
+    /// measured (docs/EVALUATION.md).
     fn default() -> Self {
-        Self::default_for(DescriptorKind::TdMs)
+        Self::default_for(DescriptorKind::Hybrid)
+    }
+}
+
+/// `td-ms`'s parameters: the TD block of the hybrid default too.
+fn td_ms_params() -> TdSpec {
+    TdSpec {
+        scaling: TdScaling::UnitArea,
+        k: 64,
+        times: vec![0.1],
+        quantity: TdQuantity::AvgDeficit,
+        weights: TdWeights::Area,
+        range: TdRange::Quantiles(0.02),
+        denoise: Some(Denoise { start: 0.05, stop: 0.005, gate_degrees: 12.0 }),
     }
 }
 
@@ -271,26 +340,25 @@ impl DescriptorSpec {
                 range: TdRange::MinMax,
                 denoise: None,
             }),
-            DescriptorKind::TdMs => DescriptorParams::Td(TdSpec {
-                scaling: TdScaling::UnitArea,
-                k: 64,
-                times: vec![0.1],
-                quantity: TdQuantity::AvgDeficit,
-                weights: TdWeights::Area,
-                range: TdRange::Quantiles(0.02),
-                denoise: Some(Denoise { start: 0.05, stop: 0.005, gate_degrees: 12.0 }),
-            }),
+            DescriptorKind::TdMs => DescriptorParams::Td(td_ms_params()),
             DescriptorKind::ShapeDna => {
                 DescriptorParams::ShapeDna(ShapeDnaSpec { n: 50, denoise: None })
             }
             DescriptorKind::D2 => DescriptorParams::D2(D2Spec { pairs: 1 << 20, seed: 0 }),
             DescriptorKind::Evd => DescriptorParams::Evd(EvdSpec { m: 256 }),
+            DescriptorKind::Hybrid => DescriptorParams::Hybrid(HybridSpec {
+                td: td_ms_params(),
+                dna: 24,
+                dna_weight: 0.4,
+            }),
         };
         // The measured descriptors take the Laplacian that describes every mesh (robust when
         // the mesh is mostly one piece, points otherwise: docs/EVALUATION.md); the paper's TD
         // keeps the paper's cotan Laplacian.
         let laplacian = match kind {
-            DescriptorKind::TdMs | DescriptorKind::ShapeDna => LaplacianKind::Auto,
+            DescriptorKind::TdMs | DescriptorKind::ShapeDna | DescriptorKind::Hybrid => {
+                LaplacianKind::Auto
+            }
             _ => LaplacianKind::Cotan,
         };
         DescriptorSpec { kind, params, laplacian }
@@ -308,6 +376,7 @@ impl DescriptorSpec {
         let denoise = match &self.params {
             DescriptorParams::Td(p) => p.denoise.map(Denoise::key_bits),
             DescriptorParams::ShapeDna(p) => p.denoise.map(Denoise::key_bits),
+            DescriptorParams::Hybrid(p) => p.td.denoise.map(Denoise::key_bits),
             DescriptorParams::D2(_) | DescriptorParams::Evd(_) => return None,
         };
         Some(SpectrumKey { denoise, laplacian: self.laplacian })
@@ -326,7 +395,7 @@ impl DescriptorSpec {
         self.kind
     }
 
-    /// The short name ("td", "td-paper", "td-ms", "shapedna", "d2", "evd").
+    /// The short name ("td", "td-paper", "td-ms", "shapedna", "d2", "evd", "hybrid").
     pub fn name(&self) -> &'static str {
         self.kind.name()
     }
@@ -356,27 +425,26 @@ impl DescriptorSpec {
             (
                 DescriptorKind::Td | DescriptorKind::TdPaper | DescriptorKind::TdMs,
                 DescriptorParams::Td(p),
-            ) => {
-                if p.k < 2 || p.k > 2000 {
-                    return bad(format!("k must be in 2..=2000, got {}", p.k));
-                }
-                if p.times.is_empty() || p.times.len() > 16 {
+            ) => validate_td(p),
+            (DescriptorKind::Hybrid, DescriptorParams::Hybrid(p)) => {
+                validate_td(&p.td)?;
+                if p.td.times.len() != 1 || !matches!(p.td.range, TdRange::Quantiles(_)) {
                     return bad(format!(
-                        "between 1 and 16 heat times are needed, got {}",
-                        p.times.len()
+                        "hybrid takes one heat time and a quantile range (r=qTRIM), got t={:?} \
+                         and {:?}",
+                        p.td.times, p.td.range
                     ));
                 }
-                if let Some(t) = p.times.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
-                    return bad(format!("heat times must be positive and finite, got {t}"));
+                if p.dna == 0 || p.dna > DIM / 2 {
+                    return bad(format!("hybrid dna must be in 1..={}, got {}", DIM / 2, p.dna));
                 }
-                match p.range {
-                    TdRange::MinMax => {}
-                    TdRange::Percentile(q) if (0.0..50.0).contains(&q) => {}
-                    TdRange::Fixed(lo, hi) if lo.is_finite() && hi.is_finite() && lo < hi => {}
-                    TdRange::Quantiles(q) if (0.0..0.5).contains(&q) => {}
-                    r => return bad(format!("invalid histogram range {r:?}")),
+                if !(p.dna_weight.is_finite() && p.dna_weight >= 0.0) {
+                    return bad(format!(
+                        "hybrid wdna must be finite and >= 0, got {}",
+                        p.dna_weight
+                    ));
                 }
-                validate_denoise(p.denoise)
+                Ok(())
             }
             (DescriptorKind::ShapeDna, DescriptorParams::ShapeDna(p)) => {
                 if p.n == 0 || p.n > DIM {
@@ -407,34 +475,10 @@ impl DescriptorSpec {
     pub fn id(&self) -> String {
         let mut s = format!("{}/{VERSION}", self.kind.name());
         match &self.params {
-            DescriptorParams::Td(p) => {
-                s.push_str(match p.scaling {
-                    TdScaling::UnitArea => "/unit",
-                    TdScaling::Original => "/orig",
-                });
-                let times: Vec<String> = p.times.iter().map(|t| fmt_f64(*t)).collect();
-                let _ = write!(s, "/t={}/k={}/b={DIM}", times.join(","), p.k);
-                if p.quantity == TdQuantity::AvgDeficit {
-                    s.push_str("/q=deficit");
-                }
-                if p.weights == TdWeights::Area {
-                    s.push_str("/w=area");
-                }
-                if let Some(d) = p.denoise {
-                    let _ = write!(s, "/dn={}", d.id_value());
-                }
-                match p.range {
-                    TdRange::MinMax => {}
-                    TdRange::Percentile(q) => {
-                        let _ = write!(s, "/r=p{}", fmt_f64(q));
-                    }
-                    TdRange::Fixed(lo, hi) => {
-                        let _ = write!(s, "/r={}:{}", fmt_f64(lo), fmt_f64(hi));
-                    }
-                    TdRange::Quantiles(q) => {
-                        let _ = write!(s, "/r=q{}", fmt_f64(q));
-                    }
-                }
+            DescriptorParams::Td(p) => write_td(&mut s, p),
+            DescriptorParams::Hybrid(p) => {
+                write_td(&mut s, &p.td);
+                let _ = write!(s, "/dna={}/wdna={}", p.dna, fmt_f64(p.dna_weight));
             }
             DescriptorParams::ShapeDna(p) => {
                 let _ = write!(s, "/n={}/b={DIM}", p.n);
@@ -495,6 +539,19 @@ impl DescriptorSpec {
             let int = |v: &str| -> Result<usize, DescriptorError> {
                 v.parse::<usize>().map_err(|_| bad(format!("{key}: {v:?} is not a count")))
             };
+            if let (DescriptorParams::Hybrid(p), "dna" | "wdna") = (&mut spec.params, key) {
+                match key {
+                    "dna" => p.dna = int(value)?,
+                    _ => p.dna_weight = num(value)?,
+                }
+                continue;
+            }
+            // The TD parts, of a TD kind or of the hybrid's TD block.
+            if let Some(p) = spec.params.td_mut() {
+                if parse_td_part(p, key, value)? {
+                    continue;
+                }
+            }
             match (&mut spec.params, key) {
                 (_, "L") if kind.is_spectral() => {
                     spec.laplacian = LaplacianKind::parse(value).ok_or_else(|| {
@@ -506,61 +563,7 @@ impl DescriptorSpec {
                         return Err(bad(format!("only b={DIM} bins are supported, got {value}")));
                     }
                 }
-                (DescriptorParams::Td(p), "unit") => p.scaling = TdScaling::UnitArea,
-                (DescriptorParams::Td(p), "orig") => p.scaling = TdScaling::Original,
-                (DescriptorParams::Td(p), "k") => p.k = int(value)?,
-                (DescriptorParams::Td(TdSpec { denoise, .. }), "dn")
-                | (DescriptorParams::ShapeDna(ShapeDnaSpec { denoise, .. }), "dn") => {
-                    *denoise = if value == "none" {
-                        None
-                    } else {
-                        let v: Vec<f64> = value.split(':').map(num).collect::<Result<_, _>>()?;
-                        match v[..] {
-                            [e] => Some(Denoise { start: e, stop: e, gate_degrees: 0.0 }),
-                            [start, stop] => Some(Denoise { start, stop, gate_degrees: 0.0 }),
-                            [start, stop, gate_degrees] => {
-                                Some(Denoise { start, stop, gate_degrees })
-                            }
-                            _ => {
-                                return Err(bad(format!(
-                                    "dn: expected START:STOP[:GATE], got {value:?}"
-                                )))
-                            }
-                        }
-                    };
-                }
-                (DescriptorParams::Td(p), "t") => {
-                    p.times = value.split(',').map(num).collect::<Result<_, _>>()?;
-                }
-                (DescriptorParams::Td(p), "q") => {
-                    p.quantity = match value {
-                        "avg" => TdQuantity::Avg,
-                        "deficit" => TdQuantity::AvgDeficit,
-                        _ => return Err(bad(format!("q: expected avg or deficit, got {value:?}"))),
-                    }
-                }
-                (DescriptorParams::Td(p), "w") => {
-                    p.weights = match value {
-                        "vertex" => TdWeights::Vertex,
-                        "area" => TdWeights::Area,
-                        _ => return Err(bad(format!("w: expected vertex or area, got {value:?}"))),
-                    }
-                }
-                (DescriptorParams::Td(p), "r") => {
-                    p.range = if value == "minmax" {
-                        TdRange::MinMax
-                    } else if let Some(q) = value.strip_prefix('q') {
-                        TdRange::Quantiles(num(q)?)
-                    } else if let Some(q) = value.strip_prefix('p') {
-                        TdRange::Percentile(num(q)?)
-                    } else if let Some((lo, hi)) = value.split_once(':') {
-                        TdRange::Fixed(num(lo)?, num(hi)?)
-                    } else {
-                        return Err(bad(format!(
-                            "r: expected minmax, pQ, qTRIM or LO:HI, got {value:?}"
-                        )));
-                    }
-                }
+                (DescriptorParams::ShapeDna(p), "dn") => p.denoise = parse_denoise(value)?,
                 (DescriptorParams::ShapeDna(p), "n") => p.n = int(value)?,
                 (DescriptorParams::D2(p), "pairs") => p.pairs = int(value)?,
                 (DescriptorParams::D2(p), "seed") => p.seed = int(value)? as u64,
@@ -599,6 +602,124 @@ impl Denoise {
         }
         v
     }
+}
+
+/// Applies one TD id part (`unit`, `orig`, `k=`, `dn=`, `t=`, `q=`, `w=`, `r=`) to `p`;
+/// `false` when `key` is not one.
+fn parse_td_part(p: &mut TdSpec, key: &str, value: &str) -> Result<bool, DescriptorError> {
+    let bad = |msg: String| DescriptorError::InvalidSpec(msg);
+    let num = |v: &str| -> Result<f64, DescriptorError> {
+        v.parse::<f64>().map_err(|_| bad(format!("{key}: {v:?} is not a number")))
+    };
+    match key {
+        "unit" => p.scaling = TdScaling::UnitArea,
+        "orig" => p.scaling = TdScaling::Original,
+        "k" => {
+            p.k = value.parse().map_err(|_| bad(format!("k: {value:?} is not a count")))?;
+        }
+        "dn" => p.denoise = parse_denoise(value)?,
+        "t" => p.times = value.split(',').map(num).collect::<Result<_, _>>()?,
+        "q" => {
+            p.quantity = match value {
+                "avg" => TdQuantity::Avg,
+                "deficit" => TdQuantity::AvgDeficit,
+                _ => return Err(bad(format!("q: expected avg or deficit, got {value:?}"))),
+            }
+        }
+        "w" => {
+            p.weights = match value {
+                "vertex" => TdWeights::Vertex,
+                "area" => TdWeights::Area,
+                _ => return Err(bad(format!("w: expected vertex or area, got {value:?}"))),
+            }
+        }
+        "r" => {
+            p.range = if value == "minmax" {
+                TdRange::MinMax
+            } else if let Some(q) = value.strip_prefix('q') {
+                TdRange::Quantiles(num(q)?)
+            } else if let Some(q) = value.strip_prefix('p') {
+                TdRange::Percentile(num(q)?)
+            } else if let Some((lo, hi)) = value.split_once(':') {
+                TdRange::Fixed(num(lo)?, num(hi)?)
+            } else {
+                return Err(bad(format!("r: expected minmax, pQ, qTRIM or LO:HI, got {value:?}")));
+            }
+        }
+        _ => return Ok(false),
+    }
+    Ok(true)
+}
+
+/// A `dn=` value: `none`, `E` (start = stop), `START:STOP` or `START:STOP:GATE`.
+fn parse_denoise(value: &str) -> Result<Option<Denoise>, DescriptorError> {
+    let bad = |msg: String| DescriptorError::InvalidSpec(msg);
+    if value == "none" {
+        return Ok(None);
+    }
+    let v: Vec<f64> = value
+        .split(':')
+        .map(|v| v.parse::<f64>().map_err(|_| bad(format!("dn: {v:?} is not a number"))))
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [e] => Ok(Some(Denoise { start: e, stop: e, gate_degrees: 0.0 })),
+        [start, stop] => Ok(Some(Denoise { start, stop, gate_degrees: 0.0 })),
+        [start, stop, gate_degrees] => Ok(Some(Denoise { start, stop, gate_degrees })),
+        _ => Err(bad(format!("dn: expected START:STOP[:GATE], got {value:?}"))),
+    }
+}
+
+/// The TD parts of an id (`/unit/t=.../k=.../b=128...`), after the name and version.
+fn write_td(s: &mut String, p: &TdSpec) {
+    s.push_str(match p.scaling {
+        TdScaling::UnitArea => "/unit",
+        TdScaling::Original => "/orig",
+    });
+    let times: Vec<String> = p.times.iter().map(|t| fmt_f64(*t)).collect();
+    let _ = write!(s, "/t={}/k={}/b={DIM}", times.join(","), p.k);
+    if p.quantity == TdQuantity::AvgDeficit {
+        s.push_str("/q=deficit");
+    }
+    if p.weights == TdWeights::Area {
+        s.push_str("/w=area");
+    }
+    if let Some(d) = p.denoise {
+        let _ = write!(s, "/dn={}", d.id_value());
+    }
+    match p.range {
+        TdRange::MinMax => {}
+        TdRange::Percentile(q) => {
+            let _ = write!(s, "/r=p{}", fmt_f64(q));
+        }
+        TdRange::Fixed(lo, hi) => {
+            let _ = write!(s, "/r={}:{}", fmt_f64(lo), fmt_f64(hi));
+        }
+        TdRange::Quantiles(q) => {
+            let _ = write!(s, "/r=q{}", fmt_f64(q));
+        }
+    }
+}
+
+/// The TD parameters in range: `k`, 1 to 16 positive heat times, a valid range, denoising.
+fn validate_td(p: &TdSpec) -> Result<(), DescriptorError> {
+    let bad = |msg: String| Err(DescriptorError::InvalidSpec(msg));
+    if p.k < 2 || p.k > 2000 {
+        return bad(format!("k must be in 2..=2000, got {}", p.k));
+    }
+    if p.times.is_empty() || p.times.len() > 16 {
+        return bad(format!("between 1 and 16 heat times are needed, got {}", p.times.len()));
+    }
+    if let Some(t) = p.times.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
+        return bad(format!("heat times must be positive and finite, got {t}"));
+    }
+    match p.range {
+        TdRange::MinMax => {}
+        TdRange::Percentile(q) if (0.0..50.0).contains(&q) => {}
+        TdRange::Fixed(lo, hi) if lo.is_finite() && hi.is_finite() && lo < hi => {}
+        TdRange::Quantiles(q) if (0.0..0.5).contains(&q) => {}
+        r => return bad(format!("invalid histogram range {r:?}")),
+    }
+    validate_denoise(p.denoise)
 }
 
 /// Denoising thresholds in (0, 1) with `stop <= start`, a gate in [0, 90) degrees.

@@ -29,8 +29,31 @@ fn td_id_is_the_documented_string() {
 /// the cotan descriptor it always was; a bare name takes the kind's default.
 #[test]
 fn default_laplacians_and_ids_without_an_l_part() {
-    let ms = DescriptorSpec::default();
+    let ms = DescriptorSpec::default_for(DescriptorKind::TdMs);
     assert_eq!(ms.laplacian(), LaplacianKind::Auto);
+    // The service default: td-ms's TD block and the log-Weyl spectrum of the same eigensolve.
+    let hybrid = DescriptorSpec::default();
+    assert_eq!(
+        hybrid.id(),
+        "hybrid/v1/unit/t=0.1/k=64/b=128/q=deficit/w=area/dn=0.05:0.005:12/r=q0.02/dna=24/\
+         wdna=0.4/L=auto"
+    );
+    assert_eq!(hybrid.spectrum_key(), ms.spectrum_key());
+    assert_eq!(
+        DescriptorSpec::parse("hybrid/dna=16/wdna=0.5/t=0.05").unwrap().id(),
+        "hybrid/v1/unit/t=0.05/k=64/b=128/q=deficit/w=area/dn=0.05:0.005:12/r=q0.02/dna=16/\
+         wdna=0.5"
+    );
+    for bad in [
+        "hybrid/dna=0",
+        "hybrid/dna=65",
+        "hybrid/wdna=-1",
+        "hybrid/t=0.1,0.2",
+        "hybrid/r=minmax",
+        "td-ms/dna=3",
+    ] {
+        assert!(DescriptorSpec::parse(bad).is_err(), "{bad}");
+    }
     assert_eq!(
         ms.id(),
         "td-ms/v1/unit/t=0.1/k=64/b=128/q=deficit/w=area/dn=0.05:0.005:12/r=q0.02/L=auto"

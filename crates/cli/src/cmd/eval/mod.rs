@@ -52,7 +52,7 @@ pub(crate) struct Args {
     /// The label file inside the dataset directory (`file,class`).
     #[arg(long, default_value = "labels.csv")]
     labels: String,
-    /// Descriptor name (`td`, `td-paper`, `td-ms`, `shapedna`, `d2`, `evd`) or id
+    /// Descriptor name (`hybrid`, `td-ms`, `td`, `td-paper`, `shapedna`, `d2`, `evd`) or id
     /// (`td/t=0.003`); repeat for several (they share one eigensolve per mesh). Default: the
     /// service's default descriptor.
     #[arg(long = "descriptor", short = 'd')]

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use anyhow::{anyhow, bail, Context};
 use serde_json::{json, Value};
-use tdsearch_descriptor::{DescriptorParams, DescriptorSpec};
+use tdsearch_descriptor::DescriptorSpec;
 use tdsearch_eval::{line_chart, pr_chart, Evaluation, Metrics, Series};
 
 use super::describe::str_hash;
@@ -127,7 +127,7 @@ pub(super) fn write_summary(out: &Path, runs: &[Value]) -> anyhow::Result<()> {
 /// A TD spec with a single heat time: its id with the time blanked, and the time.
 pub(super) fn t_family(id: &str) -> Option<(String, f64)> {
     let spec = DescriptorSpec::parse(id).ok()?;
-    let DescriptorParams::Td(p) = spec.params() else { return None };
+    let p = spec.params().td()?;
     if p.times.len() != 1 {
         return None;
     }
