@@ -10,7 +10,7 @@ cd "$(dirname "$0")/../.."
 SHARED=${SHARED:-../shared/data}
 OUT=${OUT:-eval-out}
 BIN=${BIN:-target/release/tdsearch}
-ALL=(-d td-ms -d td -d shapedna -d d2 -d evd -d td-paper)
+ALL=(-d hybrid -d td-ms -d td -d shapedna -d d2 -d evd -d td-paper)
 for set in tosca5k shrec10 psb_train; do
   if [ ! -f "$SHARED/$set/labels.csv" ]; then
     echo "no dataset at $SHARED/$set (academic-use meshes, outside the repository)" >&2

@@ -13,7 +13,7 @@ a miss (`all`); runs of metrics.json version 1 (held-out ranked among itself) sh
 """
 import json, os, sys
 
-ORDER = ["td-ms", "td", "td-paper", "shapedna", "d2", "evd"]
+ORDER = ["hybrid", "td-ms", "td", "td-paper", "shapedna", "d2", "evd"]
 SETTINGS = ["clean", "mix-clean+0.001", "mix-clean+0.008", "mix-clean+0.001+0.008"]
 
 
@@ -44,7 +44,7 @@ def main_table(path, want):
         rs.sort(key=lambda r: (order.get(r["name"], 99), r["descriptor"]))
         for r in rs:
             m = r["classes"]["all"]["mean"]
-            name = f"**{r['name']}**" if r["name"] == "td-ms" else r["name"]
+            name = f"**{r['name']}**" if r["name"] == "hybrid" else r["name"]
             print(f"| {title.get(s, s)} | {name} | {f(m['nn'])} | {f(m['ft'])} | {f(m['st'])} | {f(m['e'])} | "
                   f"{f(m['dcg'])} | {f(m['map'])} | {f(ft(r, 'train_queries'))} | {f(ft(r, 'heldout_queries'))} |")
 

@@ -497,6 +497,18 @@ fn every_error_status_from_real_requests() {
         .unwrap();
     assert_eq!(r.status(), 400);
     assert_error(&r.json().unwrap(), "bad_request");
+    // Two `file` parts: 400 naming the rule, not the last file kept and the first dropped.
+    let part = |i: usize| {
+        reqwest::blocking::multipart::Part::bytes(to_off(&family[i].1))
+            .file_name(format!("m{i}.off"))
+    };
+    let form =
+        reqwest::blocking::multipart::Form::new().part("file", part(0)).part("file", part(1));
+    let r = c.post(server.url("/v1/shapes")).header(key.0, key.1).multipart(form).send().unwrap();
+    assert_eq!(r.status(), 400);
+    let v: Value = r.json().unwrap();
+    assert_error(&v, "bad_request");
+    assert!(v.to_string().contains("several `file` parts"), "{v}");
     // Search is a read: no key needed.
     let r = c
         .post(server.url("/v1/search?k=3"))
@@ -676,8 +688,10 @@ fn cli_ingest_similar_reindex() {
             .expect("run tdsearch");
         let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
         let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-        (out.status.success(), stdout, stderr)
+        (out.status.code(), stdout, stderr)
     };
+    // Exit codes: 0 everything done, 3 ran to the end with files rejected (main.rs).
+    let (done, partial) = (Some(0), Some(3));
     let d = data.path().to_str().unwrap();
     let (ok, out, err) = run(&[
         "ingest",
@@ -688,12 +702,12 @@ fn cli_ingest_similar_reindex() {
         "--threads",
         "1",
     ]);
-    assert!(ok, "ingest failed: {out}\n{err}");
+    assert_eq!(ok, partial, "ingest with a broken file: {out}\n{err}");
     assert!(out.contains("stored 9 new shapes (0 duplicates, 1 rejected)"), "{out}");
     assert!(out.contains("computed 9 descriptors (0 failed)"), "{out}");
     assert!(err.contains("broken.off"), "the rejected file is named: {err}");
     let (ok, out, _) = run(&["ingest", meshes.path().to_str().unwrap(), "--data", d]);
-    assert!(ok);
+    assert_eq!(ok, partial);
     assert!(
         out.contains("stored 0 new shapes (9 duplicates"),
         "re-ingesting stores nothing: {out}"
@@ -712,20 +726,20 @@ fn cli_ingest_similar_reindex() {
     server.stop();
 
     let (ok, out, err) = run(&["similar", &id, "-k", "4", "--data", d, "--json"]);
-    assert!(ok, "{err}");
+    assert_eq!(ok, done, "{err}");
     let via_cli: Value = serde_json::from_str(&out).unwrap();
     assert_eq!(via_cli["hits"], via_http["hits"]);
     let (ok, out, _) = run(&["similar", &id, "-k", "2", "--data", d]);
-    assert!(ok);
+    assert_eq!(ok, done);
     assert_eq!(out.lines().count(), 4, "title, header and 2 rows: {out}");
 
     let (ok, out, err) =
         run(&["reindex", "--data", d, "--descriptor", "d2/pairs=20000", "--threads", "1"]);
-    assert!(ok, "{out}\n{err}");
+    assert_eq!(ok, done, "{out}\n{err}");
     assert!(out.contains("queued 9 shapes"), "{out}");
     assert!(out.contains("recomputed 9 descriptors (0 failed)"), "{out}");
     let (ok, out, err) = run(&["similar", &id, "-k", "3", "--data", d, "--json"]);
-    assert!(ok, "{err}");
+    assert_eq!(ok, done, "{err}");
     let v: Value = serde_json::from_str(&out).unwrap();
     assert!(v["descriptor_id"].as_str().unwrap().starts_with("d2/"), "{v}");
     assert_eq!(v["hits"].as_array().unwrap().len(), 3);

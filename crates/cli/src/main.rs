@@ -2,7 +2,10 @@
 //! and the retrieval service (`serve`, `ingest`, `similar`, `reindex`).
 //!
 //! Every subcommand lives in its own module under `cmd/` with an `Args` struct and a
-//! `run(args) -> anyhow::Result<()>`. Errors are printed with their cause chain and exit code 2.
+//! `run(args) -> anyhow::Result<()>`. Exit codes: 0 success; 1 the command could not run (the
+//! error is printed with its cause chain); 2 a usage error (clap); 3 the command ran to the end
+//! but part of the work failed ([`cmd::Incomplete`]: `ingest` with rejected files or failed
+//! jobs).
 
 use std::process::ExitCode;
 
@@ -63,7 +66,11 @@ fn main() -> ExitCode {
                 }
             }
             eprintln!("tdsearch: {err:#}");
-            ExitCode::from(2)
+            if err.downcast_ref::<cmd::Incomplete>().is_some() {
+                ExitCode::from(3)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

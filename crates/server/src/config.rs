@@ -232,9 +232,15 @@ impl Config {
         }
     }
 
-    /// The configuration as TOML (what `tdsearch serve --print-config` shows).
+    /// The configuration as TOML (what `tdsearch serve --print-config` shows), with every
+    /// API key replaced by `<redacted: N characters>`: the printout goes to terminals, logs and
+    /// bug reports, and the keys are the one secret in it.
     pub fn to_toml_string(&self) -> String {
-        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot print: {e}\n"))
+        let mut shown = self.clone();
+        for key in &mut shown.server.api_keys {
+            *key = format!("<redacted: {} characters>", key.chars().count());
+        }
+        toml::to_string_pretty(&shown).unwrap_or_else(|e| format!("# cannot print: {e}\n"))
     }
 
     /// `server.request_timeout_secs` as a duration.
@@ -373,6 +379,10 @@ mod tests {
         let c =
             Config::load(None, env(&[("TDSEARCH__SERVER__API_KEYS", "[\"0123456789\"]")])).unwrap();
         assert_eq!(c.server.api_keys, vec!["0123456789"]);
+        // --print-config shows that there is a key, never the key.
+        let printed = c.to_toml_string();
+        assert!(!printed.contains("0123456789"), "{printed}");
+        assert!(printed.contains("<redacted: 10 characters>"), "{printed}");
     }
 
     #[test]

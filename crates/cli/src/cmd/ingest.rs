@@ -130,8 +130,19 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         rejected.len(),
         start.elapsed().as_secs_f64()
     );
+    let incomplete = |failed: usize| -> anyhow::Result<()> {
+        if rejected.is_empty() && failed == 0 {
+            return Ok(());
+        }
+        Err(super::Incomplete(format!(
+            "{} of {} files rejected, {failed} descriptors failed (exit code 3)",
+            rejected.len(),
+            files.len()
+        ))
+        .into())
+    };
     if args.no_compute {
-        return Ok(());
+        return incomplete(0);
     }
     let pending = engine.queue().depth()?;
     let threads = match args.threads.unwrap_or(config.workers.count) {
@@ -143,7 +154,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         "computed {done} descriptors ({failed} failed) with {threads} threads; total {:.1} s",
         start.elapsed().as_secs_f64()
     );
-    Ok(())
+    incomplete(failed)
 }
 
 /// Runs every pending job on `threads` threads with a progress bar; returns (done, failed).

@@ -9,3 +9,17 @@ pub(crate) mod reindex;
 pub(crate) mod seed;
 pub(crate) mod serve;
 pub(crate) mod similar;
+
+/// A command that ran to the end but did not do everything it was asked (some files rejected,
+/// some jobs failed): `main` prints it and exits 3, so scripts can tell it from success (0), a
+/// usage error (2, clap's) and a command that could not run (1).
+#[derive(Debug)]
+pub(crate) struct Incomplete(pub(crate) String);
+
+impl std::fmt::Display for Incomplete {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Incomplete {}

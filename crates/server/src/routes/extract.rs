@@ -148,6 +148,14 @@ pub(crate) async fn read_mesh_body(
         let field_name = field.name().unwrap_or("").to_string();
         match field_name.as_str() {
             "file" | "mesh" => {
+                if file.is_some() {
+                    // Not silently the last one: one upload is one shape.
+                    return Err(ApiError::BadRequest(
+                        "several `file` parts in one upload: send one mesh per request (batch \
+                         uploads are not supported yet)"
+                            .into(),
+                    ));
+                }
                 let file_name = field.file_name().map(str::to_string);
                 let ct = field.content_type().map(str::to_string);
                 let data = field.bytes().await.map_err(|e| multipart_error(&e))?;
