@@ -19,6 +19,8 @@ if [ -d ../shared/data ]; then
 else
   echo "SKIPPED: the shared_data_* tests (no ../shared/data here; listed as ignored above)"
 fi
+# The OpenAPI document through a real validator (openapi-spec-validator, PyPI).
+TDSEARCH_BIN="$PWD/target/ci/tdsearch" scripts/ci/openapi_check.sh
 if [ "${TDSEARCH_SKIP_BROWSER:-0}" != "1" ]; then
   TDSEARCH_BIN="$PWD/target/ci/tdsearch" scripts/ci/browser_test.sh
 else

@@ -39,6 +39,8 @@ enum Command {
     Similar(cmd::similar::Args),
     /// Recompute every stored shape's descriptor with the configured parameters.
     Reindex(cmd::reindex::Args),
+    /// Print the OpenAPI 3.1 document of the HTTP API (what `GET /v1/openapi.json` serves).
+    Openapi(cmd::openapi::Args),
     /// Fill a data directory with synthetic ready shapes (for load tests and benchmarks).
     #[command(hide = true)]
     Seed(cmd::seed::Args),
@@ -55,6 +57,7 @@ fn main() -> ExitCode {
         Command::Ingest(a) => cmd::ingest::run(a),
         Command::Similar(a) => cmd::similar::run(a),
         Command::Reindex(a) => cmd::reindex::run(a),
+        Command::Openapi(a) => cmd::openapi::run(a),
         Command::Seed(a) => cmd::seed::run(a),
     };
     match result {

@@ -139,8 +139,8 @@ fn default_descriptor_survives_vertex_noise() {
 /// The hybrid default on the round sphere, against its analytic spectrum: eigenvalues
 /// `l (l + 1) / R^2` with multiplicity `2l + 1`, `R^2 = 1 / (4 pi)` at unit area. The TD block
 /// is constant (every point is alike) at `log10(4 pi t (H_t(x,x) - 1))`,
-/// `H_t(x,x) = sum_{l <= 7} (2l + 1) exp(-4 pi l (l + 1) t)` for the 64 eigenpairs of
-/// `l <= 7`, over `sqrt(DIM - dna)`; the spectrum block is
+/// `H_t(x,x) = sum_{l >= 1} (2l + 1) exp(-4 pi l (l + 1) t)` (the terms past the k = 32
+/// eigenpairs, `l >= 5`, are below 1e-16), over `sqrt(DIM - dna)`; the spectrum block is
 /// `wdna log(l (l + 1) / i) / sqrt(dna)` for the i-th nonzero eigenvalue.
 #[test]
 fn hybrid_matches_the_analytic_sphere() {
@@ -149,7 +149,7 @@ fn hybrid_matches_the_analytic_sphere() {
     let spec = DescriptorSpec::default();
     assert_eq!(spec.kind(), DescriptorKind::Hybrid);
     let DescriptorParams::Hybrid(p) = spec.params() else { panic!("not hybrid") };
-    assert_eq!((p.td.k, p.td.times.as_slice()), (64, &[0.1][..]));
+    assert_eq!((p.td.k, p.td.times.as_slice()), (32, &[0.1][..]));
     let d = compute(&geodesic_sphere(16), &spec).unwrap();
     let n_td = DIM - p.dna;
     let t = p.td.times[0];

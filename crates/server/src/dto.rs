@@ -141,6 +141,24 @@ pub(crate) struct UploadQuery {
     pub metadata: Option<String>,
 }
 
+/// The `multipart/form-data` form of `POST /v1/shapes` (documentation only: the handler reads
+/// the parts as they stream in).
+#[derive(Debug, ToSchema)]
+#[allow(dead_code)] // read by utoipa's derive, never built
+pub(crate) struct UploadForm {
+    /// The mesh file (exactly one part; its file name's extension hints the format).
+    #[schema(value_type = String, format = Binary)]
+    pub file: Vec<u8>,
+    /// Display name (default: the file name without its extension).
+    pub name: Option<String>,
+    /// Class label.
+    pub label: Option<String>,
+    /// Metadata as a JSON object.
+    pub metadata: Option<String>,
+    /// Mesh format (`ply`, `off`, `obj`, `stl`, `gltf`, `glb`) when nothing else says.
+    pub format: Option<String>,
+}
+
 /// One page of shapes.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct ShapeList {

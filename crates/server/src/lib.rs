@@ -9,6 +9,7 @@
 //! HTTP (store, queue, indexes, workers, the descriptor pipeline) is `tdsearch-engine`'s.
 
 mod config;
+mod contract;
 mod dto;
 mod error;
 mod metrics;

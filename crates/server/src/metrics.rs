@@ -3,10 +3,14 @@
 use std::sync::OnceLock;
 use std::time::Instant;
 
-use axum::extract::{MatchedPath, Request};
+use std::sync::Arc;
+
+use axum::extract::{MatchedPath, Request, State};
 use axum::middleware::Next;
 use axum::response::Response;
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
+
+use crate::contract::Contract;
 
 /// Histogram buckets (seconds) for request latencies and descriptor times.
 const SECONDS_BUCKETS: &[f64] = &[
@@ -45,6 +49,10 @@ fn describe() {
         "Time to compute one descriptor"
     );
     metrics::describe_counter!("tdsearch_http_requests_total", "HTTP requests by route and status");
+    metrics::describe_counter!(
+        "tdsearch_http_undocumented_responses_total",
+        "Responses whose status the OpenAPI document does not declare for their route (should stay absent)"
+    );
     metrics::describe_histogram!(
         "tdsearch_http_request_duration_seconds",
         metrics::Unit::Seconds,
@@ -52,8 +60,13 @@ fn describe() {
     );
 }
 
-/// Middleware recording each request's latency and status under its route template.
-pub(crate) async fn track_requests(req: Request, next: Next) -> Response {
+/// Middleware recording each request's latency and status under its route template, and
+/// every response the OpenAPI document does not declare ([`Contract`]).
+pub(crate) async fn track_requests(
+    State(contract): State<Arc<Contract>>,
+    req: Request,
+    next: Next,
+) -> Response {
     let route = req
         .extensions()
         .get::<MatchedPath>()
@@ -62,7 +75,13 @@ pub(crate) async fn track_requests(req: Request, next: Next) -> Response {
     let start = Instant::now();
     let response = next.run(req).await;
     let secs = start.elapsed().as_secs_f64();
-    let status = response.status().as_u16().to_string();
+    let code = response.status().as_u16();
+    if route != "unmatched" && !contract.declares(&method, &route, code) {
+        tracing::warn!(%method, %route, status = code, "response not declared in the OpenAPI document");
+        metrics::counter!("tdsearch_http_undocumented_responses_total", "method" => method.clone(), "route" => route.clone(), "status" => code.to_string())
+            .increment(1);
+    }
+    let status = code.to_string();
     metrics::histogram!("tdsearch_http_request_duration_seconds", "method" => method.clone(), "route" => route.clone())
         .record(secs);
     metrics::counter!("tdsearch_http_requests_total", "method" => method, "route" => route, "status" => status)

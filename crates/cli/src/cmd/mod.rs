@@ -5,6 +5,7 @@ pub(crate) mod eigen;
 pub(crate) mod eval;
 pub(crate) mod ingest;
 pub(crate) mod noise;
+pub(crate) mod openapi;
 pub(crate) mod reindex;
 pub(crate) mod seed;
 pub(crate) mod serve;

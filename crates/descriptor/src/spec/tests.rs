@@ -35,13 +35,13 @@ fn default_laplacians_and_ids_without_an_l_part() {
     let hybrid = DescriptorSpec::default();
     assert_eq!(
         hybrid.id(),
-        "hybrid/v1/unit/t=0.1/k=64/b=128/q=deficit/w=area/dn=0.05:0.005:12/r=q0.02/dna=24/\
+        "hybrid/v1/unit/t=0.1/k=32/b=128/q=deficit/w=area/dn=0.05:0.005:12/r=q0.02/dna=24/\
          wdna=0.4/L=auto"
     );
     assert_eq!(hybrid.spectrum_key(), ms.spectrum_key());
     assert_eq!(
         DescriptorSpec::parse("hybrid/dna=16/wdna=0.5/t=0.05").unwrap().id(),
-        "hybrid/v1/unit/t=0.05/k=64/b=128/q=deficit/w=area/dn=0.05:0.005:12/r=q0.02/dna=16/\
+        "hybrid/v1/unit/t=0.05/k=32/b=128/q=deficit/w=area/dn=0.05:0.005:12/r=q0.02/dna=16/\
          wdna=0.5"
     );
     for bad in [

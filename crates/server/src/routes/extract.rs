@@ -137,6 +137,7 @@ pub(crate) async fn read_mesh_body(
         .await
         .map_err(|e| ApiError::BadRequest(e.body_text()))?;
     let mut file: Option<(Bytes, Option<String>, Option<String>)> = None;
+    let mut several_files = false;
     let (mut name, mut label, mut metadata, mut format) =
         (query.name.clone(), query.label.clone(), query.metadata.clone(), query.format.clone());
     loop {
@@ -149,12 +150,12 @@ pub(crate) async fn read_mesh_body(
         match field_name.as_str() {
             "file" | "mesh" => {
                 if file.is_some() {
-                    // Not silently the last one: one upload is one shape.
-                    return Err(ApiError::BadRequest(
-                        "several `file` parts in one upload: send one mesh per request (batch \
-                         uploads are not supported yet)"
-                            .into(),
-                    ));
+                    // Not silently the last one: one upload is one shape. The rest of the
+                    // body is read (the body limit and upload deadline bound it) so the
+                    // client, still sending, gets the answer instead of a reset connection.
+                    several_files = true;
+                    let _ = field.bytes().await.map_err(|e| multipart_error(&e))?;
+                    continue;
                 }
                 let file_name = field.file_name().map(str::to_string);
                 let ct = field.content_type().map(str::to_string);
@@ -181,6 +182,13 @@ pub(crate) async fn read_mesh_body(
                 let _ = field.bytes().await.map_err(|e| multipart_error(&e))?;
             }
         }
+    }
+    if several_files {
+        return Err(ApiError::BadRequest(
+            "several `file` parts in one upload: send one mesh per request (batch uploads are \
+             not supported yet)"
+                .into(),
+        ));
     }
     let Some((bytes, file_name, part_ct)) = file else {
         return Err(ApiError::BadRequest("multipart upload without a `file` field".into()));

@@ -53,15 +53,19 @@ pub fn router(state: AppState) -> Router {
             .expose_headers([axum::http::header::LOCATION, request_id.clone()])
             .max_age(Duration::from_secs(600))
     });
-    let (api, mut doc) = openapi::api_routes().split_for_parts();
+    let (api, mut doc) = openapi::api();
     if !cfg.base_path.is_empty() {
         doc.servers = Some(vec![utoipa::openapi::Server::new(cfg.base_path.clone())]);
     }
+    let contract = std::sync::Arc::new(crate::contract::Contract::new(&doc, &cfg.base_path));
     let api = api
         .layer(axum::Extension(openapi::ServedDocument(std::sync::Arc::new(doc))))
         .layer(
             ServiceBuilder::new()
-                .layer(axum::middleware::from_fn(crate::metrics::track_requests))
+                .layer(axum::middleware::from_fn_with_state(
+                    contract,
+                    crate::metrics::track_requests,
+                ))
                 .layer(CompressionLayer::new())
                 .layer(axum::middleware::from_fn(crate::error::normalize_error_responses))
                 .layer(CatchPanicLayer::custom(crate::error::panic_response))

@@ -24,7 +24,18 @@ pub(crate) fn router() -> OpenApiRouter<AppState> {
 /// A read: no API key needed.
 #[utoipa::path(
     post, path = "/v1/search", tag = "search", params(KQuery),
-    request_body(content = DescriptorQuery, description = "JSON descriptor, or a mesh body (PLY, OFF, OBJ, STL)"),
+    request_body(
+        description = "JSON `{\"descriptor\": [128 numbers]}`, or a mesh body as for `POST /v1/shapes` (computed with the configured descriptor, not stored)",
+        content(
+            (DescriptorQuery = "application/json"),
+            (Vec<u8> = "application/octet-stream"),
+            (Vec<u8> = "model/x-ply"),
+            (Vec<u8> = "model/x-off"),
+            (Vec<u8> = "model/obj"),
+            (Vec<u8> = "model/stl"),
+            (Vec<u8> = "model/gltf+json"),
+            (Vec<u8> = "model/gltf-binary"),
+        )),
     responses((status = 200, body = SimilarResponse), (status = 400, body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody))
 )]

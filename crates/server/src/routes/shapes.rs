@@ -52,8 +52,19 @@ fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
 #[utoipa::path(
     post, path = "/v1/shapes", tag = "shapes",
     params(UploadQuery),
-    request_body(content = Vec<u8>, content_type = "application/octet-stream",
-        description = "A mesh: PLY, OFF, OBJ or STL, raw (any mesh Content-Type, or ?format=) or as the `file` field of multipart/form-data"),
+    request_body(
+        description = "A mesh (PLY, OFF, OBJ, STL, glTF/GLB; a point cloud as PLY/OFF/OBJ without faces): the raw body with a mesh Content-Type (or `application/octet-stream` and ?format=, or the content sniffed), optionally `Content-Encoding: gzip`; or one `file` part of multipart/form-data",
+        content(
+            (Vec<u8> = "application/octet-stream"),
+            (Vec<u8> = "model/x-ply"),
+            (Vec<u8> = "model/x-off"),
+            (Vec<u8> = "model/obj"),
+            (Vec<u8> = "model/stl"),
+            (Vec<u8> = "model/gltf+json"),
+            (Vec<u8> = "model/gltf-binary"),
+            (crate::dto::UploadForm = "multipart/form-data"),
+        )),
+    security((), ("bearer" = []), ("api_key" = [])),
     responses(
         (status = 202, description = "Stored and queued", body = UploadResponse),
         (status = 201, description = "Ready within ?wait=", body = UploadResponse),
@@ -64,7 +75,8 @@ fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
         (status = 413, description = "Too large", body = ErrorBody),
         (status = 415, description = "Unknown format", body = ErrorBody),
         (status = 422, description = "Bad parameter", body = ErrorBody),
-        (status = 503, description = "Queue full (Retry-After)", body = ErrorBody),
+        (status = 503, description = "Queue full (Retry-After), or shutting down", body = ErrorBody),
+        (status = 507, description = "Too little free disk space (`store.min_free_bytes`)", body = ErrorBody),
     )
 )]
 pub(crate) async fn upload(
@@ -253,6 +265,7 @@ pub(crate) async fn list_shapes(
 #[utoipa::path(
     delete, path = "/v1/shapes/{id}", tag = "shapes",
     params(("id" = String, Path, description = "Shape id")),
+    security((), ("bearer" = []), ("api_key" = [])),
     responses((status = 204), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody), (status = 404, body = ErrorBody))
 )]
 pub(crate) async fn delete_shape(
