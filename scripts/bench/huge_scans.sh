@@ -46,7 +46,8 @@ print(json.dumps({"mesh": d["mesh"].split("/")[-1], "budget": int(sys.argv[3]),
     "laplacian": d["laplacian"],
     "k": d["params"]["k"], "wall_s": round(wall, 2), "rss_gb": round(rss, 3),
     "load_s": round(tm["load_s"], 2), "simplify_s": round(tm.get("simplify_s", 0), 2),
-    "denoise_s": round(tm.get("denoise_s", 0), 2), "eigen_s": round(tm["eigen_s"], 2),
+    "denoise_s": round(tm.get("denoise_s", 0), 2), "laplacian_s": round(tm.get("laplacian_s", 0), 2),
+    "eigen_s": round(tm["eigen_s"], 2),
     "td_s": round(tm.get("td_s", 0), 2)}))
 PY
 }

@@ -52,8 +52,10 @@ pub struct Descriptor {
     /// For the TD kinds: the per-vertex average-temperature quantity mapped to `[0, 1]`
     /// (of the middle heat time), for colouring the mesh. `None` for the other kinds.
     pub field: Option<Vec<f32>>,
-    /// Seconds spent per stage (`"simplify"`, `"denoise"`, `"fallback"` when `auto` fell back
-    /// to the points Laplacian, `"eigen"`, then the descriptor's own name). With
+    /// Seconds spent per stage (`"simplify"`, `"denoise"`, `"laplacian"` (building `W` and
+    /// `M` of a mesh Laplacian), `"fallback"` when `auto` fell back to the points Laplacian,
+    /// `"eigen"` (the eigensolve; for the points Laplacian its construction too), then the
+    /// descriptor's own name). With
     /// [`compute_many`] a shared eigensolve is reported by every descriptor that used it.
     pub timings: Vec<(&'static str, f64)>,
     /// For the spectral kinds (TD family, ShapeDNA): which Laplacian ran on how many nodes.
@@ -177,6 +179,7 @@ fn eigen_config(k: usize, opts: &ComputeOptions) -> EigenConfig {
     // Long thin triangles put the attainable residual above the strict 1e-8 for any
     // solver; the descriptor is insensitive far below 1e-5 (see DESCRIPTOR_ACCEPT_TOL).
     cfg.accept_tol = Some(tdsearch_spectral::DESCRIPTOR_ACCEPT_TOL);
+    cfg.tol = tdsearch_spectral::DESCRIPTOR_TOL;
     cfg
 }
 
@@ -311,13 +314,16 @@ fn compute_input(
         };
         if laplacian != LaplacianKind::Points {
             let (unit, area) = source.normalized_to_unit_area();
+            let mut laplacian_s = 0.0;
             let solved = build_laplacian(&unit, laplacian).and_then(|(w, mass)| {
+                laplacian_s = t1.elapsed().as_secs_f64();
                 let spectrum = generalized_eigen(&w, &mass, &eigen_config(k.min(n), opts))?;
                 Ok((spectrum, mass))
             });
             match solved {
                 Ok((spectrum, mass)) => {
-                    timings.push(("eigen", t1.elapsed().as_secs_f64()));
+                    timings.push(("laplacian", laplacian_s));
+                    timings.push(("eigen", t1.elapsed().as_secs_f64() - laplacian_s));
                     let unit_area = unit.surface_area();
                     let to_node = None;
                     let basis = SpectralBasis { laplacian, nodes: n };

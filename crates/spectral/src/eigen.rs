@@ -33,6 +33,14 @@ pub const AIM_FACTOR: f64 = 1e-1;
 /// describable (their floor is above the strict 1e-8 for any double-precision solver).
 pub const DESCRIPTOR_ACCEPT_TOL: f64 = 1e-5;
 
+/// [`EigenConfig::tol`] for descriptors: the residual every pair of a descriptor's spectrum
+/// must reach (the solver still aims [`AIM_FACTOR`] below it, and reports what it reached).
+/// A relative residual `r` moves an eigenvalue by about `r^2` (relative) and an eigenvector
+/// by about `r / gap`; at 1e-6 both stay below the float32 precision of the stored vector on
+/// the shared sets (FT equal to the 1e-8 solve on every set), and the solve takes about a
+/// quarter less time than at the strict 1e-8 (docs/EVALUATION.md, "The hybrid descriptor").
+pub const DESCRIPTOR_TOL: f64 = 1e-6;
+
 /// The largest problem the dense fallback accepts (an `n` by `n` matrix is formed).
 pub const DENSE_MAX_VERTICES: usize = 6000;
 

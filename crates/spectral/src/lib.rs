@@ -49,6 +49,7 @@ pub use crate::{
     eigen::{
         default_sigma, generalized_eigen, laplace_beltrami_spectrum, EigenConfig, SolveMethod,
         SolveStats, Spectrum, AIM_FACTOR, DENSE_MAX_VERTICES, DESCRIPTOR_ACCEPT_TOL,
+        DESCRIPTOR_TOL,
     },
     error::SpectralError,
     heat::{avg_temperature, heat_kernel_signature, heat_truncation_error, k_for_t, shape_dna},
