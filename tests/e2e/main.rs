@@ -122,6 +122,7 @@ fn formats_similar_bruteforce_and_restart() {
 
     // /similar equals a brute-force scan over the descriptors we read back.
     let similar_before = check_similar_against_bruteforce(&c, &server.base, &ids, &descriptors);
+    check_label_filters(&c, &server.base, &ids, &labels, &descriptors);
 
     // Search by descriptor and by a mesh that is not stored.
     let r = c
@@ -263,6 +264,59 @@ fn formats_similar_bruteforce_and_restart() {
 
 /// For every shape, `/similar?k=K` must list the K nearest others by L2 over the descriptors,
 /// nearest first, with the same distances. Returns the neighbour lists.
+/// `?label=` (repeatable) filters inside the scan: the hits are the brute-force ranking
+/// restricted to those labels, as many as match up to k, on `/similar` and `/search`.
+fn check_label_filters(
+    c: &reqwest::blocking::Client,
+    base: &str,
+    ids: &[String],
+    labels: &BTreeMap<String, String>,
+    descriptors: &BTreeMap<String, Vec<f64>>,
+) {
+    let id = &ids[0];
+    let mut names: Vec<&String> = labels.values().collect();
+    names.sort();
+    names.dedup();
+    assert!(names.len() >= 2, "the family has several labels");
+    let wanted = [names[0].as_str(), names[1].as_str()];
+    let mut brute: Vec<(f64, &String)> = ids
+        .iter()
+        .filter(|o| *o != id && wanted.contains(&labels[*o].as_str()))
+        .map(|o| (l2(&descriptors[id], &descriptors[o]), o))
+        .collect();
+    brute.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(b.1)));
+    for k in [1, 2, brute.len() + 3] {
+        let q = format!("k={k}&label={}&label={}", wanted[0], wanted[1]);
+        let (s, v) = get_json(c, &format!("{base}/v1/shapes/{id}/similar?{q}"));
+        assert_eq!(s, 200, "{v}");
+        let hits = v["hits"].as_array().unwrap();
+        assert_eq!(hits.len(), k.min(brute.len()), "k hits whenever k match: {v}");
+        for (h, (d, bid)) in hits.iter().zip(&brute) {
+            assert!(wanted.contains(&h["label"].as_str().unwrap()), "{v}");
+            let hd = h["distance"].as_f64().unwrap();
+            assert!((hd - d).abs() <= 1e-4 * (1.0 + d), "{hd} vs {d} ({bid}): {v}");
+        }
+        let r = c
+            .post(format!("{base}/v1/search?{q}"))
+            .json(&json!({"descriptor": descriptors[id]}))
+            .send()
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        let v: Value = r.json().unwrap();
+        let hits = v["hits"].as_array().unwrap();
+        // The query is not excluded here: the shape itself counts when its label is wanted.
+        let own = usize::from(wanted.contains(&labels[id].as_str()));
+        assert_eq!(hits.len(), k.min(brute.len() + own), "{v}");
+        assert!(hits.iter().all(|h| wanted.contains(&h["label"].as_str().unwrap())), "{v}");
+    }
+    let (s, v) = get_json(c, &format!("{base}/v1/shapes/{id}/similar?k=5&label=no-such-label"));
+    assert_eq!(s, 200, "{v}");
+    assert_eq!(v["hits"].as_array().unwrap().len(), 0, "{v}");
+    let many: String = (0..65).map(|i| format!("&label=l{i}")).collect();
+    let (s, v) = get_json(c, &format!("{base}/v1/shapes/{id}/similar?k=5{many}"));
+    assert_eq!(s, 422, "{v}");
+}
+
 fn check_similar_against_bruteforce(
     c: &reqwest::blocking::Client,
     base: &str,

@@ -113,11 +113,37 @@ pub struct Hit {
     pub distance: f32,
 }
 
+/// What a hit shows of a shape, kept in memory beside the indexes so a search reads nothing
+/// from the store and a label filter runs inside the scan.
+#[derive(Debug, Clone, Default)]
+struct HitMeta {
+    name: Option<String>,
+    label: Option<String>,
+}
+
+/// Which shapes a search may return ([`Engine::search_where`], [`Engine::similar_where`]).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct HitFilter {
+    /// Only shapes with one of these labels; empty: any shape.
+    pub labels: Vec<String>,
+}
+
+impl HitFilter {
+    fn admits(&self, meta: Option<&HitMeta>) -> bool {
+        self.labels.is_empty()
+            || meta
+                .and_then(|m| m.label.as_deref())
+                .is_some_and(|l| self.labels.iter().any(|x| x == l))
+    }
+}
+
 /// The in-memory indexes, one per descriptor id, and the ids that may be searched.
 #[derive(Debug, Default)]
 struct Indexes {
     /// Loaded indexes.
     loaded: HashMap<String, AnyIndex<ShapeId>>,
+    /// Name and label of every stored shape (loaded at open, kept by ingest and delete).
+    meta: HashMap<ShapeId, HitMeta>,
     /// Every descriptor id with stored descriptors or configured: the only ids a search may
     /// name (anything else is refused before any scan).
     known: BTreeSet<String>,
@@ -146,6 +172,26 @@ struct EngineInner {
 impl std::fmt::Debug for Engine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Engine").field("spec_id", &self.inner.spec_id).finish_non_exhaustive()
+    }
+}
+
+/// Name and label of every stored shape, read in id order a page at a time.
+fn load_hit_meta(store: &Store) -> Result<HashMap<ShapeId, HitMeta>, EngineError> {
+    const PAGE: usize = 4096;
+    let mut meta = HashMap::new();
+    let mut after = None;
+    loop {
+        let page = store
+            .list_shapes(after, PAGE, None)
+            .map_err(|e| EngineError::store("loading shape names and labels", e))?;
+        after = page.last().map(|r| r.id);
+        let done = page.len() < PAGE;
+        for r in page {
+            meta.insert(r.id, HitMeta { name: r.name, label: r.label });
+        }
+        if done {
+            return Ok(meta);
+        }
     }
 }
 
@@ -182,6 +228,13 @@ impl Engine {
             .stored_descriptor_ids()
             .map_err(|e| EngineError::store("listing descriptor ids", e))?;
         known.insert(spec_id.clone());
+        let start = Instant::now();
+        let meta = load_hit_meta(&store)?;
+        tracing::info!(
+            shapes = meta.len(),
+            secs = start.elapsed().as_secs_f64(),
+            "shape names and labels loaded"
+        );
         let engine = Self {
             inner: Arc::new(EngineInner {
                 store,
@@ -189,7 +242,7 @@ impl Engine {
                 spec: opts.spec.clone(),
                 spec_id: spec_id.clone(),
                 limits: opts.limits,
-                indexes: RwLock::new(Indexes { loaded: HashMap::new(), known }),
+                indexes: RwLock::new(Indexes { loaded: HashMap::new(), meta, known }),
                 running: Mutex::new(HashSet::new()),
                 wake: Wake::default(),
                 completions: tokio::sync::Notify::new(),
@@ -319,7 +372,15 @@ impl Engine {
             descriptor_id: self.inner.spec_id.clone(),
         };
         let shape_id = record.id;
-        match queue.submit(record).map_err(|e| EngineError::queue("queueing the job", e))? {
+        // The meta goes in before the job exists, so a worker that finishes it at once
+        // finds the shape's name and label; taken out again if the job is not queued.
+        let meta = HitMeta { name: record.name.clone(), label: record.label.clone() };
+        self.write_indexes().meta.insert(shape_id, meta);
+        let submitted = queue.submit(record);
+        if !matches!(submitted, Ok(Submitted::Enqueued { .. })) {
+            self.write_indexes().meta.remove(&shape_id);
+        }
+        match submitted.map_err(|e| EngineError::queue("queueing the job", e))? {
             Submitted::Enqueued { job_id, .. } => {
                 self.inner.wake.notify();
                 Ok(Ingested::Queued { shape_id, job_id })
@@ -438,15 +499,21 @@ impl Engine {
     fn index_insert(&self, descriptor_id: &str, shape_id: ShapeId, values: &[f32]) {
         let mut g = self.write_indexes();
         g.known.insert(descriptor_id.to_owned());
-        let Some(ix) = g.loaded.get_mut(descriptor_id) else { return };
+        if !g.loaded.contains_key(descriptor_id) {
+            return;
+        }
         let keep = match self.inner.store.shape(shape_id) {
-            Ok(found) => found.is_some(),
+            Ok(Some(rec)) => {
+                g.meta.entry(shape_id).or_insert(HitMeta { name: rec.name, label: rec.label });
+                true
+            }
+            Ok(None) => false,
             Err(e) => {
                 tracing::warn!(shape = %shape_id, error = %e, "store read failed; indexing anyway");
                 true
             }
         };
-        if keep {
+        if let (true, Some(ix)) = (keep, g.loaded.get_mut(descriptor_id)) {
             if let Err(e) = ix.insert(shape_id, values) {
                 tracing::warn!(shape = %shape_id, error = %e, "descriptor not indexed");
             }
@@ -465,28 +532,40 @@ impl Engine {
         k: usize,
         exclude: Option<ShapeId>,
     ) -> Result<Vec<Hit>, EngineError> {
+        self.search_where(descriptor_id, query, k, exclude, &HitFilter::default())
+    }
+
+    /// [`Engine::search`] among the shapes `filter` admits: the filter runs inside the scan, so
+    /// the answer has `k` hits whenever `k` shapes match. Names and labels come from memory.
+    ///
+    /// # Errors
+    /// As [`Engine::search`].
+    pub fn search_where(
+        &self,
+        descriptor_id: &str,
+        query: &[f32],
+        k: usize,
+        exclude: Option<ShapeId>,
+        filter: &HitFilter,
+    ) -> Result<Vec<Hit>, EngineError> {
         self.ensure_index(descriptor_id)?;
-        let neighbors = {
-            let g = self.read_indexes();
-            match g.loaded.get(descriptor_id) {
-                Some(ix) => ix
-                    .search(query, k, exclude, None)
-                    .map_err(|e| EngineError::InvalidParameter(format!("bad query vector: {e}")))?,
-                None => Vec::new(),
-            }
-        };
+        let g = self.read_indexes();
+        let Some(ix) = g.loaded.get(descriptor_id) else { return Ok(Vec::new()) };
+        let admits = |id: ShapeId| filter.admits(g.meta.get(&id));
+        let pred: Option<&dyn Fn(ShapeId) -> bool> =
+            if filter.labels.is_empty() { None } else { Some(&admits) };
+        let neighbors = ix
+            .search(query, k, exclude, pred)
+            .map_err(|e| EngineError::InvalidParameter(format!("bad query vector: {e}")))?;
         let mut hits = Vec::with_capacity(neighbors.len());
         for n in neighbors {
-            let rec = self
-                .inner
-                .store
-                .shape(n.key)
-                .map_err(|e| EngineError::store("reading a hit's record", e))?;
-            if let Some(rec) = rec {
+            // Every indexed shape has its meta (ingest adds it before the job can finish,
+            // delete removes both under this lock); one without is skipped, as deleted.
+            if let Some(m) = g.meta.get(&n.key) {
                 hits.push(Hit {
                     id: n.key,
-                    name: rec.name,
-                    label: rec.label,
+                    name: m.name.clone(),
+                    label: m.label.clone(),
                     distance: n.distance,
                 });
             }
@@ -500,6 +579,19 @@ impl Engine {
     /// # Errors
     /// [`EngineError::NotFound`] if unknown, [`EngineError::NotReady`] without a descriptor.
     pub fn similar(&self, id: ShapeId, k: usize) -> Result<(String, Vec<Hit>), EngineError> {
+        self.similar_where(id, k, &HitFilter::default())
+    }
+
+    /// [`Engine::similar`] among the shapes `filter` admits ([`Engine::search_where`]).
+    ///
+    /// # Errors
+    /// As [`Engine::similar`].
+    pub fn similar_where(
+        &self,
+        id: ShapeId,
+        k: usize,
+        filter: &HitFilter,
+    ) -> Result<(String, Vec<Hit>), EngineError> {
         let store = &self.inner.store;
         let rec = store
             .shape(id)
@@ -523,7 +615,7 @@ impl Engine {
             .descriptor(id, &rec.descriptor_id)
             .map_err(|e| EngineError::store("reading the descriptor", e))?
             .ok_or_else(|| EngineError::NotReady(format!("shape `{id}` has no descriptor")))?;
-        let hits = self.search(&rec.descriptor_id, &d.values, k, Some(id))?;
+        let hits = self.search_where(&rec.descriptor_id, &d.values, k, Some(id), filter)?;
         Ok((rec.descriptor_id, hits))
     }
 
@@ -535,6 +627,7 @@ impl Engine {
         for ix in g.loaded.values_mut() {
             ix.remove(id);
         }
+        g.meta.remove(&id);
         Ok(existed)
     }
 

@@ -37,7 +37,7 @@ mod wake;
 mod worker;
 
 pub use crate::{
-    engine::{Engine, EngineOptions, Hit, Ingested, Processed, UploadMeta},
+    engine::{Engine, EngineOptions, Hit, HitFilter, Ingested, Processed, UploadMeta},
     error::EngineError,
     prepare::{prepare_mesh, read_canonical, PreparedMesh},
     worker::WorkerPool,

@@ -190,6 +190,19 @@ pub(crate) struct KQuery {
     pub format: Option<String>,
 }
 
+/// The label filter of `/similar` and `/search` (documentation only: the handlers read the
+/// repeated parameter from the raw query, `routes::extract::label_filter`).
+#[derive(Debug, IntoParams)]
+#[into_params(parameter_in = Query)]
+#[allow(dead_code)] // read by utoipa's derive, never built
+pub(crate) struct LabelParam {
+    /// Only shapes with this label; repeat for any of several (`?label=a&label=b`, at most
+    /// 64). The filter runs inside the scan, so the answer has `k` hits whenever `k` shapes
+    /// match.
+    #[param(style = Form, explode = true)]
+    pub label: Option<Vec<String>>,
+}
+
 /// One neighbour.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct Hit {

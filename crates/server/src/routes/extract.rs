@@ -5,6 +5,7 @@
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Multipart, Request};
 use axum::http::{header, HeaderMap, StatusCode};
+use tdsearch_engine::HitFilter;
 use tdsearch_engine::UploadMeta;
 use tdsearch_mesh::Format;
 use tdsearch_store::ShapeId;
@@ -232,6 +233,29 @@ pub(crate) fn check_k(state: &AppState, k: Option<usize>) -> Result<usize, ApiEr
         k if (1..=max).contains(&k) => Ok(k),
         _ => Err(ApiError::InvalidParameter(format!("`k` must be between 1 and {max}"))),
     }
+}
+
+/// Most `label` values of one query ([`label_filter`]).
+const MAX_FILTER_LABELS: usize = 64;
+
+/// The `label` query parameters (repeatable: a shape with any of them matches) as a
+/// [`HitFilter`]; the other parameters are the typed query's. Too many labels, or a label
+/// longer than a stored one can be, is a 422.
+pub(crate) fn label_filter(raw_query: Option<&str>) -> Result<HitFilter, ApiError> {
+    let mut labels = Vec::new();
+    for (key, value) in form_urlencoded::parse(raw_query.unwrap_or("").as_bytes()) {
+        if key != "label" {
+            continue;
+        }
+        if labels.len() == MAX_FILTER_LABELS {
+            return Err(ApiError::InvalidParameter(format!(
+                "at most {MAX_FILTER_LABELS} `label` parameters"
+            )));
+        }
+        let label = check_text("label", Some(value.into_owned()))?.unwrap_or_default();
+        labels.push(label);
+    }
+    Ok(HitFilter { labels })
 }
 
 #[cfg(test)]

@@ -1,6 +1,6 @@
 //! `POST /v1/search`: nearest stored shapes of a mesh that is not stored, or of a descriptor.
 
-use axum::extract::{FromRequest, Request, State};
+use axum::extract::{FromRequest, RawQuery, Request, State};
 use axum::http::{header, HeaderMap};
 use axum::Json;
 use utoipa_axum::router::OpenApiRouter;
@@ -10,7 +10,7 @@ use tdsearch_engine::prepare_mesh;
 
 use crate::dto::{DescriptorQuery, KQuery, SimilarResponse, UploadQuery};
 use crate::error::{ApiError, ApiJson, ApiQuery, ErrorBody};
-use crate::routes::extract::{blocking, check_k, read_mesh_body, MeshUpload};
+use crate::routes::extract::{blocking, check_k, label_filter, read_mesh_body, MeshUpload};
 use crate::state::AppState;
 
 /// The routes of this module.
@@ -23,7 +23,7 @@ pub(crate) fn router() -> OpenApiRouter<AppState> {
 /// `{"descriptor": [128 numbers]}`.
 /// A read: no API key needed.
 #[utoipa::path(
-    post, path = "/v1/search", tag = "search", params(KQuery),
+    post, path = "/v1/search", tag = "search", params(KQuery, crate::dto::LabelParam),
     request_body(
         description = "JSON `{\"descriptor\": [128 numbers]}`, or a mesh body as for `POST /v1/shapes` (computed with the configured descriptor, not stored)",
         content(
@@ -42,10 +42,12 @@ pub(crate) fn router() -> OpenApiRouter<AppState> {
 pub(crate) async fn search(
     State(state): State<AppState>,
     ApiQuery(q): ApiQuery<KQuery>,
+    RawQuery(raw): RawQuery,
     headers: HeaderMap,
     req: Request,
 ) -> Result<Json<SimilarResponse>, ApiError> {
     let k = check_k(&state, q.k)?;
+    let filter = label_filter(raw.as_deref())?;
     let is_json = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
@@ -80,7 +82,7 @@ pub(crate) async fn search(
     };
     let id = descriptor_id.clone();
     let query = computed.then(|| values.clone());
-    let hits = blocking(move || Ok(engine.search(&id, &values, k, None)?)).await?;
+    let hits = blocking(move || Ok(engine.search_where(&id, &values, k, None, &filter)?)).await?;
     let hits = hits.into_iter().map(Into::into).collect();
     Ok(Json(SimilarResponse { query: None, descriptor_id, k, hits, descriptor: query }))
 }

@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use axum::extract::{Request, State};
+use axum::extract::{RawQuery, Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -18,7 +18,7 @@ use crate::dto::{
 };
 use crate::error::{ApiError, ApiPath, ApiQuery, ErrorBody};
 use crate::routes::extract::{
-    blocking, check_k, parse_shape_id, read_mesh_body, truncate, MeshUpload,
+    blocking, check_k, label_filter, parse_shape_id, read_mesh_body, truncate, MeshUpload,
 };
 use crate::state::AppState;
 
@@ -287,7 +287,7 @@ pub(crate) async fn delete_shape(
 /// The k nearest stored shapes of a ready shape (itself excluded).
 #[utoipa::path(
     get, path = "/v1/shapes/{id}/similar", tag = "search",
-    params(("id" = String, Path, description = "Shape id"), KQuery),
+    params(("id" = String, Path, description = "Shape id"), KQuery, crate::dto::LabelParam),
     responses((status = 200, body = SimilarResponse), (status = 404, body = ErrorBody),
         (status = 409, description = "Not ready", body = ErrorBody), (status = 422, body = ErrorBody))
 )]
@@ -295,12 +295,14 @@ pub(crate) async fn similar(
     State(state): State<AppState>,
     ApiPath(id): ApiPath<String>,
     ApiQuery(q): ApiQuery<KQuery>,
+    RawQuery(raw): RawQuery,
 ) -> Result<Json<SimilarResponse>, ApiError> {
     let id = parse_shape_id(&id)?;
     let k = check_k(&state, q.k)?;
+    let filter = label_filter(raw.as_deref())?;
     let engine = state.engine().clone();
     blocking(move || {
-        let (descriptor_id, hits) = engine.similar(id, k)?;
+        let (descriptor_id, hits) = engine.similar_where(id, k, &filter)?;
         Ok(Json(SimilarResponse {
             query: Some(id.to_string()),
             descriptor_id,
