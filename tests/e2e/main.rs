@@ -624,6 +624,29 @@ fn every_error_status_from_real_requests() {
     let (s, v, _) = post("", "application/octet-stream", to_off(&family[3].1));
     assert_eq!(s, 202, "{v}");
 
+    // The job list: every job here is pending (no workers), in submission order, paged.
+    let (s, all) = get_json(&c, &server.url("/v1/jobs?limit=500"));
+    assert_eq!(s, 200, "{all}");
+    let jobs = all["items"].as_array().unwrap();
+    assert!(jobs.len() >= 2, "{all}");
+    assert!(all["next"].is_null(), "one page holds them all: {all}");
+    let (_, pending) = get_json(&c, &server.url("/v1/jobs?status=pending&limit=500"));
+    let pending = pending["items"].as_array().unwrap().len();
+    let (_, failed) = get_json(&c, &server.url("/v1/jobs?status=failed&limit=500"));
+    let failed = failed["items"].as_array().unwrap().len();
+    assert_eq!(pending + failed, jobs.len(), "pending or failed (deleted shapes): {all}");
+    let (_, done) = get_json(&c, &server.url("/v1/jobs?status=done"));
+    assert_eq!(done["items"].as_array().unwrap().len(), 0, "{done}");
+    let (_, first) = get_json(&c, &server.url("/v1/jobs?limit=1"));
+    assert_eq!(first["items"][0]["id"], jobs[0]["id"]);
+    let next = first["next"].as_str().expect("a next page").to_string();
+    let (_, second) = get_json(&c, &server.url(&format!("/v1/jobs?limit=1&after={next}")));
+    assert_eq!(second["items"][0]["id"], jobs[1]["id"], "{second}");
+    for bad in ["/v1/jobs?limit=0", "/v1/jobs?after=nope", "/v1/jobs?status=sleeping"] {
+        let (s, v) = get_json(&c, &server.url(bad));
+        assert_eq!(s, 422, "{bad}: {v}");
+    }
+
     let (s, _) = get_json(&c, &server.url("/healthz"));
     assert_eq!(s, 200, "still alive");
     // Every status above, each error on purpose, is one the OpenAPI document declares.

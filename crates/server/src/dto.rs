@@ -272,6 +272,27 @@ pub struct JobView {
     pub finished_at_ms: Option<u64>,
 }
 
+/// One page of jobs.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct JobList {
+    /// The jobs, in submission order.
+    pub items: Vec<JobView>,
+    /// Pass as `?after=` for the next page; absent when no job is left to look at.
+    pub next: Option<String>,
+}
+
+/// Query parameters of `GET /v1/jobs`.
+#[derive(Debug, Clone, Default, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub(crate) struct JobListQuery {
+    /// Only jobs in this state (`pending`, `running`, `done`, `failed`).
+    pub status: Option<JobStatus>,
+    /// Cursor: the `next` of the previous page.
+    pub after: Option<String>,
+    /// Page size, 1 to 500 (default 50).
+    pub limit: Option<usize>,
+}
+
 /// The mesh and its per-vertex average temperature, for colouring.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct FieldView {

@@ -141,6 +141,7 @@ async fn openapi_lists_every_route_and_method() {
         "get /healthz",
         "get /metrics",
         "get /readyz",
+        "get /v1/jobs",
         "get /v1/jobs/{id}",
         "get /v1/openapi.json",
         "get /v1/shapes",

@@ -1,4 +1,4 @@
-//! `GET /v1/jobs/{id}`.
+//! `GET /v1/jobs` and `GET /v1/jobs/{id}`.
 
 use axum::extract::State;
 use axum::Json;
@@ -6,14 +6,96 @@ use tdsearch_queue::JobId;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use crate::dto::{job_status_of, JobView};
-use crate::error::{ApiError, ApiPath, ErrorBody};
+use crate::dto::{job_status_of, JobList, JobListQuery, JobView};
+use crate::error::{ApiError, ApiPath, ApiQuery, ErrorBody};
 use crate::routes::extract::blocking;
 use crate::state::AppState;
 
 /// The routes of this module.
 pub(crate) fn router() -> OpenApiRouter<AppState> {
-    OpenApiRouter::new().routes(routes!(get_job))
+    OpenApiRouter::new().routes(routes!(get_job)).routes(routes!(list_jobs))
+}
+
+/// Default and largest page of `GET /v1/jobs`.
+const DEFAULT_PAGE: usize = 50;
+const MAX_PAGE: usize = 500;
+/// Most jobs one `GET /v1/jobs?status=` looks at: a rare status costs bounded work per page;
+/// the answer's `next` resumes the scan.
+const MAX_SCAN: usize = 10_000;
+
+/// Jobs in submission order, a page at a time (`next` is the cursor), optionally only those in
+/// one state. A status filter looks at up to 10,000 jobs per request: a page can then be short
+/// (or empty) with a `next` to continue from.
+#[utoipa::path(
+    get, path = "/v1/jobs", tag = "jobs", params(JobListQuery),
+    responses((status = 200, body = JobList), (status = 422, body = ErrorBody))
+)]
+pub(crate) async fn list_jobs(
+    State(state): State<AppState>,
+    ApiQuery(q): ApiQuery<JobListQuery>,
+) -> Result<Json<JobList>, ApiError> {
+    let limit = q.limit.unwrap_or(DEFAULT_PAGE);
+    if limit == 0 || limit > MAX_PAGE {
+        return Err(ApiError::InvalidParameter(format!(
+            "`limit` must be between 1 and {MAX_PAGE}"
+        )));
+    }
+    let mut after = match q.after.as_deref().filter(|a| !a.is_empty()) {
+        None => None,
+        Some(a) => Some(a.parse::<JobId>().map_err(|_| {
+            ApiError::InvalidParameter(format!(
+                "`after` is not a job id: `{}`",
+                a.chars().take(64).collect::<String>()
+            ))
+        })?),
+    };
+    let engine = state.engine().clone();
+    blocking(move || {
+        let mut items = Vec::new();
+        let mut scanned = 0;
+        let mut exhausted = false;
+        while items.len() < limit && scanned < MAX_SCAN {
+            let batch = limit.max(256).min(MAX_SCAN - scanned);
+            let jobs = engine.queue().jobs(after, batch).map_err(ApiError::internal)?;
+            exhausted = jobs.len() < batch;
+            for job in jobs {
+                scanned += 1;
+                after = Some(job.id);
+                let (status, reason) = job_status_of(&engine, job.shape_id, &job.state);
+                if q.status.is_some_and(|want| want != status) {
+                    continue;
+                }
+                items.push(view_of(job, status, reason));
+                if items.len() == limit {
+                    break;
+                }
+            }
+            if exhausted {
+                break;
+            }
+        }
+        let next =
+            (!exhausted || items.len() == limit).then(|| after.map(|a| a.to_string())).flatten();
+        Ok(Json(JobList { items, next }))
+    })
+    .await
+}
+
+fn view_of(
+    job: tdsearch_queue::JobRecord,
+    state: crate::dto::JobStatus,
+    reason: Option<String>,
+) -> JobView {
+    JobView {
+        id: job.id.to_string(),
+        shape_id: job.shape_id.to_string(),
+        descriptor_id: job.descriptor_id,
+        state,
+        reason,
+        attempts: job.attempts,
+        created_at_ms: job.created_at_ms,
+        finished_at_ms: job.finished_at_ms,
+    }
 }
 
 /// A descriptor job: `pending`, `running`, `done` or `failed` with the reason.
@@ -37,16 +119,7 @@ pub(crate) async fn get_job(
             .map_err(ApiError::internal)?
             .ok_or_else(|| ApiError::NotFound(format!("no job `{job_id}`")))?;
         let (state, reason) = job_status_of(&engine, job.shape_id, &job.state);
-        Ok(Json(JobView {
-            id: job.id.to_string(),
-            shape_id: job.shape_id.to_string(),
-            descriptor_id: job.descriptor_id,
-            state,
-            reason,
-            attempts: job.attempts,
-            created_at_ms: job.created_at_ms,
-            finished_at_ms: job.finished_at_ms,
-        }))
+        Ok(Json(view_of(job, state, reason)))
     })
     .await
 }

@@ -24,7 +24,7 @@ use crate::state::AppState;
         crate::dto::ShapeList, crate::dto::Hit, crate::dto::SimilarResponse,
         crate::dto::DescriptorQuery, crate::dto::JobView, crate::dto::FieldView,
         crate::dto::Readiness, crate::dto::ShapeState, crate::dto::JobStatus, crate::error::ErrorBody, crate::error::ErrorDetail,
-        crate::dto::UploadForm,
+        crate::dto::UploadForm, crate::dto::JobList,
     )),
     modifiers(&SecuritySchemes),
     tags(
