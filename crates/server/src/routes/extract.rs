@@ -258,6 +258,22 @@ pub(crate) fn label_filter(raw_query: Option<&str>) -> Result<HitFilter, ApiErro
     Ok(HitFilter { labels })
 }
 
+/// Default page size of the list endpoints (`GET /v1/shapes`, `GET /v1/jobs`).
+const DEFAULT_PAGE: usize = 50;
+/// Largest page of the list endpoints.
+const MAX_PAGE: usize = 500;
+
+/// A list endpoint's `limit` (default [`DEFAULT_PAGE`]), or 422 outside `1..=MAX_PAGE`.
+pub(crate) fn page_limit(limit: Option<usize>) -> Result<usize, ApiError> {
+    let limit = limit.unwrap_or(DEFAULT_PAGE);
+    if limit == 0 || limit > MAX_PAGE {
+        return Err(ApiError::InvalidParameter(format!(
+            "`limit` must be between 1 and {MAX_PAGE}"
+        )));
+    }
+    Ok(limit)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

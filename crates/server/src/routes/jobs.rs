@@ -8,7 +8,7 @@ use utoipa_axum::routes;
 
 use crate::dto::{job_status_of, JobList, JobListQuery, JobView};
 use crate::error::{ApiError, ApiPath, ApiQuery, ErrorBody};
-use crate::routes::extract::blocking;
+use crate::routes::extract::{blocking, page_limit};
 use crate::state::AppState;
 
 /// The routes of this module.
@@ -16,9 +16,6 @@ pub(crate) fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new().routes(routes!(get_job)).routes(routes!(list_jobs))
 }
 
-/// Default and largest page of `GET /v1/jobs`.
-const DEFAULT_PAGE: usize = 50;
-const MAX_PAGE: usize = 500;
 /// Most jobs one `GET /v1/jobs?status=` looks at: a rare status costs bounded work per page;
 /// the answer's `next` resumes the scan.
 const MAX_SCAN: usize = 10_000;
@@ -34,12 +31,7 @@ pub(crate) async fn list_jobs(
     State(state): State<AppState>,
     ApiQuery(q): ApiQuery<JobListQuery>,
 ) -> Result<Json<JobList>, ApiError> {
-    let limit = q.limit.unwrap_or(DEFAULT_PAGE);
-    if limit == 0 || limit > MAX_PAGE {
-        return Err(ApiError::InvalidParameter(format!(
-            "`limit` must be between 1 and {MAX_PAGE}"
-        )));
-    }
+    let limit = page_limit(q.limit)?;
     let mut after = match q.after.as_deref().filter(|a| !a.is_empty()) {
         None => None,
         Some(a) => Some(a.parse::<JobId>().map_err(|_| {

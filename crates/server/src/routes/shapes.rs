@@ -18,14 +18,10 @@ use crate::dto::{
 };
 use crate::error::{ApiError, ApiPath, ApiQuery, ErrorBody};
 use crate::routes::extract::{
-    blocking, check_k, label_filter, parse_shape_id, read_mesh_body, truncate, MeshUpload,
+    blocking, check_k, label_filter, page_limit, parse_shape_id, read_mesh_body, truncate,
+    MeshUpload,
 };
 use crate::state::AppState;
-
-/// Largest page of `GET /v1/shapes`.
-const MAX_PAGE: usize = 500;
-/// Default page size.
-const DEFAULT_PAGE: usize = 50;
 
 /// The routes of this module.
 pub(crate) fn router() -> OpenApiRouter<AppState> {
@@ -237,12 +233,7 @@ pub(crate) async fn list_shapes(
     State(state): State<AppState>,
     ApiQuery(q): ApiQuery<ListQuery>,
 ) -> Result<Json<ShapeList>, ApiError> {
-    let limit = q.limit.unwrap_or(DEFAULT_PAGE);
-    if limit == 0 || limit > MAX_PAGE {
-        return Err(ApiError::InvalidParameter(format!(
-            "`limit` must be between 1 and {MAX_PAGE}"
-        )));
-    }
+    let limit = page_limit(q.limit)?;
     let after = match q.after.as_deref().filter(|a| !a.is_empty()) {
         None => None,
         Some(a) => Some(a.parse::<ShapeId>().map_err(|_| {
