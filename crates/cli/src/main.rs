@@ -16,7 +16,7 @@ mod cmd;
 /// Temperature Distribution shape descriptors and similar-shape retrieval.
 #[derive(Debug, Parser)]
 #[command(name = "tdsearch", version, about, propagate_version = true)]
-struct Cli {
+pub(crate) struct Cli {
     #[command(subcommand)]
     command: Command,
 }
@@ -39,6 +39,8 @@ enum Command {
     Similar(cmd::similar::Args),
     /// Recompute every stored shape's descriptor with the configured parameters.
     Reindex(cmd::reindex::Args),
+    /// Print the shell completion script (bash, zsh, fish, elvish, powershell).
+    Completions(cmd::completions::Args),
     /// Print the OpenAPI 3.1 document of the HTTP API (what `GET /v1/openapi.json` serves).
     Openapi(cmd::openapi::Args),
     /// Fill a data directory with synthetic ready shapes (for load tests and benchmarks).
@@ -57,6 +59,7 @@ fn main() -> ExitCode {
         Command::Ingest(a) => cmd::ingest::run(a),
         Command::Similar(a) => cmd::similar::run(a),
         Command::Reindex(a) => cmd::reindex::run(a),
+        Command::Completions(a) => cmd::completions::run(a),
         Command::Openapi(a) => cmd::openapi::run(a),
         Command::Seed(a) => cmd::seed::run(a),
     };

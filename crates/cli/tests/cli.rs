@@ -61,3 +61,15 @@ fn ingest_exits_3_when_files_are_rejected() {
     assert_eq!(code, Some(3), "{text}");
     assert!(text.contains("1 of 2 files rejected"), "{text}");
 }
+
+#[test]
+fn completions_cover_every_subcommand() {
+    let out = tdsearch().args(["completions", "bash"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for cmd in ["serve", "ingest", "eval", "openapi"] {
+        assert!(text.contains(cmd), "bash completion lacks `{cmd}`");
+    }
+    let out = tdsearch().args(["completions", "no-such-shell"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "a usage error");
+}

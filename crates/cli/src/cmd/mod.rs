@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub(crate) mod completions;
 pub(crate) mod describe;
 pub(crate) mod eigen;
 pub(crate) mod eval;
