@@ -492,28 +492,17 @@ impl Engine {
         Ok(v.remove(0))
     }
 
-    /// Adds a computed descriptor to the in-memory index, unless the shape was deleted meanwhile
-    /// (checked under the index lock, which [`Engine::delete`] also takes). When the store
-    /// cannot say, the vector is indexed anyway: a search skips hits whose record is gone, while
-    /// a saved descriptor left out would be missing from every search until a restart.
+    /// Adds a computed descriptor to the in-memory index, unless the shape was deleted meanwhile.
+    /// The in-memory names and labels are the record of which shapes exist: ingest adds a
+    /// shape's before its job is queued, [`Engine::delete`] removes it under this same lock, so
+    /// the check needs no store read while every search waits on the lock.
     fn index_insert(&self, descriptor_id: &str, shape_id: ShapeId, values: &[f32]) {
         let mut g = self.write_indexes();
         g.known.insert(descriptor_id.to_owned());
-        if !g.loaded.contains_key(descriptor_id) {
+        if !g.meta.contains_key(&shape_id) {
             return;
         }
-        let keep = match self.inner.store.shape(shape_id) {
-            Ok(Some(rec)) => {
-                g.meta.entry(shape_id).or_insert(HitMeta { name: rec.name, label: rec.label });
-                true
-            }
-            Ok(None) => false,
-            Err(e) => {
-                tracing::warn!(shape = %shape_id, error = %e, "store read failed; indexing anyway");
-                true
-            }
-        };
-        if let (true, Some(ix)) = (keep, g.loaded.get_mut(descriptor_id)) {
+        if let Some(ix) = g.loaded.get_mut(descriptor_id) {
             if let Err(e) = ix.insert(shape_id, values) {
                 tracing::warn!(shape = %shape_id, error = %e, "descriptor not indexed");
             }

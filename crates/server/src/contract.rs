@@ -5,64 +5,56 @@
 //! so drift between the code and the document shows in `/metrics` (the end-to-end tests fail
 //! on any) instead of in a client.
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 
 use utoipa::openapi::path::Operation;
 use utoipa::openapi::OpenApi;
 
-/// The declared `(METHOD, route template, status)` triples of a document.
+/// The declared statuses of every operation of a document, by path and method.
 #[derive(Debug, Default)]
 pub(crate) struct Contract {
-    declared: HashSet<(String, String, u16)>,
-    /// Every path of the document (a route outside them, e.g. the web page, is not checked).
-    paths: HashSet<String>,
-    /// Every `(METHOD, path)` operation of the document.
-    operations: HashSet<(String, String)>,
+    /// path -> METHOD -> declared statuses. A path outside it (the web page) is not checked.
+    operations: HashMap<String, HashMap<&'static str, HashSet<u16>>>,
     base_path: String,
 }
 
 impl Contract {
     /// The contract of `doc`, served under `base_path` (`""` or `/prefix`).
     pub(crate) fn new(doc: &OpenApi, base_path: &str) -> Self {
-        let mut declared = HashSet::new();
-        let mut paths = HashSet::new();
-        let mut operations = HashSet::new();
+        let mut operations = HashMap::new();
         for (path, item) in &doc.paths.paths {
-            paths.insert(path.clone());
-            let ops: [(&str, &Option<Operation>); 5] = [
+            let ops: [(&'static str, &Option<Operation>); 5] = [
                 ("GET", &item.get),
                 ("POST", &item.post),
                 ("PUT", &item.put),
                 ("PATCH", &item.patch),
                 ("DELETE", &item.delete),
             ];
-            for (method, op) in ops {
-                let Some(op) = op else { continue };
-                operations.insert((method.to_string(), path.clone()));
-                for status in op.responses.responses.keys() {
-                    if let Ok(code) = status.parse::<u16>() {
-                        declared.insert((method.to_string(), path.clone(), code));
-                    }
-                }
-            }
+            let methods: HashMap<&'static str, HashSet<u16>> = ops
+                .into_iter()
+                .filter_map(|(method, op)| {
+                    let statuses = op.as_ref()?.responses.responses.keys();
+                    Some((method, statuses.filter_map(|s| s.parse().ok()).collect()))
+                })
+                .collect();
+            operations.insert(path.clone(), methods);
         }
-        Contract { declared, paths, operations, base_path: base_path.to_string() }
+        Contract { operations, base_path: base_path.to_string() }
     }
 
     /// Whether the document declares `status` for `method` on the matched `route` (with the
     /// base path). Routes the document does not describe are not its business (`true`); a
     /// method it does not describe on a described route must get 405 Method Not Allowed.
+    /// No allocation: it runs for every response.
     pub(crate) fn declares(&self, method: &str, route: &str, status: u16) -> bool {
         let route = route.strip_prefix(self.base_path.as_str()).unwrap_or(route);
-        if !self.paths.contains(route) {
-            return true;
-        }
+        let Some(methods) = self.operations.get(route) else { return true };
         // axum answers HEAD with the GET handler.
         let method = if method == "HEAD" { "GET" } else { method };
-        if !self.operations.contains(&(method.to_string(), route.to_string())) {
-            return status == 405;
+        match methods.get(method) {
+            Some(statuses) => statuses.contains(&status),
+            None => status == 405,
         }
-        self.declared.contains(&(method.to_string(), route.to_string(), status))
     }
 }
 

@@ -1,9 +1,7 @@
 //! Prometheus metrics: one process-wide recorder, request latency middleware.
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
-
-use std::sync::Arc;
 
 use axum::extract::{MatchedPath, Request, State};
 use axum::middleware::Next;

@@ -102,7 +102,7 @@ pub(crate) fn api() -> (axum::Router<AppState>, utoipa::openapi::OpenApi) {
 }
 
 /// Every API route with its OpenAPI path, under the document's frame.
-pub(crate) fn api_routes() -> OpenApiRouter<AppState> {
+fn api_routes() -> OpenApiRouter<AppState> {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .merge(crate::routes::shapes::router())
         .merge(crate::routes::search::router())
