@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The dependency arrow of ARCHITECTURE.md, checked on the resolved graph (Cargo.lock):
-#   cli -> server -> engine -> queue/store/index -> descriptor -> spectral -> mesh
+#   cli -> server -> engine -> nats -> queue/store/index -> descriptor -> spectral -> mesh
 # No crate below `server` may depend (directly or not) on axum, hyper or tower-http; the
 # numerical crates (mesh, spectral, descriptor, index) may not depend on sled, tokio or any
 # HTTP/NATS client either, nor (directly) on serde/serde_json. Exits non-zero and names the offending path.
@@ -25,7 +25,7 @@ check() {
   fi
 }
 http='axum|axum-core|hyper|hyper-util|tower-http|tower|utoipa'
-for c in tdsearch-engine tdsearch-queue tdsearch-store tdsearch-index tdsearch-eval \
+for c in tdsearch-engine tdsearch-nats tdsearch-queue tdsearch-store tdsearch-index tdsearch-eval \
          tdsearch-descriptor tdsearch-spectral tdsearch-mesh; do
   check "$c" "$http"
 done
@@ -39,9 +39,14 @@ for c in tdsearch-spectral tdsearch-descriptor tdsearch-index; do
   check "$c" 'serde|serde_json' 1
 done
 # The arrow itself: no crate depends on one above it.
-order=(tdsearch-mesh tdsearch-spectral tdsearch-descriptor tdsearch-index tdsearch-store tdsearch-queue tdsearch-engine tdsearch-server tdsearch)
+order=(tdsearch-mesh tdsearch-spectral tdsearch-descriptor tdsearch-index tdsearch-store tdsearch-queue tdsearch-nats tdsearch-engine tdsearch-server tdsearch)
 for i in "${!order[@]}"; do
   above=$(printf '%s|' "${order[@]:$((i + 1))}"); above=${above%|}
   [ -n "$above" ] && check "${order[$i]}" "$above"
+done
+# Only the NATS queue crate (and what stands on it) talks to NATS; the embedded queue, the
+# store and the index do not.
+for c in tdsearch-queue tdsearch-store tdsearch-index tdsearch-eval; do
+  check "$c" 'async-nats'
 done
 exit $fail

@@ -9,6 +9,8 @@ use serde_json::{json, Value};
 use tdsearch_e2e::*;
 use tdsearch_mesh::TriMesh;
 
+mod nats;
+
 const WAIT: Duration = Duration::from_secs(120);
 
 /// Entry point of the self-exec child server (see `tdsearch_e2e::child_server_main`); does

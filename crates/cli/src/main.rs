@@ -1,5 +1,5 @@
 //! The `tdsearch` command line: the numerical pipeline (`eigen`, `describe`, `noise`, `eval`)
-//! and the retrieval service (`serve`, `ingest`, `similar`, `reindex`).
+//! and the retrieval service (`serve`, `worker`, `ingest`, `similar`, `reindex`).
 //!
 //! Every subcommand lives in its own module under `cmd/` with an `Args` struct and a
 //! `run(args) -> anyhow::Result<()>`. Exit codes: 0 success; 1 the command could not run (the
@@ -33,6 +33,8 @@ enum Command {
     Eval(cmd::eval::Args),
     /// Run the HTTP retrieval service.
     Serve(cmd::serve::Args),
+    /// Compute descriptors for a service whose jobs go through NATS JetStream (on any host).
+    Worker(cmd::worker::Args),
     /// Bulk-load meshes into the store, computing their descriptors.
     Ingest(cmd::ingest::Args),
     /// The k nearest stored shapes of a stored shape.
@@ -56,6 +58,7 @@ fn main() -> ExitCode {
         Command::Noise(a) => cmd::noise::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::Serve(a) => cmd::serve::run(a),
+        Command::Worker(a) => cmd::worker::run(a),
         Command::Ingest(a) => cmd::ingest::run(a),
         Command::Similar(a) => cmd::similar::run(a),
         Command::Reindex(a) => cmd::reindex::run(a),

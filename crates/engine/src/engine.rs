@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 use tdsearch_descriptor::{compute_geometry, ComputeOptions, Descriptor, DescriptorSpec};
 use tdsearch_index::{AnyIndex, VectorIndex};
 use tdsearch_mesh::{Geometry, Limits};
-use tdsearch_queue::{run_once, JobId, JobQueue, Outcome, SledQueue, Submitted};
+use tdsearch_nats::{NatsOptions, NatsQueue};
+use tdsearch_queue::{run_once, Finish, JobId, JobQueue, Outcome, SledQueue, Submitted};
 use tdsearch_store::{now_ms, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor};
 
 use crate::error::EngineError;
@@ -26,6 +27,20 @@ pub struct EngineOptions {
     pub spec: DescriptorSpec,
     /// Mesh size limits for uploads and stored meshes.
     pub limits: Limits,
+    /// Which queue carries the jobs.
+    pub queue: QueueBackend,
+}
+
+/// Which [`JobQueue`] an [`Engine`] runs on.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub enum QueueBackend {
+    /// Jobs in the same sled store as the shapes, computed by this process's workers.
+    #[default]
+    Embedded,
+    /// Jobs through NATS JetStream ([`NatsQueue::primary`]): computed by `tdsearch worker`
+    /// processes on any host (and by this process's workers, if it has any); results come
+    /// back through [`Engine::apply_remote_results`].
+    Nats(NatsOptions),
 }
 
 impl EngineOptions {
@@ -35,6 +50,7 @@ impl EngineOptions {
             data_dir: data_dir.into(),
             spec: DescriptorSpec::default(),
             limits: Limits::default(),
+            queue: QueueBackend::Embedded,
         }
     }
 
@@ -157,7 +173,7 @@ pub struct Engine {
 
 struct EngineInner {
     store: Store,
-    queue: SledQueue,
+    queue: Box<dyn JobQueue>,
     spec: DescriptorSpec,
     spec_id: String,
     limits: Limits,
@@ -214,7 +230,13 @@ impl Engine {
     /// the configured descriptor.
     pub fn open(opts: &EngineOptions) -> Result<Self, EngineError> {
         let store = open_store(&opts.data_dir)?;
-        let queue = SledQueue::new(&store);
+        let queue: Box<dyn JobQueue> = match &opts.queue {
+            QueueBackend::Embedded => Box::new(SledQueue::new(&store)),
+            QueueBackend::Nats(nats) => Box::new(
+                NatsQueue::primary(&store, nats.clone())
+                    .map_err(|e| EngineError::queue("connecting the job queue", e))?,
+            ),
+        };
         let recovered = queue.recover().map_err(|e| EngineError::queue("queue recovery", e))?;
         if recovered.requeued > 0 || recovered.failed > 0 {
             tracing::info!(
@@ -264,7 +286,7 @@ impl Engine {
 
     /// The job queue.
     pub fn queue(&self) -> &dyn JobQueue {
-        &self.inner.queue
+        &*self.inner.queue
     }
 
     /// The configured descriptor.
@@ -394,11 +416,11 @@ impl Engine {
     /// stays in flight and recovery requeues it at the next start.
     pub fn process_next(&self) -> Result<Option<Processed>, EngineError> {
         let mut ran: Option<Ran> = None;
-        let outcome = run_once(&self.inner.queue, |shape, bytes| {
+        let outcome = run_once(&*self.inner.queue, |shape, bytes| {
             let shape_id = shape.id;
             let descriptor_id = shape.descriptor_id.clone();
             self.inner.running.lock().unwrap_or_else(|e| e.into_inner()).insert(shape_id);
-            let result = self.compute(bytes, &descriptor_id);
+            let result = compute_job(bytes, &descriptor_id, &self.inner.spec, &self.inner.limits);
             ran = Some((
                 shape_id,
                 descriptor_id,
@@ -437,47 +459,35 @@ impl Engine {
         }))
     }
 
-    /// Parses a stored mesh and computes its descriptor; never panics (a panic in the
-    /// numerical code becomes a failure reason).
-    fn compute(
-        &self,
-        bytes: &[u8],
-        descriptor_id: &str,
-    ) -> Result<(StoredDescriptor, f64), String> {
-        let spec = if descriptor_id == self.inner.spec_id {
-            self.inner.spec.clone()
-        } else {
-            DescriptorSpec::parse(descriptor_id)
-                .map_err(|e| format!("unknown descriptor `{descriptor_id}`: {e}"))?
-        };
-        let limits = self.inner.limits;
-        let outcome = std::panic::catch_unwind(move || {
-            let geometry =
-                read_canonical(bytes, &limits).map_err(|e| format!("stored mesh invalid: {e}"))?;
-            let start = Instant::now();
-            let opts = tdsearch_descriptor::ComputeOptions::default();
-            let d = tdsearch_descriptor::compute_geometry(
-                &geometry,
-                std::slice::from_ref(&spec),
-                &opts,
-            )
-            .map_err(|e| e.to_string())?
-            .remove(0);
-            Ok::<_, String>((d, start.elapsed().as_secs_f64()))
-        });
-        let (d, secs) = match outcome {
-            Ok(r) => r?,
-            Err(panic) => {
-                let msg = panic
-                    .downcast_ref::<&str>()
-                    .map(|s| s.to_string())
-                    .or_else(|| panic.downcast_ref::<String>().cloned())
-                    .unwrap_or_else(|| "unknown panic".to_string());
-                return Err(format!("descriptor computation panicked: {msg}"));
+    /// Records the results that workers of other processes computed (see
+    /// [`JobQueue::apply_remote_results`]; waits up to `wait` for the first) and indexes them.
+    /// Returns how many were taken. A queue without remote workers has none.
+    ///
+    /// # Errors
+    /// [`EngineError::Queue`] when the transport or the store fails (nothing was consumed).
+    pub fn apply_remote_results(&self, wait: Duration) -> Result<usize, EngineError> {
+        let applied = self
+            .inner
+            .queue
+            .apply_remote_results(wait)
+            .map_err(|e| EngineError::queue("taking remote results", e))?;
+        for a in &applied {
+            match (&a.outcome, a.finish) {
+                (Ok(values), Finish::Applied { .. }) => {
+                    self.index_insert(&a.descriptor_id, a.shape, values);
+                    metrics::counter!("tdsearch_jobs_completed_total").increment(1);
+                }
+                (Err(reason), Finish::Applied { .. }) => {
+                    tracing::warn!(shape = %a.shape, %reason, "descriptor job failed on a remote worker");
+                    metrics::counter!("tdsearch_jobs_failed_total").increment(1);
+                }
+                (_, Finish::Dropped) => {}
             }
-        };
-        metrics::histogram!("tdsearch_descriptor_seconds").record(secs);
-        Ok((StoredDescriptor { values: d.values, field: d.field, compute_ms: secs * 1e3 }, secs))
+        }
+        if !applied.is_empty() {
+            self.inner.completions.notify_waiters();
+        }
+        Ok(applied.len())
     }
 
     /// The configured descriptor of `geometry` (a mesh or a point cloud), computed on this
@@ -657,6 +667,51 @@ impl Engine {
         }
         Ok((done, failed))
     }
+}
+
+/// Parses a stored mesh and computes the descriptor `descriptor_id` (`default` when it is that
+/// one's id, else parsed from the id); returns it with the seconds it took. Never panics: a
+/// panic in the numerical code becomes a failure reason. CPU work: call it from a worker thread.
+///
+/// # Errors
+/// The failure reason, for the job's record.
+pub fn compute_job(
+    bytes: &[u8],
+    descriptor_id: &str,
+    default: &DescriptorSpec,
+    limits: &Limits,
+) -> Result<(StoredDescriptor, f64), String> {
+    let spec = if descriptor_id == default.id() {
+        default.clone()
+    } else {
+        DescriptorSpec::parse(descriptor_id)
+            .map_err(|e| format!("unknown descriptor `{descriptor_id}`: {e}"))?
+    };
+    let limits = *limits;
+    let outcome = std::panic::catch_unwind(move || {
+        let geometry =
+            read_canonical(bytes, &limits).map_err(|e| format!("stored mesh invalid: {e}"))?;
+        let start = Instant::now();
+        let opts = tdsearch_descriptor::ComputeOptions::default();
+        let d =
+            tdsearch_descriptor::compute_geometry(&geometry, std::slice::from_ref(&spec), &opts)
+                .map_err(|e| e.to_string())?
+                .remove(0);
+        Ok::<_, String>((d, start.elapsed().as_secs_f64()))
+    });
+    let (d, secs) = match outcome {
+        Ok(r) => r?,
+        Err(panic) => {
+            let msg = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".to_string());
+            return Err(format!("descriptor computation panicked: {msg}"));
+        }
+    };
+    metrics::histogram!("tdsearch_descriptor_seconds").record(secs);
+    Ok((StoredDescriptor { values: d.values, field: d.field, compute_ms: secs * 1e3 }, secs))
 }
 
 /// What the compute step of one job did: the shape, the descriptor id, and the vector with

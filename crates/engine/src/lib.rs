@@ -37,8 +37,12 @@ mod wake;
 mod worker;
 
 pub use crate::{
-    engine::{Engine, EngineOptions, Hit, HitFilter, Ingested, Processed, UploadMeta},
+    engine::{
+        compute_job, Engine, EngineOptions, Hit, HitFilter, Ingested, Processed, QueueBackend,
+        UploadMeta,
+    },
     error::EngineError,
     prepare::{prepare_mesh, read_canonical, PreparedMesh},
-    worker::WorkerPool,
+    worker::{RemoteWorkers, WorkerPool},
 };
+pub use tdsearch_nats::NatsOptions;

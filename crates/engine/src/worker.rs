@@ -1,10 +1,19 @@
 //! [`WorkerPool`]: dedicated threads that claim jobs and compute descriptors off any async
-//! runtime.
+//! runtime (and, when the queue has remote workers, the thread that records their results);
+//! [`RemoteWorkers`]: the same loop in a `tdsearch worker` process, with no store.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::engine::Engine;
+use tdsearch_descriptor::DescriptorSpec;
+use tdsearch_mesh::Limits;
+use tdsearch_nats::{NatsOptions, NatsQueue};
+use tdsearch_queue::{run_once, Outcome};
+
+use crate::engine::{compute_job, Engine};
+use crate::error::EngineError;
 
 /// How long an idle worker sleeps before polling the queue again (it is also woken on submit).
 const POLL_INTERVAL: Duration = Duration::from_millis(500);
@@ -20,8 +29,9 @@ pub struct WorkerPool {
 
 impl WorkerPool {
     /// Starts `n` worker threads (none when `n` is 0: jobs then stay queued).
+    /// With a queue that has remote workers, one more thread records their results.
     pub fn start(engine: Engine, n: usize) -> std::io::Result<Self> {
-        let mut threads = Vec::with_capacity(n);
+        let mut threads = Vec::with_capacity(n + 1);
         for i in 0..n {
             let engine = engine.clone();
             let handle = std::thread::Builder::new()
@@ -29,11 +39,18 @@ impl WorkerPool {
                 .spawn(move || work(&engine))?;
             threads.push(handle);
         }
-        tracing::info!(workers = threads.len(), "worker pool started");
+        if engine.queue().has_remote_workers() {
+            let engine = engine.clone();
+            let handle = std::thread::Builder::new()
+                .name("tdsearch-results".into())
+                .spawn(move || record_remote_results(&engine))?;
+            threads.push(handle);
+        }
+        tracing::info!(workers = n, "worker pool started");
         Ok(Self { engine, threads })
     }
 
-    /// Number of threads.
+    /// Number of threads (the results thread included).
     pub fn len(&self) -> usize {
         self.threads.len()
     }
@@ -82,3 +99,101 @@ fn work(engine: &Engine) {
         }
     }
 }
+
+/// Records what remote workers computed until the engine stops.
+fn record_remote_results(engine: &Engine) {
+    while !engine.stopping() {
+        if let Err(e) = engine.apply_remote_results(POLL_INTERVAL) {
+            tracing::error!(error = %e, "recording remote results");
+            std::thread::sleep(ERROR_BACKOFF);
+        }
+    }
+}
+
+/// The descriptor workers of a `tdsearch worker` process: threads that claim jobs from
+/// JetStream, compute the descriptor each job names, and publish the result (the job is
+/// acknowledged once the result is stored). No store, no index: the primary records results.
+#[derive(Debug)]
+pub struct RemoteWorkers {
+    queue: NatsQueue,
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+impl RemoteWorkers {
+    /// Connects to the queue and starts `n` threads (at least 1).
+    ///
+    /// # Errors
+    /// [`EngineError::Queue`] when NATS cannot be reached; [`EngineError::Config`] when a
+    /// thread cannot start.
+    pub fn start(opts: NatsOptions, n: usize, limits: Limits) -> Result<Self, EngineError> {
+        let queue = NatsQueue::worker(opts)
+            .map_err(|e| EngineError::queue("connecting to the queue", e))?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut threads = Vec::new();
+        for i in 0..n.max(1) {
+            let (queue, stop) = (queue.clone(), stop.clone());
+            let handle = std::thread::Builder::new()
+                .name(format!("tdsearch-worker-{i}"))
+                .spawn(move || remote_work(&queue, &stop, &limits))
+                .map_err(|e| EngineError::Config(format!("cannot start a worker thread: {e}")))?;
+            threads.push(handle);
+        }
+        tracing::info!(workers = threads.len(), "remote workers started");
+        Ok(Self { queue, stop, threads })
+    }
+
+    /// Number of threads.
+    pub fn len(&self) -> usize {
+        self.threads.len()
+    }
+
+    /// True when there are no threads.
+    pub fn is_empty(&self) -> bool {
+        self.threads.is_empty()
+    }
+
+    /// Stops claiming, waits up to `grace` for the jobs being computed, and gives back (to
+    /// the queue, attempt refunded) those still running then. Returns whether all finished.
+    pub fn stop(self, grace: Duration) -> bool {
+        self.stop.store(true, Ordering::SeqCst);
+        let deadline = Instant::now() + grace;
+        while self.threads.iter().any(|t| !t.is_finished()) && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let all = self.threads.iter().all(JoinHandle::is_finished);
+        if !all {
+            let given_back = self.queue.release_held();
+            tracing::info!(given_back, "jobs still computing at shutdown were given back");
+        }
+        all
+    }
+}
+
+fn remote_work(queue: &NatsQueue, stop: &AtomicBool, limits: &Limits) {
+    let default = DescriptorSpec::default();
+    while !stop.load(Ordering::SeqCst) {
+        let outcome = run_once(queue, |shape, bytes| {
+            compute_job(bytes, &shape.descriptor_id, &default, limits).map(|(d, _)| d)
+        });
+        match outcome {
+            Ok(Outcome::Empty) => std::thread::sleep(REMOTE_POLL),
+            Ok(Outcome::Completed { shape, .. }) => {
+                metrics::counter!("tdsearch_jobs_completed_total").increment(1);
+                tracing::debug!(%shape, "descriptor computed and published");
+            }
+            Ok(Outcome::Failed { shape, reason, .. }) => {
+                metrics::counter!("tdsearch_jobs_failed_total").increment(1);
+                tracing::warn!(%shape, %reason, "descriptor job failed");
+            }
+            Ok(Outcome::Dropped { .. }) => {}
+            Err(e) => {
+                tracing::error!(error = %e, "worker: queue error");
+                std::thread::sleep(ERROR_BACKOFF);
+            }
+        }
+    }
+}
+
+/// How long an idle remote worker waits before asking JetStream again.
+const REMOTE_POLL: Duration = Duration::from_millis(200);

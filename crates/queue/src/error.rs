@@ -12,6 +12,14 @@ pub enum QueueError {
     /// The job id is not known.
     #[error("job {0} does not exist")]
     UnknownJob(JobId),
+    /// The backend that carries jobs between processes (a message broker) failed or cannot be
+    /// reached; the message says which step.
+    #[error("job transport: {0}")]
+    Transport(String),
+    /// This queue cannot answer: a worker-side queue of a distributed backend holds no records
+    /// (the primary does).
+    #[error("not available on this queue: {0}")]
+    Unsupported(&'static str),
 }
 
 impl QueueError {

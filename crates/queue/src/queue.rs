@@ -12,6 +12,22 @@ use crate::error::QueueError;
 /// before [`JobQueue::recover`] fails it instead of requeuing it.
 pub const DEFAULT_MAX_ATTEMPTS: u32 = 3;
 
+/// A result computed by a worker of another process and applied to this queue's records by
+/// [`JobQueue::apply_remote_results`]: what the caller's index needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Applied {
+    /// The job.
+    pub job: JobId,
+    /// Its shape.
+    pub shape: ShapeId,
+    /// The descriptor id the job computed.
+    pub descriptor_id: String,
+    /// The descriptor values, or the failure reason.
+    pub outcome: Result<Vec<f32>, String>,
+    /// What recording it did ([`Finish::Dropped`] for a replay or a deleted shape).
+    pub finish: Finish,
+}
+
 /// What [`run_once`] did.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Outcome {
@@ -104,6 +120,23 @@ pub trait JobQueue: Send + Sync + std::fmt::Debug {
 
     /// Makes every change so far durable.
     fn flush(&self) -> Result<(), QueueError>;
+
+    /// Whether workers of other processes compute this queue's jobs, so their results arrive
+    /// through [`JobQueue::apply_remote_results`] (false: every result is recorded by a
+    /// [`run_once`] in this process).
+    fn has_remote_workers(&self) -> bool {
+        false
+    }
+
+    /// Takes the results that workers of other processes published, records each (a
+    /// [`JobQueue::complete`] or [`JobQueue::fail`], so a result seen twice changes nothing),
+    /// makes them durable, and only then consumes them: a crash in between replays them.
+    /// Waits up to `wait` for the first. The caller indexes what is returned. A queue without
+    /// remote workers has none and returns at once.
+    fn apply_remote_results(&self, wait: std::time::Duration) -> Result<Vec<Applied>, QueueError> {
+        let _ = wait;
+        Ok(Vec::new())
+    }
 }
 
 /// Claims one job of `queue`, runs `compute` on its shape (whose `descriptor_id` is the job's)

@@ -29,6 +29,25 @@ pub struct Config {
     pub descriptor: DescriptorConfig,
     /// Mesh size limits.
     pub limits: LimitsConfig,
+    /// Which queue carries the descriptor jobs (embedded, or NATS JetStream).
+    pub queue: QueueConfig,
+}
+
+/// `[queue]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QueueConfig {
+    /// NATS server URLs, comma-separated (`nats://host:4222,nats://other:4222`); empty: the
+    /// embedded queue in the store.
+    pub url: String,
+    /// Prefix of the streams, subjects and bucket on NATS.
+    pub prefix: String,
+    /// Seconds a worker may hold a job without a sign of life before it is redelivered.
+    pub ack_wait_secs: f64,
+    /// Replicas of the streams and the bucket (3 on a 3-node cluster).
+    pub replicas: usize,
+    /// Deliveries before a job that keeps killing its workers is failed.
+    pub max_attempts: u32,
 }
 
 /// `[server]`.
@@ -205,6 +224,12 @@ impl Config {
         if self.limits.max_vertices == 0 || self.limits.max_faces == 0 {
             return bad("limits.max_vertices and limits.max_faces must be positive");
         }
+        if !(self.queue.ack_wait_secs.is_finite() && self.queue.ack_wait_secs >= 0.3) {
+            return bad("queue.ack_wait_secs must be at least 0.3");
+        }
+        if self.queue.max_attempts == 0 {
+            return bad("queue.max_attempts must be positive");
+        }
         Ok(())
     }
 
@@ -219,9 +244,34 @@ impl Config {
                 max_vertices: self.limits.max_vertices,
                 max_faces: self.limits.max_faces,
             },
+            queue: match self.nats_options() {
+                Some(n) => tdsearch_engine::QueueBackend::Nats(n),
+                None => tdsearch_engine::QueueBackend::Embedded,
+            },
         };
         opts.with_spec(&self.descriptor.spec)
             .map_err(|e| ConfigError::Invalid(format!("descriptor.spec: {e}")))
+    }
+
+    /// The NATS queue of `[queue]`, or `None` when `queue.url` is empty (the embedded queue).
+    pub fn nats_options(&self) -> Option<tdsearch_engine::NatsOptions> {
+        let urls: Vec<String> = self
+            .queue
+            .url
+            .split(',')
+            .map(str::trim)
+            .filter(|u| !u.is_empty())
+            .map(String::from)
+            .collect();
+        if urls.is_empty() {
+            return None;
+        }
+        let mut o = tdsearch_engine::NatsOptions::new(urls);
+        o.prefix = self.queue.prefix.clone();
+        o.ack_wait = Duration::from_secs_f64(self.queue.ack_wait_secs);
+        o.replicas = self.queue.replicas;
+        o.max_attempts = self.queue.max_attempts;
+        Some(o)
     }
 
     /// The number of worker threads (`workers.count`, or the available cores when 0).

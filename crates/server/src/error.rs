@@ -191,6 +191,10 @@ impl From<tdsearch_engine::EngineError> for ApiError {
             E::NotFound(m) => Self::NotFound(m),
             E::NotReady(m) => Self::Conflict(m),
             E::InvalidParameter(m) => Self::InvalidParameter(m),
+            E::Queue { context, source: tdsearch_queue::QueueError::Transport(m) } => {
+                tracing::error!(%context, error = %m, "job queue unavailable");
+                Self::Unavailable(format!("the job queue is unavailable ({context}); retry later"))
+            }
             other => Self::Internal(other.into()),
         }
     }
@@ -225,6 +229,10 @@ impl From<tdsearch_queue::QueueError> for ApiError {
     fn from(e: tdsearch_queue::QueueError) -> Self {
         match e {
             tdsearch_queue::QueueError::Store(s) => s.into(),
+            tdsearch_queue::QueueError::Transport(m) => {
+                tracing::error!(error = %m, "job queue unavailable");
+                Self::Unavailable("the job queue is unavailable; retry later".into())
+            }
             other => Self::Internal(other.into()),
         }
     }

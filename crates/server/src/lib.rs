@@ -29,5 +29,5 @@ pub use crate::dto::{
 pub use crate::error::{ApiError, ErrorBody, ErrorDetail};
 pub use crate::routes::openapi::{document as openapi_document, ApiDoc};
 pub use crate::routes::router;
-pub use crate::startup::{Application, ShutdownHandle};
+pub use crate::startup::{wait_for_signal, Application, ShutdownHandle};
 pub use crate::state::AppState;

@@ -474,6 +474,28 @@ impl Store {
         self.inner.pending_count.load(Ordering::Relaxed).max(0) as usize
     }
 
+    /// Up to `limit` ids of pending jobs (claimed ones not included), oldest first, starting
+    /// after `after`: what a backend that carries jobs elsewhere reconciles against.
+    pub fn pending_jobs(
+        &self,
+        after: Option<JobId>,
+        limit: usize,
+    ) -> Result<Vec<JobId>, StoreError> {
+        let start = match after {
+            Some(a) => std::ops::Bound::Excluded(a.to_key().to_vec()),
+            None => std::ops::Bound::Unbounded,
+        };
+        let mut out = Vec::new();
+        for k in self.inner.pending.range::<Vec<u8>, _>((start, std::ops::Bound::Unbounded)).keys()
+        {
+            if out.len() >= limit {
+                break;
+            }
+            out.push(codec::decode_job_id(tree::PENDING, &k?)?);
+        }
+        Ok(out)
+    }
+
     /// Number of jobs currently claimed (O(n) in the in-flight jobs, which the worker pool bounds).
     pub fn inflight_count(&self) -> usize {
         self.inner.inflight.len()

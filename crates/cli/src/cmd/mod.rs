@@ -11,6 +11,7 @@ pub(crate) mod reindex;
 pub(crate) mod seed;
 pub(crate) mod serve;
 pub(crate) mod similar;
+pub(crate) mod worker;
 
 /// A command that ran to the end but did not do everything it was asked (some files rejected,
 /// some jobs failed): `main` prints it and exits 3, so scripts can tell it from success (0), a

@@ -24,6 +24,10 @@ pub(crate) struct Args {
     /// Worker threads (overrides `workers.count`).
     #[arg(long, value_name = "N")]
     workers: Option<usize>,
+    /// NATS JetStream server(s) carrying the jobs, comma-separated `nats://HOST:4222`
+    /// (overrides `queue.url`): `tdsearch worker` processes on any host compute them.
+    #[arg(long, value_name = "URL")]
+    queue: Option<String>,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     print_config: bool,
@@ -63,6 +67,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(w) = args.workers {
         config.workers.count = w;
+    }
+    if let Some(q) = &args.queue {
+        config.queue.url.clone_from(q);
     }
     config.validate()?;
     if args.print_config {

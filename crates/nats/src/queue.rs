@@ -1,0 +1,735 @@
+//! [`NatsQueue`]: the [`JobQueue`] whose jobs travel through NATS JetStream, so workers on any
+//! host compute them.
+
+use std::collections::HashMap;
+use std::future::Future;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use async_nats::jetstream::{
+    self,
+    consumer::{pull, AckPolicy, PullConsumer},
+    message::PublishMessage,
+    object_store::ObjectStore,
+    stream::{RetentionPolicy, Stream},
+    AckKind,
+};
+use futures_util::StreamExt;
+use tdsearch_queue::{
+    Applied, Claimed, ContentHash, Finish, JobId, JobQueue, JobRecord, QueueError, Recovered,
+    ShapeId, ShapeRecord, SledQueue, Store, StoredDescriptor, Submitted, DEFAULT_MAX_ATTEMPTS,
+};
+use tokio::io::AsyncReadExt;
+
+use crate::wire::{JobMsg, ResultMsg};
+
+/// Header of a result message whose bytes were too large for one message: the object (in the
+/// mesh bucket) that holds them.
+const BLOB_HEADER: &str = "Tdsearch-Result-Object";
+/// Results taken per [`JobQueue::apply_remote_results`] round.
+const RESULT_BATCH: usize = 64;
+/// How often an empty result consumer is asked again while waiting.
+const RESULT_POLL: Duration = Duration::from_millis(50);
+/// Pending jobs read per page when reconciling the records with the streams.
+const RECONCILE_PAGE: usize = 256;
+
+/// Where the JetStream queue lives and how it treats jobs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NatsOptions {
+    /// Server URLs (`nats://host:4222`; several for a cluster).
+    pub urls: Vec<String>,
+    /// Names everything this deployment creates: streams `PREFIX_JOBS` and `PREFIX_RESULTS`
+    /// (upper case), subjects `prefix.jobs.<job>` and `prefix.results.<job>`, the object
+    /// bucket `prefix-meshes`. Letters, digits, `-` and `_` only.
+    pub prefix: String,
+    /// How long a worker may hold a job without a sign of life before JetStream redelivers it.
+    /// Workers send progress every third of it while they compute.
+    pub ack_wait: Duration,
+    /// Replicas of the streams and the bucket (1 on a single server, 3 on a cluster).
+    pub replicas: usize,
+    /// Deliveries a job gets before it is failed as one that kills its workers.
+    pub max_attempts: u32,
+    /// Connection timeout.
+    pub connect_timeout: Duration,
+}
+
+impl NatsOptions {
+    /// Defaults for `urls`: prefix `tdsearch`, 30 s ack wait, 1 replica, the queue crate's
+    /// [`DEFAULT_MAX_ATTEMPTS`].
+    pub fn new(urls: Vec<String>) -> NatsOptions {
+        NatsOptions {
+            urls,
+            prefix: "tdsearch".into(),
+            ack_wait: Duration::from_secs(30),
+            replicas: 1,
+            max_attempts: DEFAULT_MAX_ATTEMPTS,
+            connect_timeout: Duration::from_secs(5),
+        }
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        if self.urls.is_empty() {
+            return Err("queue.url: no NATS server given".into());
+        }
+        let ok = |c: char| c.is_ascii_alphanumeric() || c == '-' || c == '_';
+        if self.prefix.is_empty() || self.prefix.len() > 32 || !self.prefix.chars().all(ok) {
+            return Err(format!(
+                "queue prefix `{}`: 1-32 letters, digits, `-` or `_`",
+                self.prefix.chars().take(40).collect::<String>()
+            ));
+        }
+        if self.ack_wait < Duration::from_millis(300) {
+            return Err("queue.ack_wait_secs must be at least 0.3".into());
+        }
+        if !(1..=5).contains(&self.replicas) {
+            return Err("queue.replicas must be 1 to 5".into());
+        }
+        Ok(())
+    }
+
+    fn jobs_subject(&self, job: &str) -> String {
+        format!("{}.jobs.{job}", self.prefix)
+    }
+
+    fn results_subject(&self, job: &str) -> String {
+        format!("{}.results.{job}", self.prefix)
+    }
+
+    fn stream_name(&self, what: &str) -> String {
+        format!("{}_{what}", self.prefix.to_ascii_uppercase().replace('-', "_"))
+    }
+}
+
+/// A job this process claimed and has not finished: the message to acknowledge, what it said,
+/// and the attempt this claim is.
+#[derive(Debug)]
+struct Held {
+    msg: jetstream::Message,
+    job: JobMsg,
+    attempts: u32,
+}
+
+type HeldMap = Arc<Mutex<HashMap<JobId, Held>>>;
+
+/// The job queue on NATS JetStream.
+///
+/// Two roles, one type:
+/// - **primary** ([`NatsQueue::primary`], the API node): the shape and job records stay in the
+///   local sled store (a [`SledQueue`]), the source of truth for which jobs are unfinished;
+///   `submit` records the job, then publishes it (`prefix.jobs.<job>` on a work-queue stream,
+///   acknowledged by the server before `submit` returns) after `put_mesh` put the mesh in the
+///   object store. Results of other processes come back on `prefix.results.<job>` and are
+///   recorded by [`JobQueue::apply_remote_results`] (durable first, consumed after). At
+///   `recover` every unfinished job that neither stream holds is published again, so a
+///   publish that failed, or a job queued by the embedded queue, is not stranded.
+/// - **worker** ([`NatsQueue::worker`], `tdsearch worker` on any host): claims jobs, reads
+///   meshes from the object store, publishes results, and holds no records (`job`, `jobs`,
+///   `submit`, `requeue_all` answer [`QueueError::Unsupported`]).
+///
+/// In both, a claim is a JetStream delivery held with progress signs every third of
+/// `ack_wait`; the job message is acknowledged only after its result is stored (in the
+/// results stream, or in the primary's records). A worker that dies stops the progress and
+/// JetStream redelivers the job after `ack_wait`. A job's attempts are the deliveries of its
+/// message plus those of earlier messages (a job given back is republished with its count,
+/// so `release` refunds exactly); a delivery past `max_attempts` fails the job as one that
+/// kills its workers. A released or recovered job goes to the back of the queue.
+///
+/// The synchronous methods block on the queue's own small tokio runtime: call them from
+/// worker threads or `spawn_blocking`, never from async code.
+#[derive(Clone)]
+pub struct NatsQueue {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    rt: Option<tokio::runtime::Runtime>,
+    handle: tokio::runtime::Handle,
+    js: jetstream::Context,
+    jobs: PullConsumer,
+    results: PullConsumer,
+    jobs_stream: Stream,
+    results_stream: Stream,
+    meshes: ObjectStore,
+    local: Option<SledQueue>,
+    held: HeldMap,
+    opts: NatsOptions,
+    max_payload: usize,
+    needs_reconcile: AtomicBool,
+    progress: tokio::task::JoinHandle<()>,
+}
+
+impl Drop for Inner {
+    fn drop(&mut self) {
+        self.progress.abort();
+        if let Some(rt) = self.rt.take() {
+            // Also fine when the last handle is dropped on an async thread.
+            rt.shutdown_background();
+        }
+    }
+}
+
+impl std::fmt::Debug for NatsQueue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NatsQueue")
+            .field("urls", &self.inner.opts.urls)
+            .field("prefix", &self.inner.opts.prefix)
+            .field("primary", &self.inner.local.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+fn transport(step: &'static str) -> impl Fn(String) -> QueueError {
+    move |e| QueueError::Transport(format!("{step}: {e}"))
+}
+
+fn tr<E: std::fmt::Display>(step: &'static str) -> impl Fn(E) -> QueueError {
+    move |e| QueueError::Transport(format!("{step}: {e}"))
+}
+
+/// The failure reason of a job every worker of which died.
+fn died_reason(deliveries: u32) -> String {
+    format!(
+        "the worker computing it died {deliveries} times (a process crash or kill while this \
+         mesh was being described); not retried"
+    )
+}
+
+impl NatsQueue {
+    /// The API node's queue: records in `store`, jobs and results through JetStream at
+    /// `opts.urls`. Creates the streams, consumers and bucket if missing.
+    ///
+    /// # Errors
+    /// [`QueueError::Transport`] when the server cannot be reached or refuses the setup.
+    pub fn primary(store: &Store, opts: NatsOptions) -> Result<NatsQueue, QueueError> {
+        let local = SledQueue::new(store).with_max_attempts(opts.max_attempts);
+        NatsQueue::connect(opts, Some(local))
+    }
+
+    /// A worker's queue (no records): claims, computes elsewhere, publishes results.
+    ///
+    /// # Errors
+    /// As [`NatsQueue::primary`].
+    pub fn worker(opts: NatsOptions) -> Result<NatsQueue, QueueError> {
+        NatsQueue::connect(opts, None)
+    }
+
+    fn connect(opts: NatsOptions, local: Option<SledQueue>) -> Result<NatsQueue, QueueError> {
+        opts.validate().map_err(QueueError::Transport)?;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("tdsearch-nats")
+            .enable_all()
+            .build()
+            .map_err(tr("starting the NATS client runtime"))?;
+        let handle = rt.handle().clone();
+        let o = opts.clone();
+        let setup = rt.block_on(async move {
+            let client = async_nats::ConnectOptions::new()
+                .name("tdsearch")
+                .connection_timeout(o.connect_timeout)
+                .connect(o.urls.clone())
+                .await
+                .map_err(tr("connecting to NATS"))?;
+            let max_payload = client.server_info().max_payload;
+            let js = jetstream::new(client);
+            let stream = |what: &str, subject: String| jetstream::stream::Config {
+                name: o.stream_name(what),
+                subjects: vec![subject],
+                retention: RetentionPolicy::WorkQueue,
+                storage: jetstream::stream::StorageType::File,
+                num_replicas: o.replicas,
+                ..Default::default()
+            };
+            let jobs_stream = js
+                .get_or_create_stream(stream("JOBS", o.jobs_subject(">")))
+                .await
+                .map_err(tr("creating the jobs stream"))?;
+            let results_stream = js
+                .get_or_create_stream(stream("RESULTS", o.results_subject(">")))
+                .await
+                .map_err(tr("creating the results stream"))?;
+            let consumer = |name: &str, filter: String| pull::Config {
+                durable_name: Some(name.to_string()),
+                ack_policy: AckPolicy::Explicit,
+                ack_wait: o.ack_wait,
+                max_deliver: -1,
+                max_ack_pending: 10_000,
+                filter_subject: filter,
+                ..Default::default()
+            };
+            let jobs: PullConsumer = jobs_stream
+                .get_or_create_consumer("workers", consumer("workers", o.jobs_subject(">")))
+                .await
+                .map_err(tr("creating the workers' consumer"))?;
+            let results: PullConsumer = results_stream
+                .get_or_create_consumer("primary", consumer("primary", o.results_subject(">")))
+                .await
+                .map_err(tr("creating the primary's consumer"))?;
+            let bucket = format!("{}-meshes", o.prefix);
+            let meshes = match js.get_object_store(&bucket).await {
+                Ok(b) => b,
+                Err(_) => js
+                    .create_object_store(jetstream::object_store::Config {
+                        bucket: bucket.clone(),
+                        num_replicas: o.replicas,
+                        ..Default::default()
+                    })
+                    .await
+                    .map_err(tr("creating the mesh bucket"))?,
+            };
+            Ok::<_, QueueError>((
+                js,
+                jobs,
+                results,
+                jobs_stream,
+                results_stream,
+                meshes,
+                max_payload,
+            ))
+        })?;
+        let (js, jobs, results, jobs_stream, results_stream, meshes, max_payload) = setup;
+        let held: HeldMap = Arc::default();
+        let progress = rt.spawn(send_progress(held.clone(), opts.ack_wait / 3));
+        Ok(NatsQueue {
+            inner: Arc::new(Inner {
+                rt: Some(rt),
+                handle,
+                js,
+                jobs,
+                results,
+                jobs_stream,
+                results_stream,
+                meshes,
+                local,
+                held,
+                opts,
+                max_payload,
+                needs_reconcile: AtomicBool::new(false),
+                progress,
+            }),
+        })
+    }
+
+    /// Gives back every job this process holds (republished with the attempt refunded, as
+    /// [`JobQueue::release`]): for a worker that stops before its jobs finish. A thread still
+    /// computing one then finds its result dropped. Returns how many were given back.
+    pub fn release_held(&self) -> usize {
+        let ids: Vec<JobId> = self.held().keys().copied().collect();
+        ids.into_iter().filter(|&id| self.release(id).unwrap_or(false)).count()
+    }
+
+    /// The options it was opened with.
+    pub fn options(&self) -> &NatsOptions {
+        &self.inner.opts
+    }
+
+    fn run<F: Future>(&self, f: F) -> F::Output {
+        self.inner.handle.block_on(f)
+    }
+
+    fn held(&self) -> MutexGuard<'_, HashMap<JobId, Held>> {
+        self.inner.held.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn local(&self, what: &'static str) -> Result<&SledQueue, QueueError> {
+        self.inner.local.as_ref().ok_or(QueueError::Unsupported(what))
+    }
+
+    /// Publishes a job and waits for the server's acknowledgement (it is stored then).
+    fn publish_job(&self, job: &JobMsg, msg_id: &str) -> Result<(), QueueError> {
+        let subject = self.inner.opts.jobs_subject(&job.job);
+        let publish = PublishMessage::build().payload(job.encode().into()).message_id(msg_id);
+        self.run(async {
+            let ack = self.inner.js.send_publish(subject, publish).await?;
+            ack.await.map(|_| ())
+        })
+        .map_err(tr("publishing a job"))
+    }
+
+    /// Publishes a worker's result and waits until it is stored; results larger than one
+    /// message go to the bucket first.
+    fn publish_result(&self, result: &ResultMsg) -> Result<(), QueueError> {
+        let job = result.job.to_string();
+        let subject = self.inner.opts.results_subject(&job);
+        let bytes = result.encode();
+        let publish = if bytes.len() + 1024 > self.inner.max_payload {
+            let object = format!("result-{job}");
+            self.run(self.inner.meshes.put(object.as_str(), &mut bytes.as_slice()))
+                .map_err(tr("storing a large result"))?;
+            PublishMessage::build().header(BLOB_HEADER, object.as_str())
+        } else {
+            PublishMessage::build().payload(bytes.into())
+        };
+        self.run(async {
+            let ack = self.inner.js.send_publish(subject, publish).await?;
+            ack.await.map(|_| ())
+        })
+        .map_err(tr("publishing a result"))
+    }
+
+    /// Acknowledges a job message (its result is stored). A lost acknowledgement only means
+    /// a redelivery, whose result is then dropped as a replay.
+    fn ack(&self, msg: &jetstream::Message, kind: AckKind) {
+        if let Err(e) = self.run(msg.ack_with(kind)) {
+            tracing::warn!(error = %e, "acknowledging a job message failed; it will be redelivered");
+        }
+    }
+
+    /// Publishes `held`'s job again with `attempts_before` attempts, then acknowledges the
+    /// old message.
+    fn republish(&self, held: &Held, attempts_before: u32) -> Result<(), QueueError> {
+        let mut job = held.job.clone();
+        job.attempts_before = attempts_before;
+        let id = format!("{}.{attempts_before}.{}", job.job, uuid::Uuid::new_v4().simple());
+        self.publish_job(&job, &id)?;
+        self.ack(&held.msg, AckKind::Ack);
+        Ok(())
+    }
+
+    /// Records a job's outcome: in the primary's records, or as a result message. Then
+    /// acknowledges the job's message if this process held it.
+    fn finish(
+        &self,
+        held: Option<Held>,
+        job: JobId,
+        shape: ShapeId,
+        outcome: Result<StoredDescriptor, String>,
+    ) -> Result<Finish, QueueError> {
+        let finish = if let Some(local) = &self.inner.local {
+            match outcome {
+                Ok(d) => local.complete(job, shape, d)?,
+                Err(reason) => local.fail(job, shape, &reason)?,
+            }
+        } else {
+            let Some(h) = &held else { return Ok(Finish::Dropped) };
+            let descriptor_id = h.job.descriptor_id.clone();
+            self.publish_result(&ResultMsg { job, shape, descriptor_id, outcome })?;
+            Finish::Applied { shape_updated: false }
+        };
+        if let Some(h) = held {
+            self.ack(&h.msg, AckKind::Ack);
+        }
+        Ok(finish)
+    }
+
+    /// Puts a mesh in the bucket the workers read, unless it is there.
+    fn put_in_bucket(&self, hash: &ContentHash, bytes: &[u8]) -> Result<(), QueueError> {
+        use async_nats::jetstream::object_store::InfoErrorKind;
+        let name = hash.to_string();
+        self.run(async {
+            match self.inner.meshes.info(&name).await {
+                Ok(info) if !info.deleted => return Ok(()),
+                Ok(_) => {}
+                Err(e) if e.kind() == InfoErrorKind::NotFound => {}
+                Err(e) => return Err(e.to_string()),
+            }
+            let put = self.inner.meshes.put(name.as_str(), &mut &bytes[..]).await;
+            put.map(|_| ()).map_err(|e| e.to_string())
+        })
+        .map_err(transport("storing the mesh in the bucket"))
+    }
+
+    /// Whether `stream` holds a message on `subject`.
+    fn in_stream(&self, stream: &Stream, subject: &str) -> Result<bool, QueueError> {
+        use async_nats::jetstream::stream::LastRawMessageErrorKind;
+        match self.run(stream.get_last_raw_message_by_subject(subject)) {
+            Ok(_) => Ok(true),
+            Err(e) if e.kind() == LastRawMessageErrorKind::NoMessageFound => Ok(false),
+            Err(e) => Err(QueueError::Transport(format!("looking up {subject}: {e}"))),
+        }
+    }
+
+    /// Publishes every unfinished job of the records that neither stream holds (its publish
+    /// failed, or it was queued while no NATS was configured). Returns how many.
+    fn reconcile(&self) -> Result<usize, QueueError> {
+        let Some(local) = &self.inner.local else { return Ok(0) };
+        let store = local.store();
+        let (mut after, mut published) = (None, 0);
+        loop {
+            let page = store.pending_jobs(after, RECONCILE_PAGE)?;
+            for &id in &page {
+                let key = id.to_string();
+                let jobs = &self.inner.jobs_stream;
+                let results = &self.inner.results_stream;
+                if self.in_stream(jobs, &self.inner.opts.jobs_subject(&key))?
+                    || self.in_stream(results, &self.inner.opts.results_subject(&key))?
+                {
+                    continue;
+                }
+                let Some(job) = store.job(id)? else { continue };
+                let Some(shape) = store.shape(job.shape_id)? else { continue };
+                // It may have been queued without the bucket (the embedded queue).
+                self.put_in_bucket(&shape.mesh_hash, &local.mesh_bytes(&shape)?)?;
+                let msg = JobMsg::new(&job, &shape, job.attempts);
+                self.publish_job(&msg, &format!("{key}.{}", job.attempts))?;
+                published += 1;
+            }
+            if page.len() < RECONCILE_PAGE {
+                if published > 0 {
+                    tracing::info!(
+                        published,
+                        "unfinished jobs missing from JetStream were published"
+                    );
+                }
+                return Ok(published);
+            }
+            after = page.last().copied();
+        }
+    }
+
+    /// One result message: decoded (from the bucket when it was too large) and recorded.
+    fn apply_one(&self, local: &SledQueue, msg: &jetstream::Message) -> Result<Applied, String> {
+        let object =
+            msg.headers.as_ref().and_then(|h| h.get(BLOB_HEADER)).map(|v| v.as_str().to_string());
+        let bytes = match &object {
+            Some(name) => self.run(async {
+                let mut o = self.inner.meshes.get(name).await.map_err(|e| e.to_string())?;
+                let mut buf = Vec::new();
+                o.read_to_end(&mut buf).await.map_err(|e| e.to_string())?;
+                Ok::<_, String>(buf)
+            })?,
+            None => msg.payload.to_vec(),
+        };
+        let r = ResultMsg::decode(&bytes)?;
+        let (finish, outcome) = match r.outcome {
+            Ok(d) => {
+                let values = d.values.clone();
+                (local.complete(r.job, r.shape, d), Ok(values))
+            }
+            Err(reason) => (local.fail(r.job, r.shape, &reason), Err(reason)),
+        };
+        let finish = match finish {
+            Ok(f) => f,
+            Err(QueueError::UnknownJob(_)) => Finish::Dropped,
+            Err(e) => return Err(format!("recording a result: {e}")),
+        };
+        Ok(Applied { job: r.job, shape: r.shape, descriptor_id: r.descriptor_id, outcome, finish })
+    }
+}
+
+/// Sends a progress sign for every held job each `every`, so JetStream does not redeliver a
+/// job whose worker is alive and computing.
+async fn send_progress(held: HeldMap, every: Duration) {
+    let mut tick = tokio::time::interval(every);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tick.tick().await;
+        let msgs: Vec<jetstream::Message> = {
+            let g = held.lock().unwrap_or_else(|e| e.into_inner());
+            g.values().map(|h| h.msg.clone()).collect()
+        };
+        for m in msgs {
+            if let Err(e) = m.ack_with(AckKind::Progress).await {
+                tracing::warn!(error = %e, "progress sign for a held job failed");
+            }
+        }
+    }
+}
+
+impl JobQueue for NatsQueue {
+    fn put_mesh(&self, hash: &ContentHash, bytes: &[u8]) -> Result<(), QueueError> {
+        if let Some(local) = &self.inner.local {
+            local.put_mesh(hash, bytes)?;
+        }
+        self.put_in_bucket(hash, bytes)
+    }
+
+    fn mesh_bytes(&self, shape: &ShapeRecord) -> Result<Vec<u8>, QueueError> {
+        if let Some(local) = &self.inner.local {
+            return local.mesh_bytes(shape);
+        }
+        let name = shape.mesh_hash.to_string();
+        self.run(async {
+            let mut o = self.inner.meshes.get(&name).await.map_err(|e| e.to_string())?;
+            let mut buf = Vec::with_capacity(o.info.size);
+            o.read_to_end(&mut buf).await.map_err(|e| e.to_string())?;
+            Ok(buf)
+        })
+        .map_err(transport("reading the mesh from the bucket"))
+    }
+
+    fn submit(&self, shape: ShapeRecord) -> Result<Submitted, QueueError> {
+        let local = self.local("submit: jobs are queued by the primary")?;
+        let submitted = local.submit(shape.clone())?;
+        if let Submitted::Enqueued { job_id, shape_id } = submitted {
+            let job = local.job(job_id)?.ok_or(QueueError::UnknownJob(job_id))?;
+            let shape = ShapeRecord { id: shape_id, job_id: Some(job_id), ..shape };
+            if let Err(e) = self.publish_job(&JobMsg::new(&job, &shape, 0), &job_id.to_string()) {
+                // Recorded but not published: the next result round publishes it.
+                self.inner.needs_reconcile.store(true, Ordering::SeqCst);
+                return Err(e);
+            }
+        }
+        Ok(submitted)
+    }
+
+    fn claim(&self) -> Result<Option<Claimed>, QueueError> {
+        loop {
+            let msg = self.run(async {
+                let mut batch = self.inner.jobs.fetch().max_messages(1).messages().await?;
+                batch.next().await.transpose()
+            });
+            let Some(msg) = msg.map_err(tr("asking for a job"))? else { return Ok(None) };
+            let delivered = msg.info().map_or(1, |i| i.delivered.max(1) as u32);
+            let decoded = JobMsg::decode(&msg.payload).and_then(|job| {
+                job.claimed(job.attempts_before.saturating_add(delivered)).map(|c| (job, c))
+            });
+            let (job, claimed) = match decoded {
+                Ok(x) => x,
+                Err(why) => {
+                    tracing::error!(%why, "a job message that cannot be read was discarded");
+                    self.ack(&msg, AckKind::Term);
+                    continue;
+                }
+            };
+            let attempts = claimed.job.attempts;
+            let held = Held { msg, job, attempts };
+            if attempts > self.inner.opts.max_attempts {
+                let (id, shape) = (claimed.job.id, claimed.shape.id);
+                self.finish(Some(held), id, shape, Err(died_reason(attempts - 1)))?;
+                continue;
+            }
+            self.held().insert(claimed.job.id, held);
+            return Ok(Some(claimed));
+        }
+    }
+
+    fn complete(
+        &self,
+        job: JobId,
+        shape: ShapeId,
+        descriptor: StoredDescriptor,
+    ) -> Result<Finish, QueueError> {
+        let held = self.held().remove(&job);
+        self.finish(held, job, shape, Ok(descriptor))
+    }
+
+    fn fail(&self, job: JobId, shape: ShapeId, reason: &str) -> Result<Finish, QueueError> {
+        let held = self.held().remove(&job);
+        self.finish(held, job, shape, Err(reason.to_string()))
+    }
+
+    fn release(&self, job: JobId) -> Result<bool, QueueError> {
+        let Some(held) = self.held().remove(&job) else { return Ok(false) };
+        self.republish(&held, held.attempts.saturating_sub(1))?;
+        Ok(true)
+    }
+
+    fn recover(&self) -> Result<Recovered, QueueError> {
+        let held: Vec<(JobId, Held)> = self.held().drain().collect();
+        let mut r = Recovered::default();
+        for (id, h) in held {
+            if h.attempts >= self.inner.opts.max_attempts {
+                let (shape, attempts) = (h.msg_shape()?, h.attempts);
+                self.finish(Some(h), id, shape, Err(died_reason(attempts)))?;
+                r.failed += 1;
+            } else {
+                self.republish(&h, h.attempts)?;
+                r.requeued += 1;
+            }
+        }
+        r.requeued += self.reconcile()?;
+        Ok(r)
+    }
+
+    fn requeue_all(&self, descriptor_id: &str) -> Result<usize, QueueError> {
+        let n =
+            self.local("requeue_all: the primary holds the records")?.requeue_all(descriptor_id)?;
+        self.reconcile()?;
+        Ok(n)
+    }
+
+    fn job(&self, id: JobId) -> Result<Option<JobRecord>, QueueError> {
+        self.local("job: the primary holds the records")?.job(id)
+    }
+
+    fn jobs(&self, after: Option<JobId>, limit: usize) -> Result<Vec<JobRecord>, QueueError> {
+        self.local("jobs: the primary holds the records")?.jobs(after, limit)
+    }
+
+    fn depth(&self) -> Result<usize, QueueError> {
+        let info = self.run(self.inner.jobs.get_info()).map_err(tr("reading the queue depth"))?;
+        Ok(usize::try_from(info.num_pending).unwrap_or(usize::MAX))
+    }
+
+    fn in_flight(&self) -> usize {
+        self.held().len()
+    }
+
+    fn flush(&self) -> Result<(), QueueError> {
+        match &self.inner.local {
+            Some(local) => local.flush(),
+            None => Ok(()),
+        }
+    }
+
+    fn has_remote_workers(&self) -> bool {
+        self.inner.local.is_some()
+    }
+
+    fn apply_remote_results(&self, wait: Duration) -> Result<Vec<Applied>, QueueError> {
+        let Some(local) = &self.inner.local else { return Ok(Vec::new()) };
+        if self.inner.needs_reconcile.swap(false, Ordering::SeqCst) {
+            if let Err(e) = self.reconcile() {
+                self.inner.needs_reconcile.store(true, Ordering::SeqCst);
+                tracing::warn!(error = %e, "publishing unpublished jobs failed; will retry");
+            }
+        }
+        let deadline = Instant::now() + wait;
+        let msgs = self.run(async {
+            loop {
+                let mut batch =
+                    self.inner.results.fetch().max_messages(RESULT_BATCH).messages().await?;
+                let mut msgs = Vec::new();
+                while let Some(m) = batch.next().await {
+                    msgs.push(m?);
+                }
+                if !msgs.is_empty() || Instant::now() >= deadline {
+                    return Ok::<_, async_nats::Error>(msgs);
+                }
+                tokio::time::sleep(RESULT_POLL.min(deadline - Instant::now())).await;
+            }
+        });
+        let msgs = msgs.map_err(tr("taking results"))?;
+        let mut applied = Vec::with_capacity(msgs.len());
+        let mut consumed = Vec::with_capacity(msgs.len());
+        for m in msgs {
+            match self.apply_one(local, &m) {
+                Ok(a) => {
+                    applied.push(a);
+                    consumed.push((m, AckKind::Ack));
+                }
+                Err(why) if why.starts_with("recording") => {
+                    // The store failed: leave it for redelivery.
+                    tracing::error!(%why, "a result could not be recorded");
+                }
+                Err(why) => {
+                    tracing::error!(%why, "a result that cannot be read was discarded");
+                    consumed.push((m, AckKind::Term));
+                }
+            }
+        }
+        // Durable before consumed: a crash here replays the results, which changes nothing.
+        local.flush()?;
+        for (m, kind) in consumed {
+            let object = m.headers.as_ref().and_then(|h| h.get(BLOB_HEADER)).map(|v| v.to_string());
+            self.ack(&m, kind);
+            if let Some(object) = object {
+                if let Err(e) = self.run(self.inner.meshes.delete(&object)) {
+                    tracing::warn!(error = %e, %object, "a consumed result object was not deleted");
+                }
+            }
+        }
+        Ok(applied)
+    }
+}
+
+impl Held {
+    fn msg_shape(&self) -> Result<ShapeId, QueueError> {
+        self.job
+            .shape
+            .parse()
+            .map_err(|_| QueueError::Transport(format!("bad shape id in job {}", self.job.job)))
+    }
+}

@@ -1,0 +1,128 @@
+//! The shared job-queue contract ([`tdsearch_queue::suite`]) run against the JetStream queue
+//! on a real `nats-server` (started here; see `tdsearch_nats::testing`). `#[ignore]`d in a
+//! plain `cargo test` because it needs the server binary; `scripts/test.sh` installs it and
+//! runs every `nats_` test.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
+
+use tdsearch_nats::{testing::NatsServer, NatsOptions, NatsQueue};
+use tdsearch_queue::{suite, JobQueue, Store};
+
+fn options(server: &NatsServer, prefix: String) -> NatsOptions {
+    let mut o = NatsOptions::new(vec![server.url()]);
+    o.prefix = prefix;
+    o.ack_wait = Duration::from_secs(2);
+    o
+}
+
+#[test]
+#[ignore = "needs nats-server (scripts/test.sh runs it)"]
+fn nats_queue_keeps_the_job_queue_contract() {
+    let server = NatsServer::start();
+    let n = AtomicUsize::new(0);
+    suite::run_all(|| {
+        // Fresh streams, consumers and bucket for every check.
+        let prefix = format!("suite{}", n.fetch_add(1, Ordering::SeqCst));
+        let dir = tempfile::tempdir().expect("tempdir");
+        let store = Store::open(dir.path()).expect("open");
+        (NatsQueue::primary(&store, options(&server, prefix)).expect("connect"), dir)
+    });
+}
+
+/// A worker process's queue: claims what the primary published, reads the mesh from the
+/// bucket, and its result reaches the primary's records through the results stream.
+#[test]
+#[ignore = "needs nats-server (scripts/test.sh runs it)"]
+fn nats_results_of_a_remote_worker_reach_the_primary() {
+    let server = NatsServer::start();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let store = Store::open(dir.path()).expect("open");
+    let primary = NatsQueue::primary(&store, options(&server, "remote".into())).expect("primary");
+    let worker = NatsQueue::worker(options(&server, "remote".into())).expect("worker");
+    let shape = suite::shape(&primary, 1);
+    let bytes = primary.mesh_bytes(&shape).expect("the primary has the mesh");
+    let job = match primary.submit(shape).expect("submit") {
+        tdsearch_queue::Submitted::Enqueued { job_id, .. } => job_id,
+        other => panic!("expected Enqueued, got {other:?}"),
+    };
+    assert!(worker.job(job).is_err(), "a worker holds no records");
+    let c = worker.claim().expect("claim").expect("the published job");
+    assert_eq!(c.job.id, job);
+    assert_eq!(worker.mesh_bytes(&c.shape).expect("mesh from the bucket"), bytes);
+    let d = tdsearch_queue::StoredDescriptor {
+        values: vec![0.25, 0.5],
+        field: Some(vec![1.0; 3]),
+        compute_ms: 3.0,
+    };
+    worker.complete(job, c.shape.id, d.clone()).expect("publish the result");
+    assert_eq!(primary.job(job).unwrap().unwrap().state, tdsearch_queue::JobState::Pending);
+    let applied = primary.apply_remote_results(Duration::from_secs(5)).expect("results");
+    assert_eq!(applied.len(), 1, "one result");
+    assert_eq!(applied[0].outcome, Ok(d.values.clone()));
+    assert_eq!(primary.job(job).unwrap().unwrap().state, tdsearch_queue::JobState::Done);
+    assert_eq!(store.descriptor(c.shape.id, "suite").unwrap().unwrap(), d);
+    assert!(primary.apply_remote_results(Duration::from_millis(200)).unwrap().is_empty());
+    assert!(worker.claim().unwrap().is_none(), "the job message was consumed");
+}
+
+/// A job whose worker stops answering is redelivered after `ack_wait`, with its attempt
+/// counted; one delivered more than `max_attempts` times is failed as a job that kills its
+/// workers.
+#[test]
+#[ignore = "needs nats-server (scripts/test.sh runs it)"]
+fn nats_a_dead_workers_job_is_redelivered_then_failed() {
+    let server = NatsServer::start();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let store = Store::open(dir.path()).expect("open");
+    let mut o = options(&server, "dead".into());
+    o.ack_wait = Duration::from_millis(600);
+    let primary = NatsQueue::primary(&store, o.clone()).expect("primary");
+    let shape = suite::shape(&primary, 2);
+    let tdsearch_queue::Submitted::Enqueued { job_id, .. } = primary.submit(shape).unwrap() else {
+        panic!("enqueued")
+    };
+    for attempt in 1..=o.max_attempts {
+        // A worker that claims and then vanishes (dropped without finishing: no progress).
+        let worker = NatsQueue::worker(o.clone()).expect("worker");
+        let c = worker.claim().unwrap().expect("the job");
+        assert_eq!(c.job.attempts, attempt, "each delivery counts");
+        drop(worker);
+        std::thread::sleep(o.ack_wait + Duration::from_millis(400));
+    }
+    let worker = NatsQueue::worker(o.clone()).expect("worker");
+    assert!(worker.claim().unwrap().is_none(), "a poison job is not handed out again");
+    let applied = primary.apply_remote_results(Duration::from_secs(5)).unwrap();
+    assert_eq!(applied.len(), 1);
+    match &applied[0].outcome {
+        Err(reason) => assert!(reason.contains("died 3 times"), "{reason}"),
+        Ok(_) => panic!("the poison job must fail"),
+    }
+    assert!(matches!(
+        primary.job(job_id).unwrap().unwrap().state,
+        tdsearch_queue::JobState::Failed { .. }
+    ));
+}
+
+/// A job recorded while the transport was not there (queued by the embedded queue, or its
+/// publish failed) is published by the primary's recovery.
+#[test]
+#[ignore = "needs nats-server (scripts/test.sh runs it)"]
+fn nats_recovery_publishes_jobs_missing_from_the_stream() {
+    let server = NatsServer::start();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let store = Store::open(dir.path()).expect("open");
+    let embedded = tdsearch_queue::SledQueue::new(&store);
+    let shape = suite::shape(&embedded, 3);
+    embedded.submit(shape).unwrap();
+    let primary = NatsQueue::primary(&store, options(&server, "late".into())).expect("primary");
+    assert_eq!(primary.depth().unwrap(), 0, "not published yet");
+    let r = primary.recover().unwrap();
+    assert_eq!(r.requeued, 1, "the unpublished job is published");
+    assert_eq!(primary.depth().unwrap(), 1);
+    assert_eq!(primary.recover().unwrap().requeued, 0, "published once");
+    let worker = NatsQueue::worker(options(&server, "late".into())).expect("worker");
+    let c = worker.claim().unwrap().expect("the job");
+    let bytes = worker.mesh_bytes(&c.shape).expect("its mesh reached the bucket too");
+    assert_eq!(bytes, embedded.mesh_bytes(&c.shape).unwrap());
+}
