@@ -33,13 +33,13 @@ import harness as H  # noqa: E402
 
 def meshes(count):
     shared = os.path.join(H.REPO, "..", "shared", "data", "tosca5k")
-    files = sorted(glob.glob(os.path.join(shared, "*.off")))[:count]
+    files = sorted(glob.glob(os.path.join(shared, "meshes", "*.off")))[:count]
     if len(files) == count:
         return "tosca5k", [open(f, "rb").read() for f in files]
     out = []
     for i in range(count):
         v, f = H.torus(48 + i, 40, 1.0, 0.25 + 0.005 * i)
-        out.append(H.off_text(v, f).encode())
+        out.append(H.off_text(v, f))
     return "generated tori", out
 
 
