@@ -45,6 +45,9 @@ enum Command {
     Completions(cmd::completions::Args),
     /// Print the OpenAPI 3.1 document of the HTTP API (what `GET /v1/openapi.json` serves).
     Openapi(cmd::openapi::Args),
+    /// One descriptor in a child process of `tdsearch worker` (mesh on stdin, answer on stdout).
+    #[command(hide = true, name = "__compute-job")]
+    ComputeJob(cmd::compute_job::Args),
     /// Fill a data directory with synthetic ready shapes (for load tests and benchmarks).
     #[command(hide = true)]
     Seed(cmd::seed::Args),
@@ -65,6 +68,7 @@ fn main() -> ExitCode {
         Command::Completions(a) => cmd::completions::run(a),
         Command::Openapi(a) => cmd::openapi::run(a),
         Command::Seed(a) => cmd::seed::run(a),
+        Command::ComputeJob(a) => cmd::compute_job::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

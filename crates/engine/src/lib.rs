@@ -32,6 +32,7 @@
 
 mod engine;
 mod error;
+pub mod isolate;
 mod prepare;
 mod wake;
 mod worker;

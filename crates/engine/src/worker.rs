@@ -2,6 +2,7 @@
 //! runtime (and, when the queue has remote workers, the thread that records their results);
 //! [`RemoteWorkers`]: the same loop in a `tdsearch worker` process, with no store.
 
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -14,6 +15,7 @@ use tdsearch_queue::{run_once, Outcome};
 
 use crate::engine::{compute_job, Engine};
 use crate::error::EngineError;
+use crate::isolate::{compute_in_child, ChildFailure};
 
 /// How long an idle worker sleeps before polling the queue again (it is also woken on submit).
 const POLL_INTERVAL: Duration = Duration::from_millis(500);
@@ -113,6 +115,10 @@ fn record_remote_results(engine: &Engine) {
 /// The descriptor workers of a `tdsearch worker` process: threads that claim jobs from
 /// JetStream, compute the descriptor each job names, and publish the result (the job is
 /// acknowledged once the result is stored). No store, no index: the primary records results.
+///
+/// With `isolate` (the `tdsearch` binary), each computation runs in a child process
+/// ([`crate::isolate`]): a child that dies is a crash of the job ([`NatsQueue::crashed`]), and
+/// only crashes fail a job, so killing the worker from outside never does.
 #[derive(Debug)]
 pub struct RemoteWorkers {
     queue: NatsQueue,
@@ -121,21 +127,28 @@ pub struct RemoteWorkers {
 }
 
 impl RemoteWorkers {
-    /// Connects to the queue and starts `n` threads (at least 1).
+    /// Connects to the queue and starts `n` threads (at least 1), computing in child
+    /// processes of `isolate` when given.
     ///
     /// # Errors
     /// [`EngineError::Queue`] when NATS cannot be reached; [`EngineError::Config`] when a
     /// thread cannot start.
-    pub fn start(opts: NatsOptions, n: usize, limits: Limits) -> Result<Self, EngineError> {
+    pub fn start(
+        opts: NatsOptions,
+        n: usize,
+        limits: Limits,
+        isolate: Option<&Path>,
+    ) -> Result<Self, EngineError> {
         let queue = NatsQueue::worker(opts)
             .map_err(|e| EngineError::queue("connecting to the queue", e))?;
         let stop = Arc::new(AtomicBool::new(false));
         let mut threads = Vec::new();
         for i in 0..n.max(1) {
             let (queue, stop) = (queue.clone(), stop.clone());
+            let isolate: Option<PathBuf> = isolate.map(Path::to_path_buf);
             let handle = std::thread::Builder::new()
                 .name(format!("tdsearch-worker-{i}"))
-                .spawn(move || remote_work(&queue, &stop, &limits))
+                .spawn(move || remote_work(&queue, &stop, &limits, isolate.as_deref()))
                 .map_err(|e| EngineError::Config(format!("cannot start a worker thread: {e}")))?;
             threads.push(handle);
         }
@@ -170,11 +183,38 @@ impl RemoteWorkers {
     }
 }
 
-fn remote_work(queue: &NatsQueue, stop: &AtomicBool, limits: &Limits) {
+/// Test hook (the e2e fault tests): a worker given this variable crashes, as a crash in the
+/// numerical code would (its compute child aborts; without isolation the worker itself), on
+/// the job of a shape with that name.
+pub(crate) const ABORT_ON_NAME_ENV: &str = "TDSEARCH_TEST_ABORT_ON_NAME";
+
+fn remote_work(queue: &NatsQueue, stop: &AtomicBool, limits: &Limits, isolate: Option<&Path>) {
     let default = DescriptorSpec::default();
+    let abort_on = std::env::var(ABORT_ON_NAME_ENV).ok().filter(|n| !n.is_empty());
     while !stop.load(Ordering::SeqCst) {
         let outcome = run_once(queue, |shape, bytes| {
-            compute_job(bytes, &shape.descriptor_id, &default, limits).map(|(d, _)| d)
+            let abort = abort_on.is_some() && shape.name == abort_on;
+            let Some(exe) = isolate else {
+                if abort {
+                    std::process::abort();
+                }
+                return compute_job(bytes, &shape.descriptor_id, &default, limits).map(|(d, _)| d);
+            };
+            match compute_in_child(exe, bytes, &shape.descriptor_id, limits, abort) {
+                Ok(d) => Ok(d),
+                Err(ChildFailure::Failed(reason)) => Err(reason),
+                Err(ChildFailure::Crashed(how)) => {
+                    tracing::warn!(shape = %shape.id, %how, "the descriptor computation crashed");
+                    // Republished with the crash counted (or failed at max_attempts); the
+                    // failure run_once records next is dropped: the job is no longer held.
+                    if let Some(job) = shape.job_id {
+                        if let Err(e) = queue.crashed(job, &how) {
+                            tracing::error!(error = %e, "recording a crash");
+                        }
+                    }
+                    Err(how)
+                }
+            }
         });
         match outcome {
             Ok(Outcome::Empty) => std::thread::sleep(REMOTE_POLL),

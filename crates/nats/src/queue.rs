@@ -29,10 +29,16 @@ use crate::wire::{JobMsg, ResultMsg};
 const BLOB_HEADER: &str = "Tdsearch-Result-Object";
 /// Results taken per [`JobQueue::apply_remote_results`] round.
 const RESULT_BATCH: usize = 64;
+/// How long a claim waits for a job before answering that none is pending.
+const CLAIM_WAIT: Duration = Duration::from_millis(100);
 /// How often an empty result consumer is asked again while waiting.
 const RESULT_POLL: Duration = Duration::from_millis(50);
 /// Pending jobs read per page when reconciling the records with the streams.
 const RECONCILE_PAGE: usize = 256;
+/// Deliveries, as a multiple of `max_attempts`, after which a job is failed although no crash
+/// was attributed to it: the backstop against a job whose workers die each time in a way
+/// nobody sees (the machine, not the compute process).
+const DELIVERY_BACKSTOP: u32 = 10;
 
 /// Where the JetStream queue lives and how it treats jobs.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,7 +54,8 @@ pub struct NatsOptions {
     pub ack_wait: Duration,
     /// Replicas of the streams and the bucket (1 on a single server, 3 on a cluster).
     pub replicas: usize,
-    /// Deliveries a job gets before it is failed as one that kills its workers.
+    /// Crashes of its computation after which a job is failed as one that kills its workers
+    /// (and a tenth of the deliveries without a result after which it is failed anyway).
     pub max_attempts: u32,
     /// Connection timeout.
     pub connect_timeout: Duration,
@@ -132,8 +139,13 @@ type HeldMap = Arc<Mutex<HashMap<JobId, Held>>>;
 /// results stream, or in the primary's records). A worker that dies stops the progress and
 /// JetStream redelivers the job after `ack_wait`. A job's attempts are the deliveries of its
 /// message plus those of earlier messages (a job given back is republished with its count,
-/// so `release` refunds exactly); a delivery past `max_attempts` fails the job as one that
-/// kills its workers. A released or recovered job goes to the back of the queue.
+/// so `release` refunds exactly). What fails a job as one that kills its workers is its
+/// **crashes**, not its deliveries: a worker that computes in a child process reports the
+/// child's death ([`NatsQueue::crashed`]) and the job is republished with the crash counted,
+/// failed at `max_attempts`; a worker killed from outside (a deploy, the OOM killer, a lost
+/// host) costs a delivery only, so external kills never fail an acknowledged upload. A job
+/// delivered `10 x max_attempts` times without a result is failed all the same (a backstop).
+/// A released, crashed or recovered job goes to the back of the queue.
 ///
 /// The synchronous methods block on the queue's own small tokio runtime: call them from
 /// worker threads or `spawn_blocking`, never from async code.
@@ -187,11 +199,19 @@ fn tr<E: std::fmt::Display>(step: &'static str) -> impl Fn(E) -> QueueError {
     move |e| QueueError::Transport(format!("{step}: {e}"))
 }
 
-/// The failure reason of a job every worker of which died.
-fn died_reason(deliveries: u32) -> String {
+/// The failure reason of a job whose computation crashed `crashes` times.
+fn crashed_reason(crashes: u32, last: &str) -> String {
     format!(
-        "the worker computing it died {deliveries} times (a process crash or kill while this \
-         mesh was being described); not retried"
+        "the descriptor computation of this mesh crashed {crashes} times (the process computing \
+         it died: {last}); not retried"
+    )
+}
+
+/// The failure reason of a job delivered `deliveries` times without a result.
+fn undelivered_reason(deliveries: u32) -> String {
+    format!(
+        "the worker computing it died {deliveries} times without a result (killed or crashed \
+         while this mesh was being described); not retried"
     )
 }
 
@@ -374,6 +394,30 @@ impl NatsQueue {
         if let Err(e) = self.run(msg.ack_with(kind)) {
             tracing::warn!(error = %e, "acknowledging a job message failed; it will be redelivered");
         }
+    }
+
+    /// Records that the computation of a job this process holds crashed (its compute process
+    /// died; `reason` says how): the job is published again with the crash counted, or, at
+    /// `max_attempts` crashes, failed with the reason. Returns whether it failed; `Ok(false)`
+    /// too when the job is not held here. A worker's run then drops its own result for it.
+    ///
+    /// # Errors
+    /// [`QueueError::Transport`] when the republish or the failure cannot be published.
+    pub fn crashed(&self, job: JobId, reason: &str) -> Result<bool, QueueError> {
+        let Some(h) = self.held().remove(&job) else { return Ok(false) };
+        self.crashed_held(job, h, reason)
+    }
+
+    fn crashed_held(&self, id: JobId, mut h: Held, reason: &str) -> Result<bool, QueueError> {
+        h.job.crashes = h.job.crashes.saturating_add(1);
+        if h.job.crashes >= self.inner.opts.max_attempts {
+            let shape = h.msg_shape()?;
+            let why = crashed_reason(h.job.crashes, reason);
+            self.finish(Some(h), id, shape, Err(why))?;
+            return Ok(true);
+        }
+        self.republish(&h, h.attempts)?;
+        Ok(false)
     }
 
     /// Publishes `held`'s job again with `attempts_before` attempts, then acknowledges the
@@ -566,8 +610,12 @@ impl JobQueue for NatsQueue {
 
     fn claim(&self) -> Result<Option<Claimed>, QueueError> {
         loop {
+            // A pull that waits briefly: a no-wait fetch right after a publish can miss the
+            // new message (the consumer learns of it asynchronously). The batch ends after one
+            // message or at expiry, so no request is left pending at the server.
             let msg = self.run(async {
-                let mut batch = self.inner.jobs.fetch().max_messages(1).messages().await?;
+                let mut batch =
+                    self.inner.jobs.batch().max_messages(1).expires(CLAIM_WAIT).messages().await?;
                 batch.next().await.transpose()
             });
             let Some(msg) = msg.map_err(tr("asking for a job"))? else { return Ok(None) };
@@ -584,10 +632,17 @@ impl JobQueue for NatsQueue {
                 }
             };
             let attempts = claimed.job.attempts;
+            let max = self.inner.opts.max_attempts;
+            let backstop = attempts > max.saturating_mul(DELIVERY_BACKSTOP);
             let held = Held { msg, job, attempts };
-            if attempts > self.inner.opts.max_attempts {
+            if held.job.crashes >= max || backstop {
                 let (id, shape) = (claimed.job.id, claimed.shape.id);
-                self.finish(Some(held), id, shape, Err(died_reason(attempts - 1)))?;
+                let reason = if backstop {
+                    undelivered_reason(attempts - 1)
+                } else {
+                    crashed_reason(held.job.crashes, "earlier deliveries")
+                };
+                self.finish(Some(held), id, shape, Err(reason))?;
                 continue;
             }
             self.held().insert(claimed.job.id, held);
@@ -620,12 +675,10 @@ impl JobQueue for NatsQueue {
         let held: Vec<(JobId, Held)> = self.held().drain().collect();
         let mut r = Recovered::default();
         for (id, h) in held {
-            if h.attempts >= self.inner.opts.max_attempts {
-                let (shape, attempts) = (h.msg_shape()?, h.attempts);
-                self.finish(Some(h), id, shape, Err(died_reason(attempts)))?;
+            // The process holding them died while computing them: a crash of each.
+            if self.crashed_held(id, h, "the process holding it died")? {
                 r.failed += 1;
             } else {
-                self.republish(&h, h.attempts)?;
                 r.requeued += 1;
             }
         }

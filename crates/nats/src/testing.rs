@@ -77,3 +77,20 @@ impl Drop for NatsServer {
         let _ = self.child.wait();
     }
 }
+
+/// How many deliveries the workers' consumer of `prefix` made so far (redeliveries included),
+/// read from the server: what a fault test checks to know its kills hit jobs mid-computation.
+///
+/// # Panics
+/// When the server or the consumer cannot be read.
+pub fn worker_deliveries(url: &str, prefix: &str) -> u64 {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+    rt.block_on(async {
+        let client = async_nats::connect(url).await.expect("connect");
+        let js = async_nats::jetstream::new(client);
+        let stream = format!("{}_JOBS", prefix.to_ascii_uppercase().replace('-', "_"));
+        let mut consumer: async_nats::jetstream::consumer::PullConsumer =
+            js.get_consumer_from_stream("workers", stream).await.expect("the workers' consumer");
+        consumer.info().await.expect("consumer info").delivered.consumer_sequence
+    })
+}

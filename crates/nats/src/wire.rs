@@ -30,6 +30,10 @@ pub(crate) struct JobMsg {
     pub(crate) n_faces: u64,
     pub(crate) created_at_ms: u64,
     pub(crate) attempts_before: u32,
+    /// Times the descriptor computation of this job crashed (its compute process died, or the
+    /// process holding it died in a way attributed to it): what fails a poison job.
+    #[serde(default)]
+    pub(crate) crashes: u32,
 }
 
 impl JobMsg {
@@ -47,6 +51,7 @@ impl JobMsg {
             n_faces: shape.n_faces,
             created_at_ms: job.created_at_ms,
             attempts_before,
+            crashes: 0,
         }
     }
 

@@ -66,42 +66,62 @@ fn nats_results_of_a_remote_worker_reach_the_primary() {
     assert!(worker.claim().unwrap().is_none(), "the job message was consumed");
 }
 
-/// A job whose worker stops answering is redelivered after `ack_wait`, with its attempt
-/// counted; one delivered more than `max_attempts` times is failed as a job that kills its
-/// workers.
+/// A job whose worker stops answering (killed from outside) is redelivered after `ack_wait`
+/// with its attempt counted but is never failed for it; a job whose computation crashes
+/// ([`NatsQueue::crashed`]) `max_attempts` times is failed as one that kills its workers.
 #[test]
 #[ignore = "needs nats-server (scripts/test.sh runs it)"]
-fn nats_a_dead_workers_job_is_redelivered_then_failed() {
+fn nats_vanished_workers_cost_deliveries_crashes_fail_the_job() {
     let server = NatsServer::start();
     let dir = tempfile::tempdir().expect("tempdir");
     let store = Store::open(dir.path()).expect("open");
     let mut o = options(&server, "dead".into());
     o.ack_wait = Duration::from_millis(600);
     let primary = NatsQueue::primary(&store, o.clone()).expect("primary");
-    let shape = suite::shape(&primary, 2);
-    let tdsearch_queue::Submitted::Enqueued { job_id, .. } = primary.submit(shape).unwrap() else {
-        panic!("enqueued")
+    let submit = |n| match primary.submit(suite::shape(&primary, n)).unwrap() {
+        tdsearch_queue::Submitted::Enqueued { job_id, .. } => job_id,
+        other => panic!("expected Enqueued, got {other:?}"),
     };
-    for attempt in 1..=o.max_attempts {
-        // A worker that claims and then vanishes (dropped without finishing: no progress).
+    let (vanished, poison) = (submit(2), submit(3));
+    // Killed from outside, more times than max_attempts: a worker that claims and vanishes
+    // (dropped without finishing: no progress signs, no result).
+    let mut attempts = Vec::new();
+    for _ in 0..=o.max_attempts {
         let worker = NatsQueue::worker(o.clone()).expect("worker");
         let c = worker.claim().unwrap().expect("the job");
-        assert_eq!(c.job.attempts, attempt, "each delivery counts");
+        assert_eq!(c.job.id, vanished, "the redelivered job comes first");
+        attempts.push(c.job.attempts);
         drop(worker);
         std::thread::sleep(o.ack_wait + Duration::from_millis(400));
     }
+    assert_eq!(attempts, [1, 2, 3, 4], "every delivery counts as an attempt");
     let worker = NatsQueue::worker(o.clone()).expect("worker");
-    assert!(worker.claim().unwrap().is_none(), "a poison job is not handed out again");
-    let applied = primary.apply_remote_results(Duration::from_secs(5)).unwrap();
-    assert_eq!(applied.len(), 1);
-    match &applied[0].outcome {
-        Err(reason) => assert!(reason.contains("died 3 times"), "{reason}"),
-        Ok(_) => panic!("the poison job must fail"),
+    let c = worker.claim().unwrap().expect("still handed out: external kills are not crashes");
+    assert_eq!(c.job.id, vanished);
+    let d = tdsearch_queue::StoredDescriptor { values: vec![1.0], field: None, compute_ms: 1.0 };
+    worker.complete(vanished, c.shape.id, d).unwrap();
+    // Crashes of the computation fail the job at max_attempts.
+    for crash in 1..=o.max_attempts {
+        let c = worker.claim().unwrap().expect("the poison job");
+        assert_eq!(c.job.id, poison);
+        let failed = worker.crashed(poison, "killed by signal 6 (SIGABRT)").unwrap();
+        assert_eq!(failed, crash == o.max_attempts, "crash {crash}");
     }
-    assert!(matches!(
-        primary.job(job_id).unwrap().unwrap().state,
-        tdsearch_queue::JobState::Failed { .. }
-    ));
+    assert!(worker.claim().unwrap().is_none(), "a poison job is not handed out again");
+    let mut applied = Vec::new();
+    while applied.len() < 2 {
+        let got = primary.apply_remote_results(Duration::from_secs(5)).unwrap();
+        assert!(!got.is_empty(), "the results arrive");
+        applied.extend(got);
+    }
+    let state = |j| primary.job(j).unwrap().unwrap().state;
+    assert_eq!(state(vanished), tdsearch_queue::JobState::Done);
+    match state(poison) {
+        tdsearch_queue::JobState::Failed { reason } => {
+            assert!(reason.contains("crashed 3 times") && reason.contains("SIGABRT"), "{reason}");
+        }
+        other => panic!("the poison job must fail, is {other:?}"),
+    }
 }
 
 /// A job recorded while the transport was not there (queued by the embedded queue, or its

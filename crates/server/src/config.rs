@@ -46,7 +46,7 @@ pub struct QueueConfig {
     pub ack_wait_secs: f64,
     /// Replicas of the streams and the bucket (3 on a 3-node cluster).
     pub replicas: usize,
-    /// Deliveries before a job that keeps killing its workers is failed.
+    /// Crashes of its computation before a job is failed as one that kills its workers.
     pub max_attempts: u32,
 }
 

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub(crate) mod completions;
+pub(crate) mod compute_job;
 pub(crate) mod describe;
 pub(crate) mod eigen;
 pub(crate) mod eval;

@@ -46,7 +46,10 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let limits = config.engine_options()?.limits;
     init_tracing("info");
     let urls = nats.urls.join(",");
-    let workers = RemoteWorkers::start(nats, config.worker_count(), limits)?;
+    // Each descriptor is computed in a child process of this binary (`__compute-job`), so a
+    // crash is the job's and killing this process never fails one.
+    let exe = std::env::current_exe().context("locating the tdsearch binary")?;
+    let workers = RemoteWorkers::start(nats, config.worker_count(), limits, Some(&exe))?;
     println!("tdsearch worker: {} threads on {urls}", workers.len());
     let _ = std::io::stdout().flush();
     let runtime = tokio::runtime::Builder::new_current_thread()
