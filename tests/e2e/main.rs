@@ -9,6 +9,7 @@ use serde_json::{json, Value};
 use tdsearch_e2e::*;
 use tdsearch_mesh::TriMesh;
 
+mod isolation;
 mod nats;
 
 const WAIT: Duration = Duration::from_secs(120);

@@ -10,10 +10,13 @@ use tdsearch_descriptor::{compute_geometry, ComputeOptions, Descriptor, Descript
 use tdsearch_index::{AnyIndex, VectorIndex};
 use tdsearch_mesh::{Geometry, Limits};
 use tdsearch_nats::{NatsOptions, NatsQueue};
-use tdsearch_queue::{run_once, Finish, JobId, JobQueue, Outcome, SledQueue, Submitted};
+use tdsearch_queue::{
+    run_once, Finish, JobFailure, JobId, JobQueue, Outcome, SledQueue, Submitted,
+};
 use tdsearch_store::{now_ms, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor};
 
 use crate::error::EngineError;
+use crate::isolate::{abort_hook, compute_stored};
 use crate::prepare::{read_canonical, PreparedMesh};
 use crate::wake::Wake;
 
@@ -29,6 +32,13 @@ pub struct EngineOptions {
     pub limits: Limits,
     /// Which queue carries the jobs.
     pub queue: QueueBackend,
+    /// The `tdsearch` binary: when given, this engine's workers compute every descriptor in a
+    /// child process of it ([`crate::isolate`]), so a crash of the numerical code is counted
+    /// against its job ([`JobQueue::crashed`]) and the death of this process never is.
+    pub compute_exe: Option<PathBuf>,
+    /// Crashes (with `compute_exe`; otherwise deaths of the process while it was the only job
+    /// in flight) after which the embedded queue fails a job.
+    pub max_attempts: u32,
 }
 
 /// Which [`JobQueue`] an [`Engine`] runs on.
@@ -51,6 +61,8 @@ impl EngineOptions {
             spec: DescriptorSpec::default(),
             limits: Limits::default(),
             queue: QueueBackend::Embedded,
+            compute_exe: None,
+            max_attempts: tdsearch_queue::DEFAULT_MAX_ATTEMPTS,
         }
     }
 
@@ -177,6 +189,7 @@ struct EngineInner {
     spec: DescriptorSpec,
     spec_id: String,
     limits: Limits,
+    compute_exe: Option<PathBuf>,
     indexes: RwLock<Indexes>,
     running: Mutex<HashSet<ShapeId>>,
     wake: Wake,
@@ -231,7 +244,10 @@ impl Engine {
     pub fn open(opts: &EngineOptions) -> Result<Self, EngineError> {
         let store = open_store(&opts.data_dir)?;
         let queue: Box<dyn JobQueue> = match &opts.queue {
-            QueueBackend::Embedded => Box::new(SledQueue::new(&store)),
+            QueueBackend::Embedded => {
+                let q = SledQueue::new(&store).with_max_attempts(opts.max_attempts);
+                Box::new(q.with_isolation(opts.compute_exe.is_some()))
+            }
             QueueBackend::Nats(nats) => Box::new(
                 NatsQueue::primary(&store, nats.clone())
                     .map_err(|e| EngineError::queue("connecting the job queue", e))?,
@@ -264,6 +280,7 @@ impl Engine {
                 spec: opts.spec.clone(),
                 spec_id: spec_id.clone(),
                 limits: opts.limits,
+                compute_exe: opts.compute_exe.clone(),
                 indexes: RwLock::new(Indexes { loaded: HashMap::new(), meta, known }),
                 running: Mutex::new(HashSet::new()),
                 wake: Wake::default(),
@@ -420,12 +437,15 @@ impl Engine {
             let shape_id = shape.id;
             let descriptor_id = shape.descriptor_id.clone();
             self.inner.running.lock().unwrap_or_else(|e| e.into_inner()).insert(shape_id);
-            let result = compute_job(bytes, &descriptor_id, &self.inner.spec, &self.inner.limits);
-            ran = Some((
-                shape_id,
-                descriptor_id,
-                result.as_ref().map(|(d, secs)| (d.values.clone(), *secs)).map_err(Clone::clone),
-            ));
+            let exe = self.inner.compute_exe.as_deref();
+            let abort = exe.is_some() && abort_hook(shape.name.as_deref());
+            let (spec, limits) = (&self.inner.spec, &self.inner.limits);
+            let result = compute_stored(exe, bytes, &descriptor_id, spec, limits, abort);
+            let seen = match &result {
+                Ok((d, secs)) => Ok((d.values.clone(), *secs)),
+                Err(JobFailure::Failed(r) | JobFailure::Crashed(r)) => Err(r.clone()),
+            };
+            ran = Some((shape_id, descriptor_id, seen));
             result.map(|(d, _)| d)
         });
         if let Some((shape_id, ..)) = &ran {
@@ -440,7 +460,9 @@ impl Engine {
                 Outcome::Failed { shape, reason, .. } => {
                     Ok(Some(Processed { shape_id: shape, outcome: Err(reason) }))
                 }
-                Outcome::Completed { shape, .. } | Outcome::Dropped { shape, .. } => {
+                Outcome::Completed { shape, .. }
+                | Outcome::Dropped { shape, .. }
+                | Outcome::Crashed { shape, .. } => {
                     Ok(Some(Processed { shape_id: shape, outcome: Err("dropped".into()) }))
                 }
             };
@@ -452,6 +474,10 @@ impl Engine {
             }
             (Outcome::Failed { reason, .. }, _) => {
                 tracing::warn!(shape = %shape_id, %reason, "descriptor job failed");
+                Processed { shape_id, outcome: Err(reason) }
+            }
+            (Outcome::Crashed { reason, failed, .. }, _) => {
+                tracing::warn!(shape = %shape_id, %reason, failed, "descriptor computation crashed");
                 Processed { shape_id, outcome: Err(reason) }
             }
             (_, Ok((_, secs))) => Processed { shape_id, outcome: Ok(secs) },

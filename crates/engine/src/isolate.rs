@@ -18,6 +18,7 @@ use std::process::{Command, Stdio};
 
 use tdsearch_descriptor::DescriptorSpec;
 use tdsearch_mesh::Limits;
+use tdsearch_queue::JobFailure;
 use tdsearch_store::StoredDescriptor;
 
 use crate::engine::compute_job;
@@ -90,6 +91,48 @@ pub fn compute_in_child(
     decode_answer(&out).ok_or_else(|| crashed("the child's answer is cut short".into()))?
 }
 
+/// Computes `descriptor_id` of a stored (canonical) mesh with its seconds: in a child process
+/// of `exe` when given (a child that dies is [`JobFailure::Crashed`]), else on this thread.
+/// `abort` is the fault tests' poison hook: the child aborts; without a child it is ignored
+/// (this process is not to be crashed).
+pub(crate) fn compute_stored(
+    exe: Option<&Path>,
+    bytes: &[u8],
+    descriptor_id: &str,
+    default: &DescriptorSpec,
+    limits: &Limits,
+    abort: bool,
+) -> Result<(StoredDescriptor, f64), JobFailure> {
+    let Some(exe) = exe else {
+        return compute_job(bytes, descriptor_id, default, limits).map_err(JobFailure::Failed);
+    };
+    match compute_in_child(exe, bytes, descriptor_id, limits, abort) {
+        Ok(d) => {
+            let secs = d.compute_ms / 1e3;
+            metrics::histogram!("tdsearch_descriptor_seconds").record(secs);
+            Ok((d, secs))
+        }
+        Err(ChildFailure::Failed(reason)) => Err(JobFailure::Failed(reason)),
+        Err(ChildFailure::Crashed(how)) => {
+            tracing::warn!(%how, "a descriptor computation crashed");
+            metrics::counter!("tdsearch_jobs_crashed_total").increment(1);
+            Err(JobFailure::Crashed(how))
+        }
+    }
+}
+
+/// Test hook (the fault tests): a worker with this variable set makes the compute process of
+/// the job of a shape with that name abort, as a crash in the numerical code would. Read only
+/// when computations run in child processes.
+pub(crate) const ABORT_ON_NAME_ENV: &str = "TDSEARCH_TEST_ABORT_ON_NAME";
+
+/// Whether the test hook names `name`.
+pub(crate) fn abort_hook(name: Option<&str>) -> bool {
+    static HOOK: std::sync::OnceLock<Option<String>> = std::sync::OnceLock::new();
+    let hook = HOOK.get_or_init(|| std::env::var(ABORT_ON_NAME_ENV).ok().filter(|n| !n.is_empty()));
+    hook.is_some() && hook.as_deref() == name
+}
+
 fn describe_exit(status: std::process::ExitStatus) -> String {
     #[cfg(unix)]
     {
@@ -113,6 +156,7 @@ pub fn child_main(descriptor_id: &str, limits: Limits, abort: bool) -> i32 {
     if abort {
         std::process::abort();
     }
+    exit_with_parent();
     let mut bytes = Vec::new();
     if std::io::stdin().read_to_end(&mut bytes).is_err() {
         return 2;
@@ -124,6 +168,21 @@ pub fn child_main(descriptor_id: &str, limits: Limits, abort: bool) -> i32 {
         return 2;
     }
     0
+}
+
+/// Ends this process when its parent (the worker) goes away, so a worker killed mid-job does
+/// not leave its computation running: the answer would have nowhere to go.
+fn exit_with_parent() {
+    #[cfg(unix)]
+    {
+        let parent = std::os::unix::process::parent_id();
+        std::thread::spawn(move || loop {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+            if std::os::unix::process::parent_id() != parent {
+                std::process::exit(3);
+            }
+        });
+    }
 }
 
 fn encode_answer(r: &Result<StoredDescriptor, String>) -> Vec<u8> {

@@ -13,9 +13,9 @@ use tdsearch_mesh::Limits;
 use tdsearch_nats::{NatsOptions, NatsQueue};
 use tdsearch_queue::{run_once, Outcome};
 
-use crate::engine::{compute_job, Engine};
+use crate::engine::Engine;
 use crate::error::EngineError;
-use crate::isolate::{compute_in_child, ChildFailure};
+use crate::isolate::{abort_hook, compute_stored};
 
 /// How long an idle worker sleeps before polling the queue again (it is also woken on submit).
 const POLL_INTERVAL: Duration = Duration::from_millis(500);
@@ -117,7 +117,7 @@ fn record_remote_results(engine: &Engine) {
 /// acknowledged once the result is stored). No store, no index: the primary records results.
 ///
 /// With `isolate` (the `tdsearch` binary), each computation runs in a child process
-/// ([`crate::isolate`]): a child that dies is a crash of the job ([`NatsQueue::crashed`]), and
+/// ([`crate::isolate`]): a child that dies is a crash of the job ([`tdsearch_queue::JobQueue::crashed`]), and
 /// only crashes fail a job, so killing the worker from outside never does.
 #[derive(Debug)]
 pub struct RemoteWorkers {
@@ -183,38 +183,13 @@ impl RemoteWorkers {
     }
 }
 
-/// Test hook (the e2e fault tests): a worker given this variable crashes, as a crash in the
-/// numerical code would (its compute child aborts; without isolation the worker itself), on
-/// the job of a shape with that name.
-pub(crate) const ABORT_ON_NAME_ENV: &str = "TDSEARCH_TEST_ABORT_ON_NAME";
-
 fn remote_work(queue: &NatsQueue, stop: &AtomicBool, limits: &Limits, isolate: Option<&Path>) {
     let default = DescriptorSpec::default();
-    let abort_on = std::env::var(ABORT_ON_NAME_ENV).ok().filter(|n| !n.is_empty());
     while !stop.load(Ordering::SeqCst) {
         let outcome = run_once(queue, |shape, bytes| {
-            let abort = abort_on.is_some() && shape.name == abort_on;
-            let Some(exe) = isolate else {
-                if abort {
-                    std::process::abort();
-                }
-                return compute_job(bytes, &shape.descriptor_id, &default, limits).map(|(d, _)| d);
-            };
-            match compute_in_child(exe, bytes, &shape.descriptor_id, limits, abort) {
-                Ok(d) => Ok(d),
-                Err(ChildFailure::Failed(reason)) => Err(reason),
-                Err(ChildFailure::Crashed(how)) => {
-                    tracing::warn!(shape = %shape.id, %how, "the descriptor computation crashed");
-                    // Republished with the crash counted (or failed at max_attempts); the
-                    // failure run_once records next is dropped: the job is no longer held.
-                    if let Some(job) = shape.job_id {
-                        if let Err(e) = queue.crashed(job, &how) {
-                            tracing::error!(error = %e, "recording a crash");
-                        }
-                    }
-                    Err(how)
-                }
-            }
+            let abort = isolate.is_some() && abort_hook(shape.name.as_deref());
+            compute_stored(isolate, bytes, &shape.descriptor_id, &default, limits, abort)
+                .map(|(d, _)| d)
         });
         match outcome {
             Ok(Outcome::Empty) => std::thread::sleep(REMOTE_POLL),
@@ -225,6 +200,9 @@ fn remote_work(queue: &NatsQueue, stop: &AtomicBool, limits: &Limits, isolate: O
             Ok(Outcome::Failed { shape, reason, .. }) => {
                 metrics::counter!("tdsearch_jobs_failed_total").increment(1);
                 tracing::warn!(%shape, %reason, "descriptor job failed");
+            }
+            Ok(Outcome::Crashed { shape, failed, .. }) => {
+                tracing::warn!(%shape, failed, "descriptor computation crashed; counted");
             }
             Ok(Outcome::Dropped { .. }) => {}
             Err(e) => {

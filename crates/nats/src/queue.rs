@@ -141,7 +141,7 @@ type HeldMap = Arc<Mutex<HashMap<JobId, Held>>>;
 /// message plus those of earlier messages (a job given back is republished with its count,
 /// so `release` refunds exactly). What fails a job as one that kills its workers is its
 /// **crashes**, not its deliveries: a worker that computes in a child process reports the
-/// child's death ([`NatsQueue::crashed`]) and the job is republished with the crash counted,
+/// child's death ([`JobQueue::crashed`]) and the job is republished with the crash counted,
 /// failed at `max_attempts`; a worker killed from outside (a deploy, the OOM killer, a lost
 /// host) costs a delivery only, so external kills never fail an acknowledged upload. A job
 /// delivered `10 x max_attempts` times without a result is failed all the same (a backstop).
@@ -157,18 +157,27 @@ pub struct NatsQueue {
 struct Inner {
     rt: Option<tokio::runtime::Runtime>,
     handle: tokio::runtime::Handle,
-    js: jetstream::Context,
-    jobs: PullConsumer,
-    results: PullConsumer,
-    jobs_stream: Stream,
-    results_stream: Stream,
-    meshes: ObjectStore,
+    jet: Jet,
     local: Option<SledQueue>,
     held: HeldMap,
     opts: NatsOptions,
-    max_payload: usize,
     needs_reconcile: AtomicBool,
     progress: tokio::task::JoinHandle<()>,
+}
+
+/// What the queue uses on the server, set up once by [`NatsQueue::connect`].
+struct Jet {
+    js: jetstream::Context,
+    /// The workers' consumer of the jobs stream.
+    jobs: PullConsumer,
+    /// The primary's consumer of the results stream.
+    results: PullConsumer,
+    jobs_stream: Stream,
+    results_stream: Stream,
+    /// The mesh bucket (also holds results too large for one message).
+    meshes: ObjectStore,
+    /// The server's largest message.
+    max_payload: usize,
 }
 
 impl Drop for Inner {
@@ -244,7 +253,7 @@ impl NatsQueue {
             .map_err(tr("starting the NATS client runtime"))?;
         let handle = rt.handle().clone();
         let o = opts.clone();
-        let setup = rt.block_on(async move {
+        let jet = rt.block_on(async move {
             let client = async_nats::ConnectOptions::new()
                 .name("tdsearch")
                 .connection_timeout(o.connect_timeout)
@@ -298,7 +307,7 @@ impl NatsQueue {
                     .await
                     .map_err(tr("creating the mesh bucket"))?,
             };
-            Ok::<_, QueueError>((
+            Ok::<_, QueueError>(Jet {
                 js,
                 jobs,
                 results,
@@ -306,25 +315,18 @@ impl NatsQueue {
                 results_stream,
                 meshes,
                 max_payload,
-            ))
+            })
         })?;
-        let (js, jobs, results, jobs_stream, results_stream, meshes, max_payload) = setup;
         let held: HeldMap = Arc::default();
         let progress = rt.spawn(send_progress(held.clone(), opts.ack_wait / 3));
         Ok(NatsQueue {
             inner: Arc::new(Inner {
                 rt: Some(rt),
                 handle,
-                js,
-                jobs,
-                results,
-                jobs_stream,
-                results_stream,
-                meshes,
+                jet,
                 local,
                 held,
                 opts,
-                max_payload,
                 needs_reconcile: AtomicBool::new(false),
                 progress,
             }),
@@ -361,7 +363,7 @@ impl NatsQueue {
         let subject = self.inner.opts.jobs_subject(&job.job);
         let publish = PublishMessage::build().payload(job.encode().into()).message_id(msg_id);
         self.run(async {
-            let ack = self.inner.js.send_publish(subject, publish).await?;
+            let ack = self.inner.jet.js.send_publish(subject, publish).await?;
             ack.await.map(|_| ())
         })
         .map_err(tr("publishing a job"))
@@ -373,16 +375,16 @@ impl NatsQueue {
         let job = result.job.to_string();
         let subject = self.inner.opts.results_subject(&job);
         let bytes = result.encode();
-        let publish = if bytes.len() + 1024 > self.inner.max_payload {
+        let publish = if bytes.len() + 1024 > self.inner.jet.max_payload {
             let object = format!("result-{job}");
-            self.run(self.inner.meshes.put(object.as_str(), &mut bytes.as_slice()))
+            self.run(self.inner.jet.meshes.put(object.as_str(), &mut bytes.as_slice()))
                 .map_err(tr("storing a large result"))?;
             PublishMessage::build().header(BLOB_HEADER, object.as_str())
         } else {
             PublishMessage::build().payload(bytes.into())
         };
         self.run(async {
-            let ack = self.inner.js.send_publish(subject, publish).await?;
+            let ack = self.inner.jet.js.send_publish(subject, publish).await?;
             ack.await.map(|_| ())
         })
         .map_err(tr("publishing a result"))
@@ -394,18 +396,6 @@ impl NatsQueue {
         if let Err(e) = self.run(msg.ack_with(kind)) {
             tracing::warn!(error = %e, "acknowledging a job message failed; it will be redelivered");
         }
-    }
-
-    /// Records that the computation of a job this process holds crashed (its compute process
-    /// died; `reason` says how): the job is published again with the crash counted, or, at
-    /// `max_attempts` crashes, failed with the reason. Returns whether it failed; `Ok(false)`
-    /// too when the job is not held here. A worker's run then drops its own result for it.
-    ///
-    /// # Errors
-    /// [`QueueError::Transport`] when the republish or the failure cannot be published.
-    pub fn crashed(&self, job: JobId, reason: &str) -> Result<bool, QueueError> {
-        let Some(h) = self.held().remove(&job) else { return Ok(false) };
-        self.crashed_held(job, h, reason)
     }
 
     fn crashed_held(&self, id: JobId, mut h: Held, reason: &str) -> Result<bool, QueueError> {
@@ -462,13 +452,13 @@ impl NatsQueue {
         use async_nats::jetstream::object_store::InfoErrorKind;
         let name = hash.to_string();
         self.run(async {
-            match self.inner.meshes.info(&name).await {
+            match self.inner.jet.meshes.info(&name).await {
                 Ok(info) if !info.deleted => return Ok(()),
                 Ok(_) => {}
                 Err(e) if e.kind() == InfoErrorKind::NotFound => {}
                 Err(e) => return Err(e.to_string()),
             }
-            let put = self.inner.meshes.put(name.as_str(), &mut &bytes[..]).await;
+            let put = self.inner.jet.meshes.put(name.as_str(), &mut &bytes[..]).await;
             put.map(|_| ()).map_err(|e| e.to_string())
         })
         .map_err(transport("storing the mesh in the bucket"))
@@ -494,8 +484,8 @@ impl NatsQueue {
             let page = store.pending_jobs(after, RECONCILE_PAGE)?;
             for &id in &page {
                 let key = id.to_string();
-                let jobs = &self.inner.jobs_stream;
-                let results = &self.inner.results_stream;
+                let jobs = &self.inner.jet.jobs_stream;
+                let results = &self.inner.jet.results_stream;
                 if self.in_stream(jobs, &self.inner.opts.jobs_subject(&key))?
                     || self.in_stream(results, &self.inner.opts.results_subject(&key))?
                 {
@@ -528,7 +518,7 @@ impl NatsQueue {
             msg.headers.as_ref().and_then(|h| h.get(BLOB_HEADER)).map(|v| v.as_str().to_string());
         let bytes = match &object {
             Some(name) => self.run(async {
-                let mut o = self.inner.meshes.get(name).await.map_err(|e| e.to_string())?;
+                let mut o = self.inner.jet.meshes.get(name).await.map_err(|e| e.to_string())?;
                 let mut buf = Vec::new();
                 o.read_to_end(&mut buf).await.map_err(|e| e.to_string())?;
                 Ok::<_, String>(buf)
@@ -585,7 +575,7 @@ impl JobQueue for NatsQueue {
         }
         let name = shape.mesh_hash.to_string();
         self.run(async {
-            let mut o = self.inner.meshes.get(&name).await.map_err(|e| e.to_string())?;
+            let mut o = self.inner.jet.meshes.get(&name).await.map_err(|e| e.to_string())?;
             let mut buf = Vec::with_capacity(o.info.size);
             o.read_to_end(&mut buf).await.map_err(|e| e.to_string())?;
             Ok(buf)
@@ -614,8 +604,15 @@ impl JobQueue for NatsQueue {
             // new message (the consumer learns of it asynchronously). The batch ends after one
             // message or at expiry, so no request is left pending at the server.
             let msg = self.run(async {
-                let mut batch =
-                    self.inner.jobs.batch().max_messages(1).expires(CLAIM_WAIT).messages().await?;
+                let mut batch = self
+                    .inner
+                    .jet
+                    .jobs
+                    .batch()
+                    .max_messages(1)
+                    .expires(CLAIM_WAIT)
+                    .messages()
+                    .await?;
                 batch.next().await.transpose()
             });
             let Some(msg) = msg.map_err(tr("asking for a job"))? else { return Ok(None) };
@@ -665,6 +662,13 @@ impl JobQueue for NatsQueue {
         self.finish(held, job, shape, Err(reason.to_string()))
     }
 
+    /// The job is published again with the crash counted (or failed at `max_attempts`
+    /// crashes); `Ok(false)` too when this process does not hold it.
+    fn crashed(&self, job: JobId, reason: &str) -> Result<bool, QueueError> {
+        let Some(h) = self.held().remove(&job) else { return Ok(false) };
+        self.crashed_held(job, h, reason)
+    }
+
     fn release(&self, job: JobId) -> Result<bool, QueueError> {
         let Some(held) = self.held().remove(&job) else { return Ok(false) };
         self.republish(&held, held.attempts.saturating_sub(1))?;
@@ -702,7 +706,8 @@ impl JobQueue for NatsQueue {
     }
 
     fn depth(&self) -> Result<usize, QueueError> {
-        let info = self.run(self.inner.jobs.get_info()).map_err(tr("reading the queue depth"))?;
+        let info =
+            self.run(self.inner.jet.jobs.get_info()).map_err(tr("reading the queue depth"))?;
         Ok(usize::try_from(info.num_pending).unwrap_or(usize::MAX))
     }
 
@@ -733,7 +738,7 @@ impl JobQueue for NatsQueue {
         let msgs = self.run(async {
             loop {
                 let mut batch =
-                    self.inner.results.fetch().max_messages(RESULT_BATCH).messages().await?;
+                    self.inner.jet.results.fetch().max_messages(RESULT_BATCH).messages().await?;
                 let mut msgs = Vec::new();
                 while let Some(m) = batch.next().await {
                     msgs.push(m?);
@@ -769,7 +774,7 @@ impl JobQueue for NatsQueue {
             let object = m.headers.as_ref().and_then(|h| h.get(BLOB_HEADER)).map(|v| v.to_string());
             self.ack(&m, kind);
             if let Some(object) = object {
-                if let Err(e) = self.run(self.inner.meshes.delete(&object)) {
+                if let Err(e) = self.run(self.inner.jet.meshes.delete(&object)) {
                     tracing::warn!(error = %e, %object, "a consumed result object was not deleted");
                 }
             }

@@ -68,7 +68,7 @@ fn nats_results_of_a_remote_worker_reach_the_primary() {
 
 /// A job whose worker stops answering (killed from outside) is redelivered after `ack_wait`
 /// with its attempt counted but is never failed for it; a job whose computation crashes
-/// ([`NatsQueue::crashed`]) `max_attempts` times is failed as one that kills its workers.
+/// ([`tdsearch_queue::JobQueue::crashed`]) `max_attempts` times is failed as one that kills its workers.
 #[test]
 #[ignore = "needs nats-server (scripts/test.sh runs it)"]
 fn nats_vanished_workers_cost_deliveries_crashes_fail_the_job() {

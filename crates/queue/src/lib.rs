@@ -27,7 +27,7 @@ pub mod suite;
 
 pub use crate::{
     error::QueueError,
-    queue::{run_once, Applied, JobQueue, Outcome, DEFAULT_MAX_ATTEMPTS},
+    queue::{run_once, Applied, JobFailure, JobQueue, Outcome, DEFAULT_MAX_ATTEMPTS},
     sled_queue::SledQueue,
 };
 pub use tdsearch_store::{

@@ -28,6 +28,27 @@ pub struct Applied {
     pub finish: Finish,
 }
 
+/// Why a job's computation gave no descriptor.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum JobFailure {
+    /// The descriptor cannot be computed (the reason is recorded; the job fails).
+    Failed(String),
+    /// The process computing it died (how): [`JobQueue::crashed`] counts it against the job.
+    Crashed(String),
+}
+
+impl From<String> for JobFailure {
+    fn from(reason: String) -> Self {
+        JobFailure::Failed(reason)
+    }
+}
+
+impl From<&str> for JobFailure {
+    fn from(reason: &str) -> Self {
+        JobFailure::Failed(reason.to_owned())
+    }
+}
+
 /// What [`run_once`] did.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Outcome {
@@ -54,6 +75,17 @@ pub enum Outcome {
         job: JobId,
         /// Its shape.
         shape: ShapeId,
+    },
+    /// The computation crashed; the crash was counted ([`JobQueue::crashed`]).
+    Crashed {
+        /// The job.
+        job: JobId,
+        /// Its shape.
+        shape: ShapeId,
+        /// How the process computing it died.
+        reason: String,
+        /// Whether that was its last crash allowed, so it is failed now.
+        failed: bool,
     },
     /// Nothing was pending.
     Empty,
@@ -98,6 +130,12 @@ pub trait JobQueue: Send + Sync + std::fmt::Debug {
     /// problem that is not the job's fault). Returns whether it was in flight.
     fn release(&self, job: JobId) -> Result<bool, QueueError>;
 
+    /// The computation of a claimed job crashed (the child process computing it died; `reason`
+    /// says how): the job is pending again with the crash counted, or failed with the reason
+    /// once `max_attempts` crashes are reached. Returns whether it failed (`false` also for a
+    /// job not claimed here).
+    fn crashed(&self, job: JobId, reason: &str) -> Result<bool, QueueError>;
+
     /// Start-up recovery: jobs claimed by a process that died are pending again, or failed
     /// after too many attempts. Call once, before workers start.
     fn recover(&self) -> Result<Recovered, QueueError>;
@@ -140,13 +178,14 @@ pub trait JobQueue: Send + Sync + std::fmt::Debug {
 }
 
 /// Claims one job of `queue`, runs `compute` on its shape (whose `descriptor_id` is the job's)
-/// and mesh bytes, and records the result: the one driver of the job cycle, for every [`JobQueue`]. A mesh that cannot be read
-/// fails the job with that reason, except when the disk is full or read-only: then the job is
-/// given back (not its fault) and the storage error returned. Does not flush.
+/// and mesh bytes, and records the result: the one driver of the job cycle, for every
+/// [`JobQueue`]. A [`JobFailure::Crashed`] is counted with [`JobQueue::crashed`]. A mesh that
+/// cannot be read fails the job with that reason, except when the disk is full or read-only:
+/// then the job is given back (not its fault) and the storage error returned. Does not flush.
 pub fn run_once<Q, F>(queue: &Q, compute: F) -> Result<Outcome, QueueError>
 where
     Q: JobQueue + ?Sized,
-    F: FnOnce(&ShapeRecord, &[u8]) -> Result<StoredDescriptor, String>,
+    F: FnOnce(&ShapeRecord, &[u8]) -> Result<StoredDescriptor, JobFailure>,
 {
     let Some(Claimed { job, mut shape }) = queue.claim()? else { return Ok(Outcome::Empty) };
     let (job_id, shape_id) = (job.id, shape.id);
@@ -158,11 +197,15 @@ where
             queue.release(job_id)?;
             return Err(e);
         }
-        Err(e) => Err(format!("cannot read the mesh: {e}")),
+        Err(e) => Err(JobFailure::Failed(format!("cannot read the mesh: {e}"))),
     };
     let finish = match result {
         Ok(d) => queue.complete(job_id, shape_id, d)?,
-        Err(reason) => {
+        Err(JobFailure::Crashed(reason)) => {
+            let failed = queue.crashed(job_id, &reason)?;
+            return Ok(Outcome::Crashed { job: job_id, shape: shape_id, reason, failed });
+        }
+        Err(JobFailure::Failed(reason)) => {
             return Ok(match queue.fail(job_id, shape_id, &reason)? {
                 Finish::Applied { .. } => Outcome::Failed { job: job_id, shape: shape_id, reason },
                 Finish::Dropped => Outcome::Dropped { job: job_id, shape: shape_id },

@@ -6,7 +6,7 @@ use tdsearch_store::{
 };
 
 use crate::error::{map_store, QueueError};
-use crate::queue::{run_once, JobQueue, Outcome, DEFAULT_MAX_ATTEMPTS};
+use crate::queue::{run_once, JobFailure, JobQueue, Outcome, DEFAULT_MAX_ATTEMPTS};
 
 /// The embedded job queue: jobs live in the same sled database as the shapes, and each step of
 /// the lifecycle is one multi-tree transaction of the [`Store`] (`tdsearch-store`'s
@@ -15,17 +15,26 @@ use crate::queue::{run_once, JobQueue, Outcome, DEFAULT_MAX_ATTEMPTS};
 pub struct SledQueue {
     store: Store,
     max_attempts: u32,
+    isolated: bool,
 }
 
 impl SledQueue {
     /// A queue over `store` with [`DEFAULT_MAX_ATTEMPTS`].
     pub fn new(store: &Store) -> SledQueue {
-        SledQueue { store: store.clone(), max_attempts: DEFAULT_MAX_ATTEMPTS }
+        SledQueue { store: store.clone(), max_attempts: DEFAULT_MAX_ATTEMPTS, isolated: false }
     }
 
     /// Sets how many claims a job gets before [`JobQueue::recover`] fails it (at least 1).
     pub fn with_max_attempts(mut self, max_attempts: u32) -> SledQueue {
         self.max_attempts = max_attempts.max(1);
+        self
+    }
+
+    /// Declares that every computation runs in a child process (crashes are reported with
+    /// [`JobQueue::crashed`]), so recovery never blames the death of this process on a job:
+    /// every claim in flight is refunded ([`Store::recover_jobs_isolated`]).
+    pub fn with_isolation(mut self, isolated: bool) -> SledQueue {
+        self.isolated = isolated;
         self
     }
 
@@ -37,7 +46,7 @@ impl SledQueue {
     /// [`run_once`] on this queue.
     pub fn run_once(
         &self,
-        compute: impl FnOnce(&ShapeRecord, &[u8]) -> Result<StoredDescriptor, String>,
+        compute: impl FnOnce(&ShapeRecord, &[u8]) -> Result<StoredDescriptor, JobFailure>,
     ) -> Result<Outcome, QueueError> {
         run_once(self, compute)
     }
@@ -78,7 +87,14 @@ impl JobQueue for SledQueue {
     }
 
     fn recover(&self) -> Result<Recovered, QueueError> {
+        if self.isolated {
+            return self.store.recover_jobs_isolated().map_err(map_store);
+        }
         self.store.recover_jobs(self.max_attempts).map_err(map_store)
+    }
+
+    fn crashed(&self, job: JobId, reason: &str) -> Result<bool, QueueError> {
+        self.store.crash_job(job, self.max_attempts, reason).map_err(map_store)
     }
 
     fn requeue_all(&self, descriptor_id: &str) -> Result<usize, QueueError> {

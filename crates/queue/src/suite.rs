@@ -9,7 +9,7 @@ use tdsearch_store::{
     ContentHash, Finish, JobState, ShapeId, ShapeRecord, ShapeStatus, StoredDescriptor, Submitted,
 };
 
-use crate::queue::{run_once, JobQueue, Outcome, DEFAULT_MAX_ATTEMPTS};
+use crate::queue::{run_once, JobFailure, JobQueue, Outcome, DEFAULT_MAX_ATTEMPTS};
 
 /// Runs every check on fresh queues from `make`. `make` must return a queue with
 /// [`DEFAULT_MAX_ATTEMPTS`].
@@ -21,6 +21,7 @@ pub fn run_all<Q: JobQueue, G>(make: impl Fn() -> (Q, G)) {
     failures_are_recorded(&make().0);
     release_does_not_count_an_attempt(&make().0);
     recover_requeues_then_fails_a_poison_job(&make().0);
+    crashes_are_counted_then_fail_the_job(&make().0);
     run_once_drains_and_records(&make().0);
     jobs_are_listed_in_order(&make().0);
 }
@@ -166,6 +167,42 @@ pub fn recover_requeues_then_fails_a_poison_job(q: &dyn JobQueue) {
         "a poison job fails with the reason"
     );
     assert!(q.claim().unwrap().is_none(), "a failed job is not claimed again");
+}
+
+/// A crash reported by [`run_once`] ([`JobFailure::Crashed`]) puts the job back with the
+/// crash counted; the `DEFAULT_MAX_ATTEMPTS`-th fails it with the reason; the other jobs run.
+pub fn crashes_are_counted_then_fail_the_job(q: &dyn JobQueue) {
+    let (_, poison) = enqueue(q, 7);
+    let (_, fine) = enqueue(q, 8);
+    let mut crashes = 0;
+    loop {
+        let o = run_once(q, |s, _| {
+            if s.name.as_deref() == Some("shape 7") {
+                Err(JobFailure::Crashed("killed by signal 6 (SIGABRT)".into()))
+            } else {
+                Ok(descriptor(8.0))
+            }
+        })
+        .unwrap();
+        match o {
+            Outcome::Empty => break,
+            Outcome::Crashed { job, failed, .. } => {
+                assert_eq!(job, poison);
+                crashes += 1;
+                assert_eq!(failed, crashes == DEFAULT_MAX_ATTEMPTS, "crash {crashes}");
+            }
+            Outcome::Completed { job, .. } => assert_eq!(job, fine),
+            other => panic!("unexpected {other:?}"),
+        }
+        assert!(crashes <= DEFAULT_MAX_ATTEMPTS, "a poison job must stop being handed out");
+    }
+    assert_eq!(crashes, DEFAULT_MAX_ATTEMPTS, "every crash up to the limit was retried");
+    assert!(
+        matches!(state(q, poison), JobState::Failed { reason } if reason.contains("SIGABRT")),
+        "a job that crashes its computation fails with the reason"
+    );
+    assert_eq!(state(q, fine), JobState::Done);
+    assert_eq!(q.in_flight(), 0, "nothing left in flight");
 }
 
 /// [`run_once`] runs each job once, records successes and failures, then reports Empty.

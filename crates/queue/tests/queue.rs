@@ -12,7 +12,7 @@ fn submit(q: &Queue, n: u64) -> Submitted {
 }
 
 /// A "descriptor" that depends on the mesh bytes, so the test can check the right bytes were used.
-fn compute(_: &ShapeRecord, bytes: &[u8]) -> Result<StoredDescriptor, String> {
+fn compute(_: &ShapeRecord, bytes: &[u8]) -> Result<StoredDescriptor, tdsearch_queue::JobFailure> {
     if bytes.windows(3).any(|w| w == b"\n13") {
         return Err("thirteen is unlucky".into());
     }

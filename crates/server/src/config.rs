@@ -88,6 +88,14 @@ pub struct WorkersConfig {
     pub max_queue_depth: usize,
     /// Seconds advertised in `Retry-After` when the queue is full.
     pub retry_after_secs: u64,
+    /// Compute each descriptor in a child process of the `tdsearch` binary, so a crash of the
+    /// numerical code fails (after `queue.max_attempts` crashes) only its job, and killing the
+    /// service never counts against one. Needs [`WorkersConfig::exe`].
+    pub isolate: bool,
+    /// The `tdsearch` binary for `isolate` (set by `tdsearch serve` from its own path; not a
+    /// configuration key). `None`: descriptors are computed on the worker threads.
+    #[serde(skip)]
+    pub exe: Option<PathBuf>,
 }
 
 /// `[store]`.
@@ -244,6 +252,8 @@ impl Config {
                 max_vertices: self.limits.max_vertices,
                 max_faces: self.limits.max_faces,
             },
+            compute_exe: if self.workers.isolate { self.workers.exe.clone() } else { None },
+            max_attempts: self.queue.max_attempts,
             queue: match self.nats_options() {
                 Some(n) => tdsearch_engine::QueueBackend::Nats(n),
                 None => tdsearch_engine::QueueBackend::Embedded,

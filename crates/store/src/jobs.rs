@@ -16,6 +16,14 @@ use crate::store::{abort, now_ms, tx_err, Store};
 /// Longest failure reason kept (longer ones are cut at a character boundary).
 const MAX_REASON_BYTES: usize = 4096;
 
+/// The range start of a listing that resumes after `after` (job ids are the keys, FIFO).
+fn after_key(after: Option<JobId>) -> std::ops::Bound<Vec<u8>> {
+    match after {
+        Some(a) => std::ops::Bound::Excluded(a.to_key().to_vec()),
+        None => std::ops::Bound::Unbounded,
+    }
+}
+
 fn cap_reason(reason: &str) -> String {
     if reason.len() <= MAX_REASON_BYTES {
         return reason.to_owned();
@@ -304,10 +312,26 @@ impl Store {
     /// kills never turn acknowledged uploads into failures. Call it once after [`Store::open`],
     /// before any worker claims.
     pub fn recover_jobs(&self, max_attempts: u32) -> Result<Recovered, StoreError> {
+        self.recover_jobs_with(max_attempts, false)
+    }
+
+    /// Start-up recovery when every computation ran in a child process of the one that died
+    /// (a crash of the numerical code ends the child, which [`Store::crash_job`] records): the
+    /// death of the process is never a job's fault, so every claim found in flight is refunded
+    /// and every job is pending again.
+    pub fn recover_jobs_isolated(&self) -> Result<Recovered, StoreError> {
+        self.recover_jobs_with(u32::MAX, true)
+    }
+
+    fn recover_jobs_with(
+        &self,
+        max_attempts: u32,
+        isolated: bool,
+    ) -> Result<Recovered, StoreError> {
         let i = &*self.inner;
         let mut out = Recovered::default();
         let keys: Vec<sled::IVec> = i.inflight.iter().keys().collect::<Result<_, _>>()?;
-        let attributable = keys.len() == 1;
+        let attributable = keys.len() == 1 && !isolated;
         let now = now_ms();
         for k in keys {
             let job_id = codec::decode_job_id(tree::INFLIGHT, &k)?;
@@ -469,6 +493,62 @@ impl Store {
         Ok(queued)
     }
 
+    /// Records that the computation of claimed job `job_id` crashed (its child process died;
+    /// `reason` says how), in one transaction: the claim stays counted, and the job is pending
+    /// again, or, once it was claimed `max_attempts` times (every claim of a job that crashes
+    /// is a crash: external kills are refunded by [`Store::recover_jobs_isolated`]), failed
+    /// with its shape. Returns whether it failed; `false` too for a job not in flight.
+    pub fn crash_job(
+        &self,
+        job_id: JobId,
+        max_attempts: u32,
+        reason: &str,
+    ) -> Result<bool, StoreError> {
+        let i = &*self.inner;
+        let k = job_id.to_key();
+        let now = now_ms();
+        let step = (&i.inflight, &i.pending, &i.jobs, &i.shapes)
+            .transaction(|(inflight, pending, jobs, shapes)| {
+                let Some(v) = inflight.remove(&k)? else { return Ok(0) };
+                let Some(jv) = jobs.get(k)? else { return Ok(0) };
+                let mut job = match codec::decode_job(job_id, &jv) {
+                    Ok(j) => j,
+                    Err(e) => return abort(e),
+                };
+                if job.state != JobState::Pending {
+                    return Ok(0);
+                }
+                if job.attempts < max_attempts {
+                    pending.insert(&k, v)?;
+                    return Ok(1);
+                }
+                let why = cap_reason(&format!(
+                    "the descriptor computation of this mesh crashed {} times (the process \
+                     computing it died: {reason}); not retried",
+                    job.attempts
+                ));
+                if let Some(sv) = shapes.get(job.shape_id.to_key())? {
+                    let mut s = match codec::decode_shape(job.shape_id, &sv) {
+                        Ok(s) => s,
+                        Err(e) => return abort(e),
+                    };
+                    if s.job_id == Some(job_id) {
+                        s.status = ShapeStatus::Failed { reason: why.clone() };
+                        shapes.insert(&job.shape_id.to_key(), codec::encode_shape(&s))?;
+                    }
+                }
+                job.state = JobState::Failed { reason: why };
+                job.finished_at_ms = Some(now);
+                jobs.insert(&k, codec::encode_job(&job))?;
+                Ok(2)
+            })
+            .map_err(tx_err)?;
+        if step == 1 {
+            i.pending_count.fetch_add(1, Ordering::Relaxed);
+        }
+        Ok(step == 2)
+    }
+
     /// Number of pending jobs (O(1): a counter beside the tree; in-flight jobs not included).
     pub fn pending_count(&self) -> usize {
         self.inner.pending_count.load(Ordering::Relaxed).max(0) as usize
@@ -481,10 +561,7 @@ impl Store {
         after: Option<JobId>,
         limit: usize,
     ) -> Result<Vec<JobId>, StoreError> {
-        let start = match after {
-            Some(a) => std::ops::Bound::Excluded(a.to_key().to_vec()),
-            None => std::ops::Bound::Unbounded,
-        };
+        let start = after_key(after);
         let mut out = Vec::new();
         for k in self.inner.pending.range::<Vec<u8>, _>((start, std::ops::Bound::Unbounded)).keys()
         {
@@ -507,10 +584,7 @@ impl Store {
         after: Option<JobId>,
         limit: usize,
     ) -> Result<Vec<JobRecord>, StoreError> {
-        let start = match after {
-            Some(a) => std::ops::Bound::Excluded(a.to_key().to_vec()),
-            None => std::ops::Bound::Unbounded,
-        };
+        let start = after_key(after);
         let mut out = Vec::new();
         for kv in self.inner.jobs.range::<Vec<u8>, _>((start, std::ops::Bound::Unbounded)) {
             if out.len() >= limit {

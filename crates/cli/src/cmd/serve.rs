@@ -72,6 +72,8 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         config.queue.url.clone_from(q);
     }
     config.validate()?;
+    // `workers.isolate`: the workers run `tdsearch __compute-job` children of this binary.
+    config.workers.exe = std::env::current_exe().ok();
     if args.print_config {
         print!("{}", config.to_toml_string());
         return Ok(());
