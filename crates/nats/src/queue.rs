@@ -200,10 +200,6 @@ impl std::fmt::Debug for NatsQueue {
     }
 }
 
-fn transport(step: &'static str) -> impl Fn(String) -> QueueError {
-    move |e| QueueError::Transport(format!("{step}: {e}"))
-}
-
 fn tr<E: std::fmt::Display>(step: &'static str) -> impl Fn(E) -> QueueError {
     move |e| QueueError::Transport(format!("{step}: {e}"))
 }
@@ -461,7 +457,7 @@ impl NatsQueue {
             let put = self.inner.jet.meshes.put(name.as_str(), &mut &bytes[..]).await;
             put.map(|_| ()).map_err(|e| e.to_string())
         })
-        .map_err(transport("storing the mesh in the bucket"))
+        .map_err(tr("storing the mesh in the bucket"))
     }
 
     /// Whether `stream` holds a message on `subject`.
@@ -512,20 +508,29 @@ impl NatsQueue {
         }
     }
 
+    /// An object of the bucket, whole.
+    fn read_object(&self, name: &str) -> Result<Vec<u8>, async_nats::Error> {
+        self.run(async {
+            let mut o = self.inner.jet.meshes.get(name).await?;
+            let mut buf = Vec::with_capacity(o.info.size);
+            o.read_to_end(&mut buf).await?;
+            Ok(buf)
+        })
+    }
+
     /// One result message: decoded (from the bucket when it was too large) and recorded.
-    fn apply_one(&self, local: &SledQueue, msg: &jetstream::Message) -> Result<Applied, String> {
-        let object =
-            msg.headers.as_ref().and_then(|h| h.get(BLOB_HEADER)).map(|v| v.as_str().to_string());
-        let bytes = match &object {
-            Some(name) => self.run(async {
-                let mut o = self.inner.jet.meshes.get(name).await.map_err(|e| e.to_string())?;
-                let mut buf = Vec::new();
-                o.read_to_end(&mut buf).await.map_err(|e| e.to_string())?;
-                Ok::<_, String>(buf)
-            })?,
+    fn apply_one(
+        &self,
+        local: &SledQueue,
+        msg: &jetstream::Message,
+    ) -> Result<Applied, ApplyError> {
+        let bytes = match result_object(msg) {
+            Some(name) => self
+                .read_object(&name)
+                .map_err(|e| ApplyError::Retry(format!("reading result object {name}: {e}")))?,
             None => msg.payload.to_vec(),
         };
-        let r = ResultMsg::decode(&bytes)?;
+        let r = ResultMsg::decode(&bytes).map_err(ApplyError::Unreadable)?;
         let (finish, outcome) = match r.outcome {
             Ok(d) => {
                 let values = d.values.clone();
@@ -536,10 +541,23 @@ impl NatsQueue {
         let finish = match finish {
             Ok(f) => f,
             Err(QueueError::UnknownJob(_)) => Finish::Dropped,
-            Err(e) => return Err(format!("recording a result: {e}")),
+            Err(e) => return Err(ApplyError::Retry(format!("recording a result: {e}"))),
         };
         Ok(Applied { job: r.job, shape: r.shape, descriptor_id: r.descriptor_id, outcome, finish })
     }
+}
+
+/// Why a result message was not recorded.
+enum ApplyError {
+    /// The message cannot be read: discarded.
+    Unreadable(String),
+    /// The bucket or the store failed: left for redelivery.
+    Retry(String),
+}
+
+/// The bucket object holding a result too large for its message, if it is one.
+fn result_object(msg: &jetstream::Message) -> Option<String> {
+    msg.headers.as_ref().and_then(|h| h.get(BLOB_HEADER)).map(|v| v.as_str().to_string())
 }
 
 /// Sends a progress sign for every held job each `every`, so JetStream does not redeliver a
@@ -573,14 +591,8 @@ impl JobQueue for NatsQueue {
         if let Some(local) = &self.inner.local {
             return local.mesh_bytes(shape);
         }
-        let name = shape.mesh_hash.to_string();
-        self.run(async {
-            let mut o = self.inner.jet.meshes.get(&name).await.map_err(|e| e.to_string())?;
-            let mut buf = Vec::with_capacity(o.info.size);
-            o.read_to_end(&mut buf).await.map_err(|e| e.to_string())?;
-            Ok(buf)
-        })
-        .map_err(transport("reading the mesh from the bucket"))
+        self.read_object(&shape.mesh_hash.to_string())
+            .map_err(tr("reading the mesh from the bucket"))
     }
 
     fn submit(&self, shape: ShapeRecord) -> Result<Submitted, QueueError> {
@@ -758,11 +770,11 @@ impl JobQueue for NatsQueue {
                     applied.push(a);
                     consumed.push((m, AckKind::Ack));
                 }
-                Err(why) if why.starts_with("recording") => {
-                    // The store failed: leave it for redelivery.
+                Err(ApplyError::Retry(why)) => {
+                    // Not the message's fault: left for redelivery.
                     tracing::error!(%why, "a result could not be recorded");
                 }
-                Err(why) => {
+                Err(ApplyError::Unreadable(why)) => {
                     tracing::error!(%why, "a result that cannot be read was discarded");
                     consumed.push((m, AckKind::Term));
                 }
@@ -771,7 +783,7 @@ impl JobQueue for NatsQueue {
         // Durable before consumed: a crash here replays the results, which changes nothing.
         local.flush()?;
         for (m, kind) in consumed {
-            let object = m.headers.as_ref().and_then(|h| h.get(BLOB_HEADER)).map(|v| v.to_string());
+            let object = result_object(&m);
             self.ack(&m, kind);
             if let Some(object) = object {
                 if let Err(e) = self.run(self.inner.jet.meshes.delete(&object)) {

@@ -50,6 +50,29 @@ fn write_failed(
     Ok(())
 }
 
+/// Fails `job` (stored under `key`) and, when it is its shape's current job, the shape too, with
+/// `reason`: the end of a job that keeps killing the process computing it.
+fn write_failed_with_shape(
+    jobs: &sled::transaction::TransactionalTree,
+    shapes: &sled::transaction::TransactionalTree,
+    key: &[u8],
+    job: JobRecord,
+    reason: &str,
+    now: u64,
+) -> crate::store::TxResult<()> {
+    if let Some(sv) = shapes.get(job.shape_id.to_key())? {
+        let mut s = match codec::decode_shape(job.shape_id, &sv) {
+            Ok(s) => s,
+            Err(e) => return abort(e),
+        };
+        if s.job_id == Some(job.id) {
+            s.status = ShapeStatus::Failed { reason: reason.to_owned() };
+            shapes.insert(&job.shape_id.to_key(), codec::encode_shape(&s))?;
+        }
+    }
+    write_failed(jobs, key, job, reason, now)
+}
+
 /// Fails the job stored under `job_id` if it is still pending (see [`write_failed`]).
 pub(crate) fn fail_if_pending(
     jobs: &sled::transaction::TransactionalTree,
@@ -360,19 +383,7 @@ impl Store {
                         "the worker process died {} times while computing this descriptor",
                         job.attempts
                     );
-                    if let Some(sv) = shapes.get(job.shape_id.to_key())? {
-                        let mut s = match codec::decode_shape(job.shape_id, &sv) {
-                            Ok(s) => s,
-                            Err(e) => return abort(e),
-                        };
-                        if s.job_id == Some(job_id) {
-                            s.status = ShapeStatus::Failed { reason: reason.clone() };
-                            shapes.insert(&job.shape_id.to_key(), codec::encode_shape(&s))?;
-                        }
-                    }
-                    job.state = JobState::Failed { reason };
-                    job.finished_at_ms = Some(now);
-                    jobs.insert(&k, codec::encode_job(&job))?;
+                    write_failed_with_shape(jobs, shapes, &k, job, &reason, now)?;
                     Ok(2)
                 })
                 .map_err(tx_err)?;
@@ -511,7 +522,7 @@ impl Store {
             .transaction(|(inflight, pending, jobs, shapes)| {
                 let Some(v) = inflight.remove(&k)? else { return Ok(0) };
                 let Some(jv) = jobs.get(k)? else { return Ok(0) };
-                let mut job = match codec::decode_job(job_id, &jv) {
+                let job = match codec::decode_job(job_id, &jv) {
                     Ok(j) => j,
                     Err(e) => return abort(e),
                 };
@@ -527,19 +538,7 @@ impl Store {
                      computing it died: {reason}); not retried",
                     job.attempts
                 ));
-                if let Some(sv) = shapes.get(job.shape_id.to_key())? {
-                    let mut s = match codec::decode_shape(job.shape_id, &sv) {
-                        Ok(s) => s,
-                        Err(e) => return abort(e),
-                    };
-                    if s.job_id == Some(job_id) {
-                        s.status = ShapeStatus::Failed { reason: why.clone() };
-                        shapes.insert(&job.shape_id.to_key(), codec::encode_shape(&s))?;
-                    }
-                }
-                job.state = JobState::Failed { reason: why };
-                job.finished_at_ms = Some(now);
-                jobs.insert(&k, codec::encode_job(&job))?;
+                write_failed_with_shape(jobs, shapes, &k, job, &why, now)?;
                 Ok(2)
             })
             .map_err(tx_err)?;
