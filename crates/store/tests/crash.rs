@@ -17,9 +17,10 @@ use tdsearch_store::{ShapeId, ShapeStatus, Store, Submitted};
 
 const DIR_VAR: &str = "TDSEARCH_CRASH_DIR";
 const ROUND_VAR: &str = "TDSEARCH_CRASH_ROUND";
-/// Set to make the child acknowledge WITHOUT flushing: the harness must then find losses
-/// (`harness_catches_acks_without_flush`, which shows the harness can fail).
-const NOFLUSH_VAR: &str = "TDSEARCH_CRASH_NOFLUSH";
+/// Set to make the child acknowledge each shape one write AHEAD of storing it: the harness must
+/// then find a loss after every kill (`harness_catches_early_acks`, which shows the harness can
+/// fail).
+const EARLY_VAR: &str = "TDSEARCH_CRASH_ACK_EARLY";
 
 /// The child: submit, flush, print "ACK <shape> <n>"; every third shape also claim + complete the
 /// oldest job, flush, print "DONE <shape>". Runs until killed (or 30 s, as a bound).
@@ -30,18 +31,29 @@ fn crash_child() {
     let round: u64 = std::env::var(ROUND_VAR).unwrap().parse().unwrap();
     let store = Store::open(std::path::Path::new(&dir)).unwrap();
     store.recover_jobs(1000).unwrap();
-    let flush = std::env::var_os(NOFLUSH_VAR).is_none();
+    let early = std::env::var_os(EARLY_VAR).is_some();
     let start = Instant::now();
     let mut i = 0u64;
+    let mut next_id = ShapeId::random();
+    if early {
+        println!("ACK {next_id} {}", round * 1_000_000);
+    }
     while start.elapsed() < Duration::from_secs(30) {
         let n = round * 1_000_000 + i;
-        let rec = common::shape(&store, n, Some(if n % 2 == 0 { "even" } else { "odd" }));
+        let mut rec = common::shape(&store, n, Some(if n % 2 == 0 { "even" } else { "odd" }));
+        rec.id = next_id;
+        next_id = ShapeId::random();
+        if early {
+            // The bug this mode models: shape n + 1 is acknowledged before shape n is written,
+            // so at any moment one acknowledged shape is not in the store yet.
+            println!("ACK {next_id} {}", n + 1);
+        }
         match store.submit(rec).unwrap() {
             Submitted::Enqueued { shape_id, .. } => {
-                if flush {
-                    store.flush().unwrap();
+                store.flush().unwrap();
+                if !early {
+                    println!("ACK {shape_id} {n}");
                 }
-                println!("ACK {shape_id} {n}");
             }
             Submitted::Duplicate { .. } => unreachable!("every mesh is distinct"),
         }
@@ -50,9 +62,7 @@ fn crash_child() {
                 store
                     .complete_job(c.job.id, c.shape.id, &common::descriptor(c.shape.n_vertices))
                     .unwrap();
-                if flush {
-                    store.flush().unwrap();
-                }
+                store.flush().unwrap();
                 println!("DONE {}", c.shape.id);
             }
         }
@@ -68,10 +78,10 @@ fn xorshift(s: &mut u64) -> u64 {
 }
 
 /// Runs one child round: spawn, let it write for `ms`, SIGKILL, return its output lines. With
-/// `noflush` the `ms` count from the child's first acknowledgement, so that a slow start on a
+/// `early` the `ms` count from the child's first acknowledgement, so that a slow start on a
 /// loaded machine cannot leave the negative control with nothing to lose; otherwise from the
 /// spawn, so kills also land while the child opens and recovers the store.
-fn run_child(dir: &std::path::Path, round: u64, ms: u64, noflush: bool) -> Vec<String> {
+fn run_child(dir: &std::path::Path, round: u64, ms: u64, early: bool) -> Vec<String> {
     let exe = std::env::current_exe().unwrap();
     let mut cmd = Command::new(exe);
     cmd.args(["--ignored", "--exact", "crash_child", "--nocapture", "--test-threads=1"])
@@ -79,8 +89,8 @@ fn run_child(dir: &std::path::Path, round: u64, ms: u64, noflush: bool) -> Vec<S
         .env(ROUND_VAR, round.to_string())
         .stdout(Stdio::piped())
         .stderr(Stdio::null());
-    if noflush {
-        cmd.env(NOFLUSH_VAR, "1");
+    if early {
+        cmd.env(EARLY_VAR, "1");
     }
     let mut child = cmd.spawn().unwrap();
     let stdout = child.stdout.take().unwrap();
@@ -97,7 +107,7 @@ fn run_child(dir: &std::path::Path, round: u64, ms: u64, noflush: bool) -> Vec<S
         }
         lines
     });
-    if noflush {
+    if early {
         // Bounded: a child that never acknowledges leaves nothing acknowledged to check.
         let _ = rx.recv_timeout(Duration::from_secs(60));
     }
@@ -108,16 +118,17 @@ fn run_child(dir: &std::path::Path, round: u64, ms: u64, noflush: bool) -> Vec<S
     reader.join().unwrap()
 }
 
-/// The negative control: the harness must see losses when acknowledgements do not wait for a
-/// flush, or its passing runs above prove nothing. sled flushes on its own every 500 ms, so a
-/// kill that happens to follow such a flush loses nothing: up to five rounds (each on a fresh
-/// directory, killed at a different moment) must show a loss at least once.
+/// The negative control: the harness must see a loss when acknowledgements run ahead of the
+/// writes, or its passing runs above prove nothing. (A control that merely skips `flush` cannot
+/// be relied on: a SIGKILL leaves the kernel's page cache intact, and sled hands each
+/// transaction's predecessor to the kernel, so such a child loses only a kill that lands inside
+/// one write; a missing fsync shows only on power loss, which this harness does not model.) The
+/// early child has one acknowledged shape unwritten at every moment, so every round must lose.
 #[test]
-fn harness_catches_acks_without_flush() {
-    let mut seen = Vec::new();
-    for round in 0..5u64 {
+fn harness_catches_early_acks() {
+    for round in 0..3u64 {
         let dir = tempfile::tempdir().unwrap();
-        let lines = run_child(dir.path(), round, 170 + 110 * round, true);
+        let lines = run_child(dir.path(), round, 50 + 110 * round, true);
         let acked: Vec<ShapeId> = lines
             .iter()
             .filter_map(|l| l.strip_prefix("ACK "))
@@ -125,13 +136,11 @@ fn harness_catches_acks_without_flush() {
             .collect();
         let store = Store::open(dir.path()).unwrap();
         let lost = acked.iter().filter(|id| store.shape(**id).unwrap().is_none()).count();
-        eprintln!("round {round}: {} acknowledged without flush, {lost} lost", acked.len());
-        seen.push((acked.len(), lost));
-        if lost > 0 {
-            return;
-        }
+        eprintln!("round {round}: {} acknowledged early, {lost} lost", acked.len());
+        assert!(!acked.is_empty(), "round {round}: the child acknowledged nothing");
+        // One, or two when the kill also lands inside the write of the one before it.
+        assert!(lost >= 1, "round {round}: the shape acknowledged ahead of its write is missing");
     }
-    panic!("without flush a SIGKILL should lose the last acknowledged writes: {seen:?}");
 }
 
 #[test]
