@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 
 use tdsearch_descriptor::{compute_geometry, ComputeOptions, Descriptor, DescriptorSpec};
-use tdsearch_index::{AnyIndex, VectorIndex};
+use tdsearch_index::{FlatIndex, HnswIndex, IndexError};
 use tdsearch_mesh::{Geometry, Limits};
 use tdsearch_nats::{NatsOptions, NatsQueue};
 use tdsearch_queue::{
@@ -18,6 +18,7 @@ use tdsearch_store::{now_ms, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDes
 use crate::error::EngineError;
 use crate::isolate::{abort_hook, compute_stored};
 use crate::prepare::{read_canonical, PreparedMesh};
+use crate::tier::{AnnOptions, SearchPath, Tier};
 use crate::wake::Wake;
 
 /// What [`Engine::open`] needs: where the data lives, which descriptor is computed, and the
@@ -39,6 +40,8 @@ pub struct EngineOptions {
     /// Crashes (with `compute_exe`; otherwise deaths of the process while it was the only job
     /// in flight) after which the embedded queue fails a job.
     pub max_attempts: u32,
+    /// When the approximate index is built beside the exact one ([`crate::tier`]).
+    pub ann: AnnOptions,
 }
 
 /// Which [`JobQueue`] an [`Engine`] runs on.
@@ -63,6 +66,7 @@ impl EngineOptions {
             queue: QueueBackend::Embedded,
             compute_exe: None,
             max_attempts: tdsearch_queue::DEFAULT_MAX_ATTEMPTS,
+            ann: AnnOptions::default(),
         }
     }
 
@@ -154,6 +158,17 @@ struct HitMeta {
 pub struct HitFilter {
     /// Only shapes with one of these labels; empty: any shape.
     pub labels: Vec<String>,
+    /// Answer from the exact scan even when an approximate index exists.
+    pub exact: bool,
+}
+
+/// The answer of [`Engine::search_where`]: the hits and which index found them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Answer {
+    /// Nearest first.
+    pub hits: Vec<Hit>,
+    /// The exact scan or the HNSW graph.
+    pub path: SearchPath,
 }
 
 impl HitFilter {
@@ -169,12 +184,42 @@ impl HitFilter {
 #[derive(Debug, Default)]
 struct Indexes {
     /// Loaded indexes.
-    loaded: HashMap<String, AnyIndex<ShapeId>>,
+    loaded: HashMap<String, Tier>,
     /// Name and label of every stored shape (loaded at open, kept by ingest and delete).
     meta: HashMap<ShapeId, HitMeta>,
+    /// Shapes per label in `meta` (how much of the collection a label filter admits).
+    label_counts: HashMap<String, usize>,
     /// Every descriptor id with stored descriptors or configured: the only ids a search may
     /// name (anything else is refused before any scan).
     known: BTreeSet<String>,
+}
+
+impl Indexes {
+    fn set_meta(&mut self, id: ShapeId, m: HitMeta) {
+        if let Some(l) = &m.label {
+            *self.label_counts.entry(l.clone()).or_default() += 1;
+        }
+        if let Some(old) = self.meta.insert(id, m) {
+            self.uncount(old.label.as_deref());
+        }
+    }
+
+    fn remove_meta(&mut self, id: &ShapeId) {
+        if let Some(old) = self.meta.remove(id) {
+            self.uncount(old.label.as_deref());
+        }
+    }
+
+    fn uncount(&mut self, label: Option<&str>) {
+        if let Some(l) = label {
+            if let Some(c) = self.label_counts.get_mut(l) {
+                *c -= 1;
+                if *c == 0 {
+                    self.label_counts.remove(l);
+                }
+            }
+        }
+    }
 }
 
 /// The service's core, cheap to clone.
@@ -190,6 +235,7 @@ struct EngineInner {
     spec_id: String,
     limits: Limits,
     compute_exe: Option<PathBuf>,
+    ann: AnnOptions,
     indexes: RwLock<Indexes>,
     running: Mutex<HashSet<ShapeId>>,
     wake: Wake,
@@ -281,7 +327,14 @@ impl Engine {
                 spec_id: spec_id.clone(),
                 limits: opts.limits,
                 compute_exe: opts.compute_exe.clone(),
-                indexes: RwLock::new(Indexes { loaded: HashMap::new(), meta, known }),
+                ann: opts.ann,
+                indexes: RwLock::new({
+                    let mut ix = Indexes { known, ..Indexes::default() };
+                    for (id, m) in meta {
+                        ix.set_meta(id, m);
+                    }
+                    ix
+                }),
                 running: Mutex::new(HashSet::new()),
                 wake: Wake::default(),
                 completions: tokio::sync::Notify::new(),
@@ -365,7 +418,7 @@ impl Engine {
         if let Some(ix) = g.loaded.get(descriptor_id) {
             return Ok(ix.len());
         }
-        let mut ix = AnyIndex::flat(tdsearch_descriptor::DIM);
+        let mut ix = FlatIndex::new(tdsearch_descriptor::DIM);
         self.inner
             .store
             .for_each_descriptor(descriptor_id, |id, values| {
@@ -375,8 +428,74 @@ impl Engine {
             })
             .map_err(|e| EngineError::store(format!("loading descriptors `{descriptor_id}`"), e))?;
         let n = ix.len();
-        g.loaded.insert(descriptor_id.to_string(), ix);
+        g.loaded.insert(descriptor_id.to_string(), Tier::new(ix));
+        drop(g);
+        self.maybe_build_graph(descriptor_id);
         Ok(n)
+    }
+
+    /// Starts building the HNSW graph of `descriptor_id` in the background if its index has
+    /// grown to [`AnnOptions::min_vectors`] and has none (see [`crate::tier`]).
+    fn maybe_build_graph(&self, descriptor_id: &str) {
+        let opts = self.inner.ann;
+        {
+            let mut g = self.write_indexes();
+            match g.loaded.get_mut(descriptor_id) {
+                Some(t) if t.wants_graph(&opts) => t.building = Some(Vec::new()),
+                _ => return,
+            }
+        }
+        let engine = self.clone();
+        let id = descriptor_id.to_string();
+        let spawned = std::thread::Builder::new().name("tdsearch-hnsw".into()).spawn(move || {
+            let start = Instant::now();
+            // The log started above, so the snapshot may already hold changes it also logs:
+            // replaying an insert or a remove twice is harmless.
+            let snapshot: Vec<(ShapeId, Vec<f32>)> = {
+                let g = engine.read_indexes();
+                let Some(t) = g.loaded.get(&id) else { return };
+                t.exact.keys().iter().map(|&k| (k, t.exact.get(k).unwrap_or(&[]).to_vec())).collect()
+            };
+            let built = HnswIndex::build(
+                tdsearch_descriptor::DIM,
+                opts.params,
+                snapshot.iter().map(|(k, v)| (*k, v.as_slice())),
+                opts.build_threads,
+            );
+            drop(snapshot);
+            let mut g = engine.write_indexes();
+            let Some(t) = g.loaded.get_mut(&id) else { return };
+            let outcome = built.and_then(|ann| t.install(ann));
+            match outcome {
+                Ok(replayed) => tracing::info!(
+                    descriptor = %id,
+                    vectors = t.len(),
+                    replayed,
+                    secs = start.elapsed().as_secs_f64(),
+                    "approximate index built"
+                ),
+                Err(e) => {
+                    t.building = None;
+                    tracing::error!(descriptor = %id, error = %e, "approximate index not built; exact search only");
+                }
+            }
+        });
+        if let Err(e) = spawned {
+            tracing::error!(error = %e, "cannot start the approximate index build");
+            if let Some(t) = self.write_indexes().loaded.get_mut(descriptor_id) {
+                t.building = None;
+            }
+        }
+    }
+
+    /// Whether `descriptor_id` has an approximate index answering queries now.
+    pub fn has_approximate_index(&self, descriptor_id: &str) -> bool {
+        self.read_indexes().loaded.get(descriptor_id).is_some_and(|t| t.ann.is_some())
+    }
+
+    /// Bytes held by the in-memory indexes of `descriptor_id` (exact and approximate).
+    pub fn index_memory_bytes(&self, descriptor_id: &str) -> usize {
+        self.read_indexes().loaded.get(descriptor_id).map_or(0, |t| t.memory_bytes())
     }
 
     /// Stores a prepared mesh and queues its job, or finds the same geometry already stored.
@@ -414,10 +533,10 @@ impl Engine {
         // The meta goes in before the job exists, so a worker that finishes it at once
         // finds the shape's name and label; taken out again if the job is not queued.
         let meta = HitMeta { name: record.name.clone(), label: record.label.clone() };
-        self.write_indexes().meta.insert(shape_id, meta);
+        self.write_indexes().set_meta(shape_id, meta);
         let submitted = queue.submit(record);
         if !matches!(submitted, Ok(Submitted::Enqueued { .. })) {
-            self.write_indexes().meta.remove(&shape_id);
+            self.write_indexes().remove_meta(&shape_id);
         }
         match submitted.map_err(|e| EngineError::queue("queueing the job", e))? {
             Submitted::Enqueued { job_id, .. } => {
@@ -538,10 +657,16 @@ impl Engine {
         if !g.meta.contains_key(&shape_id) {
             return;
         }
+        let mut grow = false;
         if let Some(ix) = g.loaded.get_mut(descriptor_id) {
             if let Err(e) = ix.insert(shape_id, values) {
                 tracing::warn!(shape = %shape_id, error = %e, "descriptor not indexed");
             }
+            grow = ix.wants_graph(&self.inner.ann);
+        }
+        drop(g);
+        if grow {
+            self.maybe_build_graph(descriptor_id);
         }
     }
 
@@ -557,11 +682,13 @@ impl Engine {
         k: usize,
         exclude: Option<ShapeId>,
     ) -> Result<Vec<Hit>, EngineError> {
-        self.search_where(descriptor_id, query, k, exclude, &HitFilter::default())
+        Ok(self.search_where(descriptor_id, query, k, exclude, &HitFilter::default())?.hits)
     }
 
-    /// [`Engine::search`] among the shapes `filter` admits: the filter runs inside the scan, so
-    /// the answer has `k` hits whenever `k` shapes match. Names and labels come from memory.
+    /// [`Engine::search`] among the shapes `filter` admits: the filter runs inside the search,
+    /// so the answer has `k` hits whenever `k` shapes match. Names and labels come from memory.
+    /// The HNSW graph answers when there is one, unless `filter.exact` or a filter admits few
+    /// shapes ([`crate::tier`]).
     ///
     /// # Errors
     /// As [`Engine::search`].
@@ -572,16 +699,22 @@ impl Engine {
         k: usize,
         exclude: Option<ShapeId>,
         filter: &HitFilter,
-    ) -> Result<Vec<Hit>, EngineError> {
+    ) -> Result<Answer, EngineError> {
         self.ensure_index(descriptor_id)?;
         let g = self.read_indexes();
-        let Some(ix) = g.loaded.get(descriptor_id) else { return Ok(Vec::new()) };
+        let Some(ix) = g.loaded.get(descriptor_id) else {
+            return Ok(Answer { hits: Vec::new(), path: SearchPath::Exact });
+        };
         let admits = |id: ShapeId| filter.admits(g.meta.get(&id));
-        let pred: Option<&dyn Fn(ShapeId) -> bool> =
-            if filter.labels.is_empty() { None } else { Some(&admits) };
-        let neighbors = ix
-            .search(query, k, exclude, pred)
-            .map_err(|e| EngineError::InvalidParameter(format!("bad query vector: {e}")))?;
+        let admitted: usize = filter.labels.iter().filter_map(|l| g.label_counts.get(l)).sum();
+        let pred: Option<(&dyn Fn(ShapeId) -> bool, usize)> =
+            if filter.labels.is_empty() { None } else { Some((&admits, admitted)) };
+        let (neighbors, path) = ix
+            .search(query, k, exclude, pred, filter.exact, &self.inner.ann)
+            .map_err(|e| match e {
+            IndexError::Engine(m) => EngineError::Index(format!("approximate index: {m}")),
+            e => EngineError::InvalidParameter(format!("bad query vector: {e}")),
+        })?;
         let mut hits = Vec::with_capacity(neighbors.len());
         for n in neighbors {
             // Every indexed shape has its meta (ingest adds it before the job can finish,
@@ -595,7 +728,7 @@ impl Engine {
                 });
             }
         }
-        Ok(hits)
+        Ok(Answer { hits, path })
     }
 
     /// The `k` nearest shapes of a stored, ready shape (itself excluded): its descriptor id and
@@ -604,7 +737,8 @@ impl Engine {
     /// # Errors
     /// [`EngineError::NotFound`] if unknown, [`EngineError::NotReady`] without a descriptor.
     pub fn similar(&self, id: ShapeId, k: usize) -> Result<(String, Vec<Hit>), EngineError> {
-        self.similar_where(id, k, &HitFilter::default())
+        let (d, a) = self.similar_where(id, k, &HitFilter::default())?;
+        Ok((d, a.hits))
     }
 
     /// [`Engine::similar`] among the shapes `filter` admits ([`Engine::search_where`]).
@@ -616,7 +750,7 @@ impl Engine {
         id: ShapeId,
         k: usize,
         filter: &HitFilter,
-    ) -> Result<(String, Vec<Hit>), EngineError> {
+    ) -> Result<(String, Answer), EngineError> {
         let store = &self.inner.store;
         let rec = store
             .shape(id)
@@ -652,7 +786,7 @@ impl Engine {
         for ix in g.loaded.values_mut() {
             ix.remove(id);
         }
-        g.meta.remove(&id);
+        g.remove_meta(&id);
         Ok(existed)
     }
 

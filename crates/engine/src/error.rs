@@ -30,6 +30,9 @@ pub enum EngineError {
     /// The configuration cannot be used (an unparsable descriptor spec, a locked store).
     #[error("{0}")]
     Config(String),
+    /// The approximate index failed (usearch: out of memory, an internal error).
+    #[error("{0}")]
+    Index(String),
     /// The store failed; [`StoreError::is_full_disk`] and [`StoreError::is_read_only`] tell the
     /// conditions a caller may report specially.
     #[error("{context}: {source}")]

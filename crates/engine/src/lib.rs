@@ -6,8 +6,9 @@
 //! takes prepared uploads ([`prepare_mesh`] parses and cleans bytes into a [`PreparedMesh`]
 //! whose canonical bytes identify the shape) with [`Engine::ingest`], runs jobs with
 //! [`Engine::process_next`] (the [`WorkerPool`] loops it on dedicated threads), and answers
-//! [`Engine::similar`] and [`Engine::search`] from one [`tdsearch_index::AnyIndex`] per
-//! descriptor id. Errors are [`EngineError`], which knows nothing of HTTP statuses.
+//! [`Engine::similar`] and [`Engine::search`] from the indexes of each descriptor id: the exact
+//! scan, and an HNSW graph built in the background once a collection reaches
+//! [`AnnOptions::min_vectors`] ([`tier`]). Errors are [`EngineError`], which knows nothing of HTTP statuses.
 //!
 //! Everything here is synchronous and blocking: async callers use `spawn_blocking`.
 //!
@@ -34,16 +35,18 @@ mod engine;
 mod error;
 pub mod isolate;
 mod prepare;
+pub mod tier;
 mod wake;
 mod worker;
 
 pub use crate::{
     engine::{
-        compute_job, Engine, EngineOptions, Hit, HitFilter, Ingested, Processed, QueueBackend,
-        UploadMeta,
+        compute_job, Answer, Engine, EngineOptions, Hit, HitFilter, Ingested, Processed,
+        QueueBackend, UploadMeta,
     },
     error::EngineError,
     prepare::{prepare_mesh, read_canonical, PreparedMesh},
+    tier::{AnnOptions, SearchPath},
     worker::{RemoteWorkers, WorkerPool},
 };
 pub use tdsearch_nats::NatsOptions;

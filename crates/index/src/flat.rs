@@ -21,6 +21,9 @@ pub enum IndexError {
     /// A vector or query contains NaN or an infinity (distances would not be ordered).
     #[error("vector contains a non-finite value")]
     NonFinite,
+    /// The approximate index's engine (usearch) failed: out of memory, an internal error.
+    #[error("approximate index: {0}")]
+    Engine(String),
 }
 
 /// One result of a search.
@@ -125,7 +128,7 @@ pub struct FlatIndex<K> {
     rows: HashMap<K, usize>,
 }
 
-fn check(dim: usize, v: &[f32]) -> Result<(), IndexError> {
+pub(crate) fn check(dim: usize, v: &[f32]) -> Result<(), IndexError> {
     if v.len() != dim {
         return Err(IndexError::DimensionMismatch { expected: dim, got: v.len() });
     }

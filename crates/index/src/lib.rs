@@ -1,4 +1,5 @@
-//! Exact top-k L2 nearest neighbours over fixed-length f32 vectors, in memory, with no I/O.
+//! Top-k L2 nearest neighbours over fixed-length f32 vectors, in memory, with no I/O: an exact
+//! scan ([`FlatIndex`]) and an approximate HNSW graph ([`HnswIndex`], usearch).
 //!
 //! [`VectorIndex`] is what a caller needs of an index (insert, remove, top-k search with an
 //! exclusion and a filter predicate, length, memory); [`AnyIndex`] holds one implementation
@@ -23,10 +24,12 @@
 
 mod distance;
 mod flat;
+mod hnsw;
 mod vector_index;
 
 pub use crate::{
     distance::l2_squared,
     flat::{FlatIndex, IndexError, Neighbor},
+    hnsw::{HnswIndex, HnswParams},
     vector_index::{AnyIndex, VectorIndex},
 };

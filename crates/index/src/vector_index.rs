@@ -4,6 +4,7 @@
 use std::hash::Hash;
 
 use crate::flat::{FlatIndex, IndexError, Neighbor};
+use crate::hnsw::HnswIndex;
 
 /// A keyed set of fixed-length `f32` vectors answering top-k L2 queries. Implementations are
 /// in-memory and do no I/O. `search` returns at most `k` [`Neighbor`]s, nearest first (ties by
@@ -74,6 +75,45 @@ where
 
     fn memory_bytes(&self) -> usize {
         FlatIndex::memory_bytes(self)
+    }
+}
+
+impl<K> VectorIndex<K> for HnswIndex<K>
+where
+    K: Copy + Eq + Hash + Ord + Send + Sync + std::fmt::Debug,
+{
+    fn dim(&self) -> usize {
+        HnswIndex::dim(self)
+    }
+
+    fn len(&self) -> usize {
+        HnswIndex::len(self)
+    }
+
+    fn contains(&self, key: K) -> bool {
+        HnswIndex::contains(self, key)
+    }
+
+    fn insert(&mut self, key: K, v: &[f32]) -> Result<(), IndexError> {
+        HnswIndex::insert(self, key, v)
+    }
+
+    fn remove(&mut self, key: K) -> bool {
+        HnswIndex::remove(self, key)
+    }
+
+    fn search(
+        &self,
+        q: &[f32],
+        k: usize,
+        exclude: Option<K>,
+        filter: Option<&dyn Fn(K) -> bool>,
+    ) -> Result<Vec<Neighbor<K>>, IndexError> {
+        HnswIndex::search(self, q, k, exclude, filter)
+    }
+
+    fn memory_bytes(&self) -> usize {
+        HnswIndex::memory_bytes(self)
     }
 }
 

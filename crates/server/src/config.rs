@@ -31,6 +31,28 @@ pub struct Config {
     pub limits: LimitsConfig,
     /// Which queue carries the descriptor jobs (embedded, or NATS JetStream).
     pub queue: QueueConfig,
+    /// The search indexes: exact scan, and an HNSW graph for large collections.
+    pub index: IndexConfig,
+}
+
+/// `[index]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IndexConfig {
+    /// Shapes (of one descriptor id) from which an HNSW graph is built in the background and
+    /// answers queries; below it, and with `?exact=true`, the exact scan answers. 0: never.
+    pub approximate_min_vectors: usize,
+    /// HNSW neighbours per node (`M`).
+    pub hnsw_connectivity: usize,
+    /// HNSW candidate list while inserting (`ef_construction`).
+    pub hnsw_ef_construction: usize,
+    /// HNSW candidate list while searching (`ef`; at least `k` is used).
+    pub hnsw_ef_search: usize,
+    /// Threads that build a graph.
+    pub build_threads: usize,
+    /// A label filter admitting less than this fraction of the shapes is answered by the exact
+    /// scan of those shapes.
+    pub exact_filter_fraction: f64,
 }
 
 /// `[queue]`.
@@ -238,6 +260,16 @@ impl Config {
         if self.queue.max_attempts == 0 {
             return bad("queue.max_attempts must be positive");
         }
+        let ix = &self.index;
+        if ix.hnsw_connectivity < 2 || ix.hnsw_ef_construction == 0 || ix.hnsw_ef_search == 0 {
+            return bad("index.hnsw_connectivity must be at least 2 and the hnsw_ef_* positive");
+        }
+        if ix.build_threads == 0 {
+            return bad("index.build_threads must be positive");
+        }
+        if !(0.0..=1.0).contains(&ix.exact_filter_fraction) {
+            return bad("index.exact_filter_fraction must be between 0 and 1");
+        }
         Ok(())
     }
 
@@ -254,6 +286,16 @@ impl Config {
             },
             compute_exe: if self.workers.isolate { self.workers.exe.clone() } else { None },
             max_attempts: self.queue.max_attempts,
+            ann: tdsearch_engine::AnnOptions {
+                min_vectors: self.index.approximate_min_vectors,
+                params: tdsearch_index::HnswParams {
+                    connectivity: self.index.hnsw_connectivity,
+                    expansion_add: self.index.hnsw_ef_construction,
+                    expansion_search: self.index.hnsw_ef_search,
+                },
+                build_threads: self.index.build_threads,
+                exact_filter_fraction: self.index.exact_filter_fraction,
+            },
             queue: match self.nats_options() {
                 Some(n) => tdsearch_engine::QueueBackend::Nats(n),
                 None => tdsearch_engine::QueueBackend::Embedded,

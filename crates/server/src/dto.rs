@@ -188,6 +188,10 @@ pub(crate) struct KQuery {
     pub k: Option<usize>,
     /// Mesh format of a `POST /v1/search` mesh body when the Content-Type does not say.
     pub format: Option<String>,
+    /// `true`: answer from the exact scan even when the collection has an approximate (HNSW)
+    /// index (default false; below `index.approximate_min_vectors` shapes every answer is
+    /// exact).
+    pub exact: Option<bool>,
 }
 
 /// The label filter of `/similar` and `/search` (documentation only: the handlers read the
@@ -234,6 +238,8 @@ pub struct SimilarResponse {
     pub k: usize,
     /// Nearest first.
     pub hits: Vec<Hit>,
+    /// Which index answered: `exact` (the full scan) or `approximate` (the HNSW graph).
+    pub search: String,
     /// The query's descriptor when the server computed it (`POST /v1/search` with a mesh
     /// body), so a client can compare it with the neighbours' without storing the mesh.
     #[serde(skip_serializing_if = "Option::is_none")]

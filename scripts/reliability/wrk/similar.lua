@@ -1,5 +1,6 @@
 -- wrk script: GET /v1/shapes/{random stored id}/similar?k=K
--- env: TDS_IDS (file with one shape id per line), TDS_K (default 10).
+-- env: TDS_IDS (file with one shape id per line), TDS_K (default 10), TDS_EXTRA (appended to
+-- the query string, e.g. "&exact=true" or "&label=class-7"; default none).
 -- Prints one line `WRK_JSON {...}` with latency percentiles (ms), requests, errors and
 -- per-status counts, which scripts/reliability/load.py parses.
 local counter = 0
@@ -18,13 +19,14 @@ function init(args)
     if #line > 0 then ids[#ids + 1] = line end
   end
   k = os.getenv("TDS_K") or "10"
+  extra = os.getenv("TDS_EXTRA") or ""
   math.randomseed(os.time() * 1000 + tid)
   statuses = {}
 end
 
 function request()
   local id = ids[math.random(#ids)]
-  return wrk.format("GET", "/v1/shapes/" .. id .. "/similar?k=" .. k)
+  return wrk.format("GET", "/v1/shapes/" .. id .. "/similar?k=" .. k .. extra)
 end
 
 function response(status, headers, body)

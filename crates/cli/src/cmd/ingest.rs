@@ -89,7 +89,10 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     if files.is_empty() {
         anyhow::bail!("no mesh files (.ply, .off, .obj, .stl) found");
     }
-    let engine = Engine::open(&config.engine_options()?)?;
+    // No queries here: no approximate index to build.
+    let mut opts = config.engine_options()?;
+    opts.ann.min_vectors = 0;
+    let engine = Engine::open(&opts)?;
     let start = Instant::now();
     let (mut queued, mut duplicates, mut rejected) = (0usize, 0usize, Vec::new());
     let pb = bar(files.len() as u64, "storing");

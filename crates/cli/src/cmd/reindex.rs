@@ -33,7 +33,10 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         config.descriptor.spec = d;
     }
     let start = Instant::now();
-    let engine = Engine::open(&config.engine_options()?)?;
+    // No queries here: no approximate index to build.
+    let mut opts = config.engine_options()?;
+    opts.ann.min_vectors = 0;
+    let engine = Engine::open(&opts)?;
     let spec_id = engine.spec_id().to_string();
     let queued = engine.queue().requeue_all(&spec_id)?;
     engine.store().flush()?;

@@ -32,7 +32,10 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         anyhow::bail!("-k must be at least 1");
     }
     let id = args.id.parse().map_err(|_| anyhow::anyhow!("`{}` is not a shape id", args.id))?;
-    let engine = Engine::open(&config.engine_options()?)?;
+    // One query: the exact scan answers it (building a graph would cost more than the scan).
+    let mut opts = config.engine_options()?;
+    opts.ann.min_vectors = 0;
+    let engine = Engine::open(&opts)?;
     let (descriptor_id, hits) = engine.similar(id, args.k)?;
     if args.json {
         let out = tdsearch_server::SimilarResponse {
@@ -40,6 +43,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             descriptor_id,
             k: args.k,
             hits: hits.into_iter().map(Into::into).collect(),
+            search: tdsearch_engine::SearchPath::Exact.as_str().to_string(),
             descriptor: None,
         };
         println!("{}", serde_json::to_string_pretty(&out)?);

@@ -255,7 +255,7 @@ pub(crate) fn label_filter(raw_query: Option<&str>) -> Result<HitFilter, ApiErro
         let label = check_text("label", Some(value.into_owned()))?.unwrap_or_default();
         labels.push(label);
     }
-    Ok(HitFilter { labels })
+    Ok(HitFilter { labels, exact: false })
 }
 
 /// Default page size of the list endpoints (`GET /v1/shapes`, `GET /v1/jobs`).

@@ -6,7 +6,7 @@ use axum::Json;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use tdsearch_engine::prepare_mesh;
+use tdsearch_engine::{prepare_mesh, HitFilter};
 
 use crate::dto::{DescriptorQuery, KQuery, SimilarResponse, UploadQuery};
 use crate::error::{ApiError, ApiJson, ApiQuery, ErrorBody};
@@ -47,7 +47,7 @@ pub(crate) async fn search(
     req: Request,
 ) -> Result<Json<SimilarResponse>, ApiError> {
     let k = check_k(&state, q.k)?;
-    let filter = label_filter(raw.as_deref())?;
+    let filter = HitFilter { exact: q.exact.unwrap_or(false), ..label_filter(raw.as_deref())? };
     let is_json = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
@@ -82,7 +82,8 @@ pub(crate) async fn search(
     };
     let id = descriptor_id.clone();
     let query = computed.then(|| values.clone());
-    let hits = blocking(move || Ok(engine.search_where(&id, &values, k, None, &filter)?)).await?;
-    let hits = hits.into_iter().map(Into::into).collect();
-    Ok(Json(SimilarResponse { query: None, descriptor_id, k, hits, descriptor: query }))
+    let answer = blocking(move || Ok(engine.search_where(&id, &values, k, None, &filter)?)).await?;
+    let hits = answer.hits.into_iter().map(Into::into).collect();
+    let search = answer.path.as_str().to_string();
+    Ok(Json(SimilarResponse { query: None, descriptor_id, k, hits, search, descriptor: query }))
 }

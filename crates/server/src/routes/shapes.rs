@@ -10,7 +10,7 @@ use tdsearch_store::{ShapeId, ShapeRecord, ShapeStatus};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use tdsearch_engine::{prepare_mesh, read_canonical, Engine, Ingested};
+use tdsearch_engine::{prepare_mesh, read_canonical, Engine, HitFilter, Ingested};
 
 use crate::dto::{
     status_of, view, FieldView, KQuery, ListQuery, ShapeList, ShapeState, ShapeView,
@@ -290,15 +290,16 @@ pub(crate) async fn similar(
 ) -> Result<Json<SimilarResponse>, ApiError> {
     let id = parse_shape_id(&id)?;
     let k = check_k(&state, q.k)?;
-    let filter = label_filter(raw.as_deref())?;
+    let filter = HitFilter { exact: q.exact.unwrap_or(false), ..label_filter(raw.as_deref())? };
     let engine = state.engine().clone();
     blocking(move || {
-        let (descriptor_id, hits) = engine.similar_where(id, k, &filter)?;
+        let (descriptor_id, answer) = engine.similar_where(id, k, &filter)?;
         Ok(Json(SimilarResponse {
             query: Some(id.to_string()),
             descriptor_id,
             k,
-            hits: hits.into_iter().map(Into::into).collect(),
+            hits: answer.hits.into_iter().map(Into::into).collect(),
+            search: answer.path.as_str().to_string(),
             descriptor: None,
         }))
     })

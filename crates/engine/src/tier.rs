@@ -1,0 +1,169 @@
+//! The index of one descriptor id: the exact scan, always, and beside it an HNSW graph once the
+//! collection is large enough ([`AnnOptions::min_vectors`]), built in the background.
+//!
+//! Invariants:
+//! - The exact index holds every indexed shape; it answers whenever the graph is absent, a
+//!   request asks for `exact`, or a filter admits so few shapes (below
+//!   [`AnnOptions::exact_filter_fraction`]) that scanning them beats a graph search that would
+//!   have to skip the rest.
+//! - While a graph is being built, every insert and remove is applied to the exact index and
+//!   logged; the finished graph replays the log under the write lock before it answers, so it
+//!   never misses a new shape nor returns a deleted one. The pause is the replay (one graph
+//!   insert, tens of microseconds, per change made during the build), never the build.
+
+use tdsearch_index::{FlatIndex, HnswIndex, HnswParams, IndexError, Neighbor};
+use tdsearch_store::ShapeId;
+
+/// When and how the approximate index is built.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnnOptions {
+    /// Vectors from which a descriptor id gets an HNSW graph beside its exact index (0: never).
+    pub min_vectors: usize,
+    /// The graph's parameters.
+    pub params: HnswParams,
+    /// Threads building a graph (in the background; searches use the exact index meanwhile).
+    pub build_threads: usize,
+    /// A filtered query whose filter admits less than this fraction of the shapes is answered
+    /// by the exact scan of the admitted shapes.
+    pub exact_filter_fraction: f64,
+}
+
+impl Default for AnnOptions {
+    fn default() -> Self {
+        AnnOptions {
+            min_vectors: 20_000,
+            params: HnswParams::default(),
+            build_threads: 2,
+            exact_filter_fraction: 0.05,
+        }
+    }
+}
+
+/// Which index answered a search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SearchPath {
+    /// The exact scan.
+    Exact,
+    /// The HNSW graph.
+    Approximate,
+}
+
+impl SearchPath {
+    /// `exact` or `approximate` (the `search` field of the HTTP answers).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SearchPath::Exact => "exact",
+            SearchPath::Approximate => "approximate",
+        }
+    }
+}
+
+/// One change made while a graph was being built.
+#[derive(Debug)]
+pub(crate) enum Change {
+    Insert(ShapeId, Vec<f32>),
+    Remove(ShapeId),
+}
+
+/// The indexes of one descriptor id.
+#[derive(Debug)]
+pub(crate) struct Tier {
+    pub(crate) exact: FlatIndex<ShapeId>,
+    pub(crate) ann: Option<HnswIndex<ShapeId>>,
+    /// `Some` while a graph is being built: the changes since its snapshot.
+    pub(crate) building: Option<Vec<Change>>,
+}
+
+impl Tier {
+    pub(crate) fn new(exact: FlatIndex<ShapeId>) -> Self {
+        Tier { exact, ann: None, building: None }
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.exact.len()
+    }
+
+    /// Whether a graph should be built now.
+    pub(crate) fn wants_graph(&self, opts: &AnnOptions) -> bool {
+        opts.min_vectors > 0
+            && self.ann.is_none()
+            && self.building.is_none()
+            && self.exact.len() >= opts.min_vectors
+    }
+
+    pub(crate) fn insert(&mut self, id: ShapeId, v: &[f32]) -> Result<(), IndexError> {
+        self.exact.insert(id, v)?;
+        if let Some(ann) = &mut self.ann {
+            if let Err(e) = ann.insert(id, v) {
+                // The graph cannot hold it: answer exactly from now on rather than miss it.
+                tracing::error!(shape = %id, error = %e, "graph insert failed; exact search only");
+                self.ann = None;
+            }
+        }
+        if let Some(log) = &mut self.building {
+            log.push(Change::Insert(id, v.to_vec()));
+        }
+        Ok(())
+    }
+
+    pub(crate) fn remove(&mut self, id: ShapeId) -> bool {
+        let was = self.exact.remove(id);
+        if let Some(ann) = &mut self.ann {
+            ann.remove(id);
+        }
+        if let Some(log) = &mut self.building {
+            log.push(Change::Remove(id));
+        }
+        was
+    }
+
+    /// Installs a graph built from a snapshot: replays the changes made since, then answers.
+    pub(crate) fn install(&mut self, mut ann: HnswIndex<ShapeId>) -> Result<usize, IndexError> {
+        let log = self.building.take().unwrap_or_default();
+        let n = log.len();
+        for change in log {
+            match change {
+                Change::Insert(id, v) => ann.insert(id, &v)?,
+                Change::Remove(id) => {
+                    ann.remove(id);
+                }
+            }
+        }
+        debug_assert_eq!(ann.len(), self.exact.len());
+        self.ann = Some(ann);
+        Ok(n)
+    }
+
+    /// The `k` nearest (see the module's invariants for which index answers). `admitted` is
+    /// the number of shapes the filter admits, when there is a filter.
+    pub(crate) fn search(
+        &self,
+        q: &[f32],
+        k: usize,
+        exclude: Option<ShapeId>,
+        filter: Option<(&dyn Fn(ShapeId) -> bool, usize)>,
+        exact: bool,
+        opts: &AnnOptions,
+    ) -> Result<(Vec<Neighbor<ShapeId>>, SearchPath), IndexError> {
+        let narrow = filter.is_some_and(|(_, admitted)| {
+            (admitted as f64) < opts.exact_filter_fraction * self.exact.len() as f64
+        });
+        match &self.ann {
+            Some(ann) if !exact && !narrow => {
+                let hits = ann.search(q, k, exclude, filter.map(|(f, _)| f))?;
+                Ok((hits, SearchPath::Approximate))
+            }
+            _ => {
+                let hits = match filter {
+                    None => self.exact.search(q, k, exclude)?,
+                    Some((f, _)) => self.exact.search_where(q, k, exclude, f)?,
+                };
+                Ok((hits, SearchPath::Exact))
+            }
+        }
+    }
+
+    pub(crate) fn memory_bytes(&self) -> usize {
+        self.exact.memory_bytes() + self.ann.as_ref().map_or(0, |a| a.memory_bytes())
+    }
+}

@@ -1,0 +1,151 @@
+//! The approximate index through the engine, on a real store: the graph is built in the
+//! background once the collection is large enough, answers with recall against the exact scan,
+//! never returns a shape deleted before, during or after its build, and leaves narrow filters and
+//! `exact` requests to the exact scan.
+
+use std::time::{Duration, Instant};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tdsearch_engine::{AnnOptions, Engine, EngineOptions, HitFilter, SearchPath};
+use tdsearch_store::{
+    now_ms, ContentHash, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor, Submitted,
+};
+
+const SPEC: &str = "d2/pairs=20000";
+const N: usize = 2000;
+
+/// `N` ready shapes with clustered 128-d descriptors: label `rare` on 1 in 100, else `even` or
+/// `odd` (half each).
+fn seed(dir: &std::path::Path, descriptor_id: &str) -> Vec<ShapeId> {
+    let store = Store::open(dir).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let centres: Vec<Vec<f32>> =
+        (0..40).map(|_| (0..128).map(|_| rng.random_range(0.0..1.0)).collect()).collect();
+    let mut ids = Vec::new();
+    for i in 0..N {
+        let bytes = format!("OFF\n3 1 0\n0 0 0\n{i} 0 0\n0 1 0\n3 0 1 2\n").into_bytes();
+        let hash = ContentHash::of(&bytes);
+        store.put_mesh_blob(&hash, &bytes).unwrap();
+        let label = if i % 100 == 0 {
+            "rare"
+        } else if i % 2 == 0 {
+            "even"
+        } else {
+            "odd"
+        };
+        let rec = ShapeRecord {
+            id: ShapeId::random(),
+            name: Some(format!("s{i}")),
+            label: Some(label.into()),
+            metadata: Default::default(),
+            mesh_hash: hash,
+            format: "off".into(),
+            n_vertices: 3,
+            n_faces: 1,
+            created_at_ms: now_ms(),
+            status: ShapeStatus::Queued,
+            job_id: None,
+            descriptor_id: descriptor_id.into(),
+        };
+        let Submitted::Enqueued { shape_id, job_id } = store.submit(rec).unwrap() else {
+            panic!("distinct meshes")
+        };
+        let c = &centres[rng.random_range(0..centres.len())];
+        let values: Vec<f32> = c.iter().map(|x| x + rng.random_range(-0.05..0.05)).collect();
+        let d = StoredDescriptor { values, field: None, compute_ms: 1.0 };
+        store.complete_job(job_id, shape_id, &d).unwrap();
+        ids.push(shape_id);
+    }
+    store.flush().unwrap();
+    ids
+}
+
+fn wait_for_graph(engine: &Engine) {
+    let start = Instant::now();
+    while !engine.has_approximate_index(engine.spec_id()) {
+        assert!(start.elapsed() < Duration::from_secs(120), "the graph was never built");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn graph_answers_with_recall_and_never_returns_deleted_shapes() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
+    let ids = seed(dir.path(), &opts.spec.id());
+    let opts =
+        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    let engine = Engine::open(&opts).unwrap();
+    // Deleted while the graph is (most likely) being built: replayed from the log.
+    let building = !engine.has_approximate_index(engine.spec_id());
+    let mut deleted: Vec<ShapeId> = ids.iter().step_by(97).copied().collect();
+    for id in &deleted {
+        assert!(engine.delete(*id).unwrap());
+    }
+    eprintln!("deleted {} shapes while building: {building}", deleted.len());
+    wait_for_graph(&engine);
+
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let (mut found, mut total) = (0usize, 0usize);
+    for _ in 0..200 {
+        let q = ids[rng.random_range(0..ids.len())];
+        if deleted.contains(&q) {
+            continue;
+        }
+        let (_, approx) = engine.similar_where(q, 10, &HitFilter::default()).unwrap();
+        let exact = HitFilter { exact: true, ..HitFilter::default() };
+        let (_, truth) = engine.similar_where(q, 10, &exact).unwrap();
+        assert_eq!(approx.path, SearchPath::Approximate);
+        assert_eq!(truth.path, SearchPath::Exact);
+        assert_eq!(approx.hits.len(), 10);
+        for h in &approx.hits {
+            assert!(!deleted.contains(&h.id), "a deleted shape was returned");
+            assert_ne!(h.id, q, "the query itself");
+        }
+        found += approx.hits.iter().filter(|h| truth.hits.iter().any(|t| t.id == h.id)).count();
+        total += 10;
+    }
+    let recall = found as f64 / total as f64;
+    eprintln!("recall@10 {recall:.4}");
+    assert!(recall >= 0.99, "recall@10 {recall}");
+
+    // Deleted after the build: the nearest neighbours of a shape, then asked again.
+    let q = ids[1];
+    let (_, before) = engine.similar_where(q, 5, &HitFilter::default()).unwrap();
+    for h in &before.hits {
+        assert!(engine.delete(h.id).unwrap());
+        deleted.push(h.id);
+    }
+    let (_, after) = engine.similar_where(q, 5, &HitFilter::default()).unwrap();
+    assert_eq!(after.hits.len(), 5);
+    assert!(after.hits.iter().all(|h| !deleted.contains(&h.id)), "deleted hits came back");
+
+    // A broad filter (half the shapes) runs in the graph; a narrow one (1%) in the exact scan;
+    // both return k admitted hits.
+    let odd = HitFilter { labels: vec!["odd".into()], exact: false };
+    let (_, a) = engine.similar_where(ids[3], 10, &odd).unwrap();
+    assert_eq!(a.path, SearchPath::Approximate);
+    assert_eq!(a.hits.len(), 10);
+    assert!(a.hits.iter().all(|h| h.label.as_deref() == Some("odd")));
+    let rare = HitFilter { labels: vec!["rare".into()], exact: false };
+    let (_, r) = engine.similar_where(ids[3], 10, &rare).unwrap();
+    assert_eq!(r.path, SearchPath::Exact);
+    assert_eq!(r.hits.len(), 10);
+    assert!(r.hits.iter().all(|h| h.label.as_deref() == Some("rare")));
+}
+
+#[test]
+fn below_the_threshold_every_answer_is_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
+    let ids = seed(dir.path(), &opts.spec.id());
+    let opts =
+        EngineOptions { ann: AnnOptions { min_vectors: N + 1, ..AnnOptions::default() }, ..opts };
+    let engine = Engine::open(&opts).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(!engine.has_approximate_index(engine.spec_id()));
+    let (_, a) = engine.similar_where(ids[0], 10, &HitFilter::default()).unwrap();
+    assert_eq!(a.path, SearchPath::Exact);
+    assert_eq!(a.hits.len(), 10);
+}

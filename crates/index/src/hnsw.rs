@@ -1,0 +1,255 @@
+//! `HnswIndex`: an approximate index, usearch's HNSW graph (C++ core, f32 vectors, squared L2),
+//! behind [`VectorIndex`](crate::VectorIndex).
+//!
+//! Chosen against `hnsw_rs` 0.3.5 on TD-like vectors (`bench/ann`, docs/INDEX.md): at 100K
+//! vectors usearch reached recall@10 0.989-0.998 at `ef = 64` where hnsw_rs reached 0.95,
+//! built 2-3x faster, answers 2-3x more queries a second, removes keys (hnsw_rs cannot), and
+//! saves/loads in a fraction of a second. Built without usearch's optional `numkong` SIMD
+//! library: that library alone takes 7.5 minutes to compile here, and the plain build measured
+//! the same speed on these 128-d vectors.
+//!
+//! Keys: usearch keys are `u64` slots; this type maps its own keys to slots (a fresh slot per
+//! insert, so a replaced vector never shares a slot with its old one). A removed key's slot is
+//! removed from the graph and forgotten here, so a removed key is never returned. Results are
+//! re-sorted by (distance, key) so ties order as in [`crate::FlatIndex`].
+
+use std::collections::HashMap;
+use std::hash::Hash;
+
+use usearch::{Index, IndexOptions, MetricKind, ScalarKind};
+
+use crate::flat::{check, IndexError, Neighbor};
+
+/// Parameters of the graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HnswParams {
+    /// Neighbours per node (HNSW's `M`).
+    pub connectivity: usize,
+    /// Candidate list size while inserting (`ef_construction`).
+    pub expansion_add: usize,
+    /// Candidate list size while searching (`ef`); raised to `k` when smaller.
+    pub expansion_search: usize,
+}
+
+impl Default for HnswParams {
+    /// `M = 16`, `ef_construction = 128`, `ef = 96` (recall@10 >= 0.99 on TD-like vectors at
+    /// 100K, docs/INDEX.md).
+    fn default() -> Self {
+        HnswParams { connectivity: 16, expansion_add: 128, expansion_search: 96 }
+    }
+}
+
+/// An HNSW graph over `dim`-dimensional `f32` vectors.
+pub struct HnswIndex<K> {
+    dim: usize,
+    params: HnswParams,
+    index: Index,
+    slot_of: HashMap<K, u64>,
+    key_of: HashMap<u64, K>,
+    next_slot: u64,
+}
+
+impl<K> std::fmt::Debug for HnswIndex<K> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HnswIndex")
+            .field("dim", &self.dim)
+            .field("len", &self.slot_of.len())
+            .field("params", &self.params)
+            .finish()
+    }
+}
+
+fn usearch_error(e: impl std::fmt::Display) -> IndexError {
+    IndexError::Engine(e.to_string())
+}
+
+impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
+    /// An empty graph.
+    ///
+    /// # Errors
+    /// [`IndexError::Engine`] if usearch cannot create the index.
+    pub fn new(dim: usize, params: HnswParams) -> Result<Self, IndexError> {
+        let dim = dim.max(1);
+        let opts = IndexOptions {
+            dimensions: dim,
+            metric: MetricKind::L2sq,
+            quantization: ScalarKind::F32,
+            connectivity: params.connectivity,
+            expansion_add: params.expansion_add,
+            expansion_search: params.expansion_search,
+            multi: false,
+        };
+        let index = Index::new(&opts).map_err(usearch_error)?;
+        Ok(HnswIndex {
+            dim,
+            params,
+            index,
+            slot_of: HashMap::new(),
+            key_of: HashMap::new(),
+            next_slot: 0,
+        })
+    }
+
+    /// Builds a graph of `items` on `threads` threads (usearch's insertion is thread-safe).
+    ///
+    /// # Errors
+    /// A vector of the wrong length or non-finite ([`check`]), or a usearch failure.
+    pub fn build<'a>(
+        dim: usize,
+        params: HnswParams,
+        items: impl ExactSizeIterator<Item = (K, &'a [f32])>,
+        threads: usize,
+    ) -> Result<Self, IndexError>
+    where
+        K: Send + Sync,
+    {
+        let mut ix = Self::new(dim, params)?;
+        let items: Vec<(K, &[f32])> = items.collect();
+        for (_, v) in &items {
+            check(ix.dim, v)?;
+        }
+        let threads = threads.max(1);
+        ix.index.reserve_capacity_and_threads(items.len(), threads).map_err(usearch_error)?;
+        for (slot, (key, _)) in items.iter().enumerate() {
+            ix.slot_of.insert(*key, slot as u64);
+            ix.key_of.insert(slot as u64, *key);
+        }
+        ix.next_slot = items.len() as u64;
+        let index = &ix.index;
+        let chunk = items.len().div_ceil(threads).max(1);
+        std::thread::scope(|s| -> Result<(), IndexError> {
+            let handles: Vec<_> = items
+                .chunks(chunk)
+                .enumerate()
+                .map(|(c, part)| {
+                    s.spawn(move || -> Result<(), IndexError> {
+                        for (i, (_, v)) in part.iter().enumerate() {
+                            index.add((c * chunk + i) as u64, v).map_err(usearch_error)?;
+                        }
+                        Ok(())
+                    })
+                })
+                .collect();
+            for h in handles {
+                h.join()
+                    .map_err(|_| IndexError::Engine("an insertion thread panicked".into()))??;
+            }
+            Ok(())
+        })?;
+        Ok(ix)
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> HnswParams {
+        self.params
+    }
+
+    /// The vector length.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Number of vectors.
+    pub fn len(&self) -> usize {
+        self.slot_of.len()
+    }
+
+    /// Whether it holds no vector.
+    pub fn is_empty(&self) -> bool {
+        self.slot_of.is_empty()
+    }
+
+    /// Whether `key` is present.
+    pub fn contains(&self, key: K) -> bool {
+        self.slot_of.contains_key(&key)
+    }
+
+    /// Inserts or replaces the vector of `key`.
+    ///
+    /// # Errors
+    /// Wrong length, non-finite values, or a usearch failure (the key is then absent).
+    pub fn insert(&mut self, key: K, v: &[f32]) -> Result<(), IndexError> {
+        check(self.dim, v)?;
+        self.remove(key);
+        let size = self.index.size();
+        if size + 1 > self.index.capacity() {
+            let grown = (self.index.capacity() * 2).max(1024);
+            self.index.reserve(grown).map_err(usearch_error)?;
+        }
+        let slot = self.next_slot;
+        self.next_slot += 1;
+        self.index.add(slot, v).map_err(usearch_error)?;
+        self.slot_of.insert(key, slot);
+        self.key_of.insert(slot, key);
+        Ok(())
+    }
+
+    /// Removes `key`; whether it was present. It is never returned again.
+    pub fn remove(&mut self, key: K) -> bool {
+        let Some(slot) = self.slot_of.remove(&key) else { return false };
+        self.key_of.remove(&slot);
+        if let Err(e) = self.index.remove(slot) {
+            // The slot is forgotten above, so the key cannot come back even if the graph
+            // still holds the node.
+            tracing_free_warn(&e.to_string());
+        }
+        true
+    }
+
+    /// The `k` (approximately) nearest vectors to `q`, nearest first (ties by key), never
+    /// `exclude`, only keys `filter` admits (the filter runs inside the graph search).
+    ///
+    /// # Errors
+    /// A query of the wrong length or non-finite, or a usearch failure.
+    pub fn search(
+        &self,
+        q: &[f32],
+        k: usize,
+        exclude: Option<K>,
+        filter: Option<&dyn Fn(K) -> bool>,
+    ) -> Result<Vec<Neighbor<K>>, IndexError> {
+        check(self.dim, q)?;
+        if k == 0 || self.is_empty() {
+            return Ok(Vec::new());
+        }
+        // usearch searches with max(ef, wanted) candidates, so k above ef needs no change of
+        // the (shared) setting.
+        let matches = match filter {
+            // The common case without a callback per visited node: one extra hit for the
+            // excluded key, dropped below.
+            None => self.index.search(q, k + usize::from(exclude.is_some())),
+            Some(f) => {
+                let admit = |slot: u64| -> bool {
+                    self.key_of.get(&slot).is_some_and(|&key| Some(key) != exclude && f(key))
+                };
+                self.index.filtered_search(q, k, admit)
+            }
+        }
+        .map_err(usearch_error)?;
+        let mut out: Vec<Neighbor<K>> = matches
+            .keys
+            .iter()
+            .zip(&matches.distances)
+            .filter_map(|(slot, d)| {
+                let key = *self.key_of.get(slot)?;
+                (Some(key) != exclude).then(|| Neighbor { key, distance: d.max(0.0).sqrt() })
+            })
+            .collect();
+        out.sort_by(|a, b| a.distance.total_cmp(&b.distance).then_with(|| a.key.cmp(&b.key)));
+        out.truncate(k);
+        Ok(out)
+    }
+
+    /// Bytes usearch reports for the graph and its vectors, plus the key maps.
+    pub fn memory_bytes(&self) -> usize {
+        self.index.memory_usage()
+            + (self.slot_of.capacity() + self.key_of.capacity())
+                * (std::mem::size_of::<(K, u64)>() + 1)
+    }
+}
+
+/// usearch's remove fails only on an internal error; the key is already forgotten, so this is
+/// reported and otherwise harmless. (The index crate has no logger; stderr is its only voice.)
+fn tracing_free_warn(msg: &str) {
+    eprintln!("tdsearch-index: usearch remove failed (key already forgotten): {msg}");
+}
