@@ -48,7 +48,7 @@ def similar(port, sid, extra=""):
     st, _, body, _ = H.request(port, "GET", f"/v1/shapes/{sid}/similar?k=10{extra}")
     if st != 200:
         raise SystemExit(f"/similar answered {st}: {body!r:.300}")
-    return json.loads(body)
+    return body if isinstance(body, dict) else json.loads(body)
 
 
 def runs(port, ids_file, conns, duration, extra=""):

@@ -187,8 +187,9 @@ struct Indexes {
     loaded: HashMap<String, Tier>,
     /// Name and label of every stored shape (loaded at open, kept by ingest and delete).
     meta: HashMap<ShapeId, HitMeta>,
-    /// Shapes per label in `meta` (how much of the collection a label filter admits).
-    label_counts: HashMap<String, usize>,
+    /// The shapes of each label in `meta`: how much of the collection a label filter admits,
+    /// and the candidates of a narrow one.
+    by_label: HashMap<String, HashSet<ShapeId>>,
     /// Every descriptor id with stored descriptors or configured: the only ids a search may
     /// name (anything else is refused before any scan).
     known: BTreeSet<String>,
@@ -196,26 +197,27 @@ struct Indexes {
 
 impl Indexes {
     fn set_meta(&mut self, id: ShapeId, m: HitMeta) {
-        if let Some(l) = &m.label {
-            *self.label_counts.entry(l.clone()).or_default() += 1;
-        }
+        let label = m.label.clone();
         if let Some(old) = self.meta.insert(id, m) {
-            self.uncount(old.label.as_deref());
+            self.unlabel(id, old.label.as_deref());
+        }
+        if let Some(l) = label {
+            self.by_label.entry(l).or_default().insert(id);
         }
     }
 
     fn remove_meta(&mut self, id: &ShapeId) {
         if let Some(old) = self.meta.remove(id) {
-            self.uncount(old.label.as_deref());
+            self.unlabel(*id, old.label.as_deref());
         }
     }
 
-    fn uncount(&mut self, label: Option<&str>) {
+    fn unlabel(&mut self, id: ShapeId, label: Option<&str>) {
         if let Some(l) = label {
-            if let Some(c) = self.label_counts.get_mut(l) {
-                *c -= 1;
-                if *c == 0 {
-                    self.label_counts.remove(l);
+            if let Some(set) = self.by_label.get_mut(l) {
+                set.remove(&id);
+                if set.is_empty() {
+                    self.by_label.remove(l);
                 }
             }
         }
@@ -706,12 +708,24 @@ impl Engine {
             return Ok(Answer { hits: Vec::new(), path: SearchPath::Exact });
         };
         let admits = |id: ShapeId| filter.admits(g.meta.get(&id));
-        let admitted: usize = filter.labels.iter().filter_map(|l| g.label_counts.get(l)).sum();
-        let pred: Option<(&dyn Fn(ShapeId) -> bool, usize)> =
-            if filter.labels.is_empty() { None } else { Some((&admits, admitted)) };
-        let (neighbors, path) = ix
-            .search(query, k, exclude, pred, filter.exact, &self.inner.ann)
-            .map_err(|e| match e {
+        // A label repeated in the filter is one set, visited once.
+        let labels: BTreeSet<&String> = filter.labels.iter().collect();
+        let sets: Vec<&HashSet<ShapeId>> =
+            labels.into_iter().filter_map(|l| g.by_label.get(l)).collect();
+        let admitted: usize = sets.iter().map(|s| s.len()).sum();
+        let narrow = !filter.labels.is_empty()
+            && (admitted as f64) < self.inner.ann.exact_filter_fraction * ix.len() as f64;
+        let result = if narrow {
+            // The exact answer among the admitted shapes alone (a full scan with a predicate
+            // per row, or a graph search skipping 95% of its nodes, costs far more).
+            let candidates = sets.into_iter().flat_map(|s| s.iter().copied());
+            ix.exact.search_among(query, k, exclude, candidates).map(|n| (n, SearchPath::Exact))
+        } else {
+            let pred: Option<&dyn Fn(ShapeId) -> bool> =
+                if filter.labels.is_empty() { None } else { Some(&admits) };
+            ix.search(query, k, exclude, pred, filter.exact)
+        };
+        let (neighbors, path) = result.map_err(|e| match e {
             IndexError::Engine(m) => EngineError::Index(format!("approximate index: {m}")),
             e => EngineError::InvalidParameter(format!("bad query vector: {e}")),
         })?;

@@ -4,8 +4,8 @@
 //! Invariants:
 //! - The exact index holds every indexed shape; it answers whenever the graph is absent, a
 //!   request asks for `exact`, or a filter admits so few shapes (below
-//!   [`AnnOptions::exact_filter_fraction`]) that scanning them beats a graph search that would
-//!   have to skip the rest.
+//!   [`AnnOptions::exact_filter_fraction`]) that computing their distances alone beats a graph
+//!   search that would skip the rest (the engine keeps the shapes of each label for that).
 //! - While a graph is being built, every insert and remove is applied to the exact index and
 //!   logged; the finished graph replays the log under the write lock before it answers, so it
 //!   never misses a new shape nor returns a deleted one. The pause is the replay (one graph
@@ -134,29 +134,25 @@ impl Tier {
         Ok(n)
     }
 
-    /// The `k` nearest (see the module's invariants for which index answers). `admitted` is
-    /// the number of shapes the filter admits, when there is a filter.
+    /// The `k` nearest: the graph when there is one and `exact` is false, else the exact
+    /// scan. (A filter that admits few shapes does not come here: the engine answers it with
+    /// [`FlatIndex::search_among`] over those shapes.)
     pub(crate) fn search(
         &self,
         q: &[f32],
         k: usize,
         exclude: Option<ShapeId>,
-        filter: Option<(&dyn Fn(ShapeId) -> bool, usize)>,
+        filter: Option<&dyn Fn(ShapeId) -> bool>,
         exact: bool,
-        opts: &AnnOptions,
     ) -> Result<(Vec<Neighbor<ShapeId>>, SearchPath), IndexError> {
-        let narrow = filter.is_some_and(|(_, admitted)| {
-            (admitted as f64) < opts.exact_filter_fraction * self.exact.len() as f64
-        });
         match &self.ann {
-            Some(ann) if !exact && !narrow => {
-                let hits = ann.search(q, k, exclude, filter.map(|(f, _)| f))?;
-                Ok((hits, SearchPath::Approximate))
+            Some(ann) if !exact => {
+                Ok((ann.search(q, k, exclude, filter)?, SearchPath::Approximate))
             }
             _ => {
                 let hits = match filter {
                     None => self.exact.search(q, k, exclude)?,
-                    Some((f, _)) => self.exact.search_where(q, k, exclude, f)?,
+                    Some(f) => self.exact.search_where(q, k, exclude, f)?,
                 };
                 Ok((hits, SearchPath::Exact))
             }

@@ -259,6 +259,32 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         Ok(top.into_sorted())
     }
 
+    /// [`FlatIndex::search`] among `candidates` only (keys not in the index are skipped): the
+    /// exact answer of a filter that admits few keys, at the cost of those keys alone rather
+    /// than of a full scan.
+    pub fn search_among(
+        &self,
+        q: &[f32],
+        k: usize,
+        exclude: Option<K>,
+        candidates: impl IntoIterator<Item = K>,
+    ) -> Result<Vec<Neighbor<K>>, IndexError> {
+        check(self.dim, q)?;
+        if k == 0 {
+            return Ok(Vec::new());
+        }
+        let mut top = TopK::new(k);
+        for key in candidates {
+            if Some(key) == exclude {
+                continue;
+            }
+            if let Some(v) = self.get(key) {
+                top.offer(l2_squared(q, v), key);
+            }
+        }
+        Ok(top.into_sorted())
+    }
+
     /// Bytes held by the vectors, keys and the key -> row map (capacity, not length).
     pub fn memory_bytes(&self) -> usize {
         self.data.capacity() * std::mem::size_of::<f32>()

@@ -15,6 +15,7 @@
 
 use std::collections::HashMap;
 use std::hash::Hash;
+use std::sync::{Condvar, Mutex};
 
 use usearch::{Index, IndexOptions, MetricKind, ScalarKind};
 
@@ -39,11 +40,49 @@ impl Default for HnswParams {
     }
 }
 
+/// Search contexts usearch reserves: each concurrent call needs one ("Reserve capacity ahead
+/// of searches!" otherwise). More callers than this wait for one ([`Contexts`]).
+const CONTEXTS: usize = 64;
+
+/// A counting semaphore of usearch thread contexts: a server's blocking pool can run far more
+/// searches at once than any fixed number of contexts.
+#[derive(Debug)]
+struct Contexts {
+    free: Mutex<usize>,
+    freed: Condvar,
+}
+
+impl Contexts {
+    fn new(n: usize) -> Self {
+        Contexts { free: Mutex::new(n), freed: Condvar::new() }
+    }
+
+    fn with<T>(&self, f: impl FnOnce() -> T) -> T {
+        {
+            let mut free = self.free.lock().unwrap_or_else(|e| e.into_inner());
+            while *free == 0 {
+                free = self.freed.wait(free).unwrap_or_else(|e| e.into_inner());
+            }
+            *free -= 1;
+        }
+        struct Release<'a>(&'a Contexts);
+        impl Drop for Release<'_> {
+            fn drop(&mut self) {
+                *self.0.free.lock().unwrap_or_else(|e| e.into_inner()) += 1;
+                self.0.freed.notify_one();
+            }
+        }
+        let _release = Release(self);
+        f()
+    }
+}
+
 /// An HNSW graph over `dim`-dimensional `f32` vectors.
 pub struct HnswIndex<K> {
     dim: usize,
     params: HnswParams,
     index: Index,
+    contexts: Contexts,
     slot_of: HashMap<K, u64>,
     key_of: HashMap<u64, K>,
     next_slot: u64,
@@ -80,10 +119,12 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             multi: false,
         };
         let index = Index::new(&opts).map_err(usearch_error)?;
+        index.reserve_capacity_and_threads(1024, CONTEXTS).map_err(usearch_error)?;
         Ok(HnswIndex {
             dim,
             params,
             index,
+            contexts: Contexts::new(CONTEXTS),
             slot_of: HashMap::new(),
             key_of: HashMap::new(),
             next_slot: 0,
@@ -108,8 +149,10 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         for (_, v) in &items {
             check(ix.dim, v)?;
         }
-        let threads = threads.max(1);
-        ix.index.reserve_capacity_and_threads(items.len(), threads).map_err(usearch_error)?;
+        let threads = threads.clamp(1, CONTEXTS);
+        ix.index
+            .reserve_capacity_and_threads(items.len().max(1024), CONTEXTS)
+            .map_err(usearch_error)?;
         for (slot, (key, _)) in items.iter().enumerate() {
             ix.slot_of.insert(*key, slot as u64);
             ix.key_of.insert(slot as u64, *key);
@@ -174,7 +217,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         let size = self.index.size();
         if size + 1 > self.index.capacity() {
             let grown = (self.index.capacity() * 2).max(1024);
-            self.index.reserve(grown).map_err(usearch_error)?;
+            self.index.reserve_capacity_and_threads(grown, CONTEXTS).map_err(usearch_error)?;
         }
         let slot = self.next_slot;
         self.next_slot += 1;
@@ -214,18 +257,20 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         }
         // usearch searches with max(ef, wanted) candidates, so k above ef needs no change of
         // the (shared) setting.
-        let matches = match filter {
-            // The common case without a callback per visited node: one extra hit for the
-            // excluded key, dropped below.
-            None => self.index.search(q, k + usize::from(exclude.is_some())),
-            Some(f) => {
-                let admit = |slot: u64| -> bool {
-                    self.key_of.get(&slot).is_some_and(|&key| Some(key) != exclude && f(key))
-                };
-                self.index.filtered_search(q, k, admit)
-            }
-        }
-        .map_err(usearch_error)?;
+        let matches = self
+            .contexts
+            .with(|| match filter {
+                // The common case without a callback per visited node: one extra hit for the
+                // excluded key, dropped below.
+                None => self.index.search(q, k + usize::from(exclude.is_some())),
+                Some(f) => {
+                    let admit = |slot: u64| -> bool {
+                        self.key_of.get(&slot).is_some_and(|&key| Some(key) != exclude && f(key))
+                    };
+                    self.index.filtered_search(q, k, admit)
+                }
+            })
+            .map_err(usearch_error)?;
         let mut out: Vec<Neighbor<K>> = matches
             .keys
             .iter()

@@ -159,3 +159,29 @@ fn hnsw_recall_on_clustered_vectors() {
     assert!(recall >= 0.99, "recall@10 {recall}");
     assert!(recall_f >= 0.99, "filtered recall@10 {recall_f}");
 }
+
+/// More concurrent searches than usearch has thread contexts (a server's blocking pool runs
+/// hundreds): every one answers, none fails.
+#[test]
+fn hnsw_serves_more_concurrent_searches_than_it_has_contexts() {
+    let vs = clustered(2000, 4);
+    let ix = HnswIndex::build(
+        DIM,
+        HnswParams::default(),
+        vs.iter().enumerate().map(|(i, v)| (i as u32, v.as_slice())),
+        2,
+    )
+    .unwrap();
+    std::thread::scope(|s| {
+        for t in 0..150usize {
+            let (ix, vs) = (&ix, &vs);
+            s.spawn(move || {
+                for i in 0..20 {
+                    let q = (t * 20 + i) % vs.len();
+                    let hits = ix.search(&vs[q], 10, Some(q as u32), None).unwrap();
+                    assert_eq!(hits.len(), 10);
+                }
+            });
+        }
+    });
+}

@@ -121,3 +121,25 @@ fn bad_vectors_are_errors_not_panics() {
     assert_eq!(idx.search(&[0.0; 4], usize::MAX, None).unwrap().len(), 1);
     assert!(!idx.remove(2));
 }
+
+#[test]
+fn search_among_is_the_filtered_scan() {
+    let dim = 8;
+    let mut idx = FlatIndex::<u32>::new(dim);
+    let mut model = Vec::new();
+    for i in 0..500u32 {
+        let v: Vec<f32> = (0..dim).map(|j| ((i * 31 + j as u32 * 7) % 97) as f32 / 9.0).collect();
+        idx.insert(i, &v).unwrap();
+        model.push((i as u16, v));
+    }
+    let keep = |k: u32| k % 7 == 3;
+    let candidates: Vec<u32> = (0..600).filter(|k| keep(*k)).collect(); // some not in the index
+    for q in [0u32, 10, 499] {
+        let qv = idx.get(q).unwrap().to_vec();
+        let among = idx.search_among(&qv, 10, Some(3), candidates.iter().copied()).unwrap();
+        let scan = idx.search_where(&qv, 10, Some(3), keep).unwrap();
+        assert_eq!(among, scan);
+    }
+    assert!(idx.search_among(&[0.0; 3], 5, None, [1u32]).is_err());
+    assert!(idx.search_among(&[0.0; 8], 0, None, [1u32]).unwrap().is_empty());
+}
