@@ -1035,3 +1035,76 @@ fn glb_and_point_cloud_uploads_find_their_mesh() {
     assert_error(&v, "undescribable_mesh");
     server.stop();
 }
+
+/// Above `index.approximate_min_vectors` the HNSW graph answers `/similar` and `/search`
+/// (`"search": "approximate"`), `?exact=true` the full scan, both over real HTTP; a deleted
+/// shape is never returned by either.
+#[test]
+fn approximate_index_over_http() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = test_config(dir.path());
+    cfg.index.approximate_min_vectors = 8;
+    let server = TestServer::start(cfg);
+    let c = client();
+    let mut ids = Vec::new();
+    let mut descriptor = Value::Null;
+    for (i, (label, mesh)) in mesh_family(10).iter().enumerate() {
+        let q = format!("?wait=60&name=m{i}&label={label}");
+        let (s, v) = upload(&c, &server.base, &q, "application/octet-stream", to_off(mesh));
+        assert_eq!(s, 201, "{v}");
+        if i == 0 {
+            descriptor = v["shape"]["descriptor"]["values"].clone();
+        }
+        ids.push(id_of(&v));
+    }
+    let get = |path: &str| -> Value {
+        let r = c.get(server.url(path)).send().unwrap();
+        assert_eq!(r.status().as_u16(), 200, "{path}");
+        r.json().unwrap()
+    };
+    let start = Instant::now();
+    let approx = loop {
+        let v = get(&format!("/v1/shapes/{}/similar?k=5", ids[0]));
+        if v["search"] == "approximate" {
+            break v;
+        }
+        assert_eq!(v["search"], "exact", "{v}");
+        assert!(start.elapsed() < WAIT, "the graph never answered");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let exact = get(&format!("/v1/shapes/{}/similar?k=5&exact=true", ids[0]));
+    assert_eq!(exact["search"], "exact");
+    // Ten shapes: the graph finds the true neighbours.
+    let hit_ids = |v: &Value| -> Vec<String> {
+        v["hits"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|h| h["id"].as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(hit_ids(&approx), hit_ids(&exact));
+
+    assert!(descriptor.is_array(), "{descriptor}");
+    let search = |q: &str| -> Value {
+        let r = c
+            .post(server.url(&format!("/v1/search?k=5{q}")))
+            .json(&json!({ "descriptor": descriptor }))
+            .send()
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 200);
+        r.json().unwrap()
+    };
+    assert_eq!(search("")["search"], "approximate");
+    assert_eq!(search("&exact=true")["search"], "exact");
+
+    let nearest = hit_ids(&approx)[0].clone();
+    let r = c.delete(server.url(&format!("/v1/shapes/{nearest}"))).send().unwrap();
+    assert_eq!(r.status().as_u16(), 204);
+    for q in ["", "&exact=true"] {
+        let v = get(&format!("/v1/shapes/{}/similar?k=9{q}", ids[0]));
+        assert!(!hit_ids(&v).contains(&nearest), "a deleted shape came back: {v}");
+        assert_eq!(v["hits"].as_array().unwrap().len(), 8, "{v}");
+        assert!(!hit_ids(&search(q)).contains(&nearest));
+    }
+}
