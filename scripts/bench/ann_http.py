@@ -37,10 +37,7 @@ def serve(binary, data, did, approximate_min, tag):
     srv = H.Server(binary, data, config=cfg, log_path=os.path.join(data, f"ann-{tag}.log"))
     t0 = time.time()
     srv.start(timeout=600)
-    while time.time() - t0 < 600:
-        if H.request(srv.port, "GET", "/readyz", timeout=10)[0] == 200:
-            break
-        time.sleep(0.2)
+    srv.wait_ready(timeout=600 - (time.time() - t0))
     return srv, time.time() - t0
 
 

@@ -113,6 +113,14 @@ class Server:
             time.sleep(0.05)
         raise RuntimeError(f"server did not become healthy in {timeout}s; see {self.log_path}")
 
+    def wait_ready(self, timeout=600.0, poll=0.2):
+        """Waits (up to `timeout`) until /readyz answers 200: the index is loaded."""
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            if request(self.port, "GET", "/readyz", timeout=10)[0] == 200:
+                return
+            time.sleep(poll)
+
     def log_tail(self, n=4000):
         try:
             with open(self.log_path, "rb") as f:

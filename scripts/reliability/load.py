@@ -142,11 +142,7 @@ def main():
                    log_path=os.path.join(data, "load-server.log"))
     t0 = time.time()
     srv.start(timeout=600)
-    # ready = index loaded
-    while time.time() - t0 < 600:
-        if H.request(srv.port, "GET", "/readyz", timeout=10)[0] == 200:
-            break
-        time.sleep(0.2)
+    srv.wait_ready(timeout=600 - (time.time() - t0))
     t_ready = time.time() - t0
     rss_idle = srv.rss_kb()
     sampler = H.RssSampler(srv)

@@ -453,15 +453,15 @@ impl Engine {
             let start = Instant::now();
             // The log started above, so the snapshot may already hold changes it also logs:
             // replaying an insert or a remove twice is harmless.
-            let snapshot: Vec<(ShapeId, Vec<f32>)> = {
+            let snapshot = {
                 let g = engine.read_indexes();
                 let Some(t) = g.loaded.get(&id) else { return };
-                t.exact.keys().iter().map(|&k| (k, t.exact.get(k).unwrap_or(&[]).to_vec())).collect()
+                t.exact.clone()
             };
             let built = HnswIndex::build(
                 tdsearch_descriptor::DIM,
                 opts.params,
-                snapshot.iter().map(|(k, v)| (*k, v.as_slice())),
+                snapshot.iter(),
                 opts.build_threads,
             );
             drop(snapshot);
@@ -493,11 +493,6 @@ impl Engine {
     /// Whether `descriptor_id` has an approximate index answering queries now.
     pub fn has_approximate_index(&self, descriptor_id: &str) -> bool {
         self.read_indexes().loaded.get(descriptor_id).is_some_and(|t| t.ann.is_some())
-    }
-
-    /// Bytes held by the in-memory indexes of `descriptor_id` (exact and approximate).
-    pub fn index_memory_bytes(&self, descriptor_id: &str) -> usize {
-        self.read_indexes().loaded.get(descriptor_id).map_or(0, |t| t.memory_bytes())
     }
 
     /// Stores a prepared mesh and queues its job, or finds the same geometry already stored.

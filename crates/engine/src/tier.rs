@@ -158,8 +158,4 @@ impl Tier {
             }
         }
     }
-
-    pub(crate) fn memory_bytes(&self) -> usize {
-        self.exact.memory_bytes() + self.ann.as_ref().map_or(0, |a| a.memory_bytes())
-    }
 }

@@ -213,6 +213,11 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         self.rows.get(&key).map(|&r| &self.data[r * self.dim..(r + 1) * self.dim])
     }
 
+    /// Every (key, vector), in row order (arbitrary after removals).
+    pub fn iter(&self) -> impl ExactSizeIterator<Item = (K, &[f32])> + '_ {
+        self.keys.iter().copied().zip(self.data.chunks_exact(self.dim))
+    }
+
     /// Every key, in row order (arbitrary after removals).
     pub fn keys(&self) -> &[K] {
         &self.keys
