@@ -25,6 +25,9 @@ fi
 NATS_SERVER_BIN=$(scripts/ci/nats.sh) cargo test --profile ci --locked --workspace -- --ignored nats_
 # The OpenAPI document through a real validator (openapi-spec-validator, PyPI).
 TDSEARCH_BIN="$PWD/target/ci/tdsearch" scripts/ci/openapi_check.sh
+# The example client (examples/client.py, standard-library Python) against the real server:
+# its demo with open writes, then with API keys configured (and 401 without the key).
+TDSEARCH_BIN="$PWD/target/ci/tdsearch" scripts/ci/example_client.sh
 if [ "${TDSEARCH_SKIP_BROWSER:-0}" != "1" ]; then
   TDSEARCH_BIN="$PWD/target/ci/tdsearch" scripts/ci/browser_test.sh
 else

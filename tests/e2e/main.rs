@@ -11,6 +11,7 @@ use tdsearch_mesh::TriMesh;
 
 mod isolation;
 mod nats;
+mod operations;
 
 const WAIT: Duration = Duration::from_secs(120);
 
@@ -555,14 +556,15 @@ fn every_error_status_from_real_requests() {
         .unwrap();
     assert_eq!(r.status(), 400);
     assert_error(&r.json().unwrap(), "bad_request");
-    // Two `file` parts: 400 naming the rule, not the last file kept and the first dropped.
+    // Two `file` parts to search (one query mesh): 400 naming the rule, not the last file
+    // kept and the first dropped. (An upload of several files is a batch: operations.rs.)
     let part = |i: usize| {
         reqwest::blocking::multipart::Part::bytes(to_off(&family[i].1))
             .file_name(format!("m{i}.off"))
     };
     let form =
         reqwest::blocking::multipart::Form::new().part("file", part(0)).part("file", part(1));
-    let r = c.post(server.url("/v1/shapes")).header(key.0, key.1).multipart(form).send().unwrap();
+    let r = c.post(server.url("/v1/search?k=3")).multipart(form).send().unwrap();
     assert_eq!(r.status(), 400);
     let v: Value = r.json().unwrap();
     assert_error(&v, "bad_request");

@@ -11,9 +11,12 @@ use tdsearch_index::{FlatIndex, HnswIndex, IndexError};
 use tdsearch_mesh::{Geometry, Limits};
 use tdsearch_nats::{NatsOptions, NatsQueue};
 use tdsearch_queue::{
-    run_once, Finish, JobFailure, JobId, JobQueue, Outcome, SledQueue, Submitted,
+    run_once, Cancelled, Finish, JobFailure, JobId, JobQueue, JobRecord, JobState, Outcome,
+    Retried, SledQueue, Submitted,
 };
-use tdsearch_store::{now_ms, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor};
+use tdsearch_store::{
+    now_ms, ShapeEdit, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor,
+};
 
 use crate::error::EngineError;
 use crate::isolate::{abort_hook, compute_stored};
@@ -239,6 +242,9 @@ struct EngineInner {
     compute_exe: Option<PathBuf>,
     ann: AnnOptions,
     indexes: RwLock<Indexes>,
+    /// Serialises [`Engine::edit`]s, so the in-memory names and labels follow the store's
+    /// order of edits.
+    edits: Mutex<()>,
     running: Mutex<HashSet<ShapeId>>,
     wake: Wake,
     completions: tokio::sync::Notify,
@@ -337,6 +343,7 @@ impl Engine {
                     }
                     ix
                 }),
+                edits: Mutex::new(()),
                 running: Mutex::new(HashSet::new()),
                 wake: Wake::default(),
                 completions: tokio::sync::Notify::new(),
@@ -702,64 +709,54 @@ impl Engine {
         let Some(ix) = g.loaded.get(descriptor_id) else {
             return Ok(Answer { hits: Vec::new(), path: SearchPath::Exact });
         };
-        let admits = |id: ShapeId| filter.admits(g.meta.get(&id));
-        // A label repeated in the filter is one set, visited once.
-        let labels: BTreeSet<&String> = filter.labels.iter().collect();
-        let sets: Vec<&HashSet<ShapeId>> =
-            labels.into_iter().filter_map(|l| g.by_label.get(l)).collect();
-        let admitted: usize = sets.iter().map(|s| s.len()).sum();
-        let narrow = !filter.labels.is_empty()
-            && (admitted as f64) < self.inner.ann.exact_filter_fraction * ix.len() as f64;
-        let result = if narrow {
-            // The exact answer among the admitted shapes alone (a full scan with a predicate
-            // per row, or a graph search skipping 95% of its nodes, costs far more).
-            let candidates = sets.into_iter().flat_map(|s| s.iter().copied());
-            ix.exact.search_among(query, k, exclude, candidates).map(|n| (n, SearchPath::Exact))
-        } else {
-            let pred: Option<&dyn Fn(ShapeId) -> bool> =
-                if filter.labels.is_empty() { None } else { Some(&admits) };
-            ix.search(query, k, exclude, pred, filter.exact)
-        };
-        let (neighbors, path) = result.map_err(|e| match e {
-            IndexError::Engine(m) => EngineError::Index(format!("approximate index: {m}")),
-            e => EngineError::InvalidParameter(format!("bad query vector: {e}")),
-        })?;
-        let mut hits = Vec::with_capacity(neighbors.len());
-        for n in neighbors {
-            // Every indexed shape has its meta (ingest adds it before the job can finish,
-            // delete removes both under this lock); one without is skipped, as deleted.
-            if let Some(m) = g.meta.get(&n.key) {
-                hits.push(Hit {
-                    id: n.key,
-                    name: m.name.clone(),
-                    label: m.label.clone(),
-                    distance: n.distance,
-                });
-            }
-        }
-        Ok(Answer { hits, path })
+        search_tier(&g, ix, query, k, exclude, filter, self.inner.ann.exact_filter_fraction)
     }
 
-    /// The `k` nearest shapes of a stored, ready shape (itself excluded): its descriptor id and
-    /// the hits.
+    /// [`Engine::search_where`] for many queries (`(vector, exclude)` each) of one descriptor
+    /// id at once, answers in order. Without a label filter, when the exact scan answers
+    /// (no graph, or `filter.exact`), the vectors are read once for the whole batch
+    /// ([`FlatIndex::search_batch`]) instead of once per query: same answers, a fraction of
+    /// the memory traffic.
+    ///
+    /// # Errors
+    /// As [`Engine::search`] (one bad query vector fails the batch).
+    pub fn search_many(
+        &self,
+        descriptor_id: &str,
+        queries: &[(Vec<f32>, Option<ShapeId>)],
+        k: usize,
+        filter: &HitFilter,
+    ) -> Result<Vec<Answer>, EngineError> {
+        self.ensure_index(descriptor_id)?;
+        let g = self.read_indexes();
+        let Some(ix) = g.loaded.get(descriptor_id) else {
+            return Ok(queries
+                .iter()
+                .map(|_| Answer { hits: Vec::new(), path: SearchPath::Exact })
+                .collect());
+        };
+        if filter.labels.is_empty() && (filter.exact || ix.ann.is_none()) && queries.len() > 1 {
+            let flat: Vec<f32> = queries.iter().flat_map(|(v, _)| v.iter().copied()).collect();
+            let excludes: Vec<Option<ShapeId>> = queries.iter().map(|(_, e)| *e).collect();
+            let all = ix
+                .exact
+                .search_batch(&flat, k, Some(&excludes))
+                .map_err(|e| EngineError::InvalidParameter(format!("bad query vector: {e}")))?;
+            return Ok(all
+                .into_iter()
+                .map(|n| Answer { hits: hits_of(&g, n), path: SearchPath::Exact })
+                .collect());
+        }
+        let fraction = self.inner.ann.exact_filter_fraction;
+        queries.iter().map(|(q, ex)| search_tier(&g, ix, q, k, *ex, filter, fraction)).collect()
+    }
+
+    /// The descriptor id and stored descriptor of a ready shape: what [`Engine::similar`]
+    /// searches with.
     ///
     /// # Errors
     /// [`EngineError::NotFound`] if unknown, [`EngineError::NotReady`] without a descriptor.
-    pub fn similar(&self, id: ShapeId, k: usize) -> Result<(String, Vec<Hit>), EngineError> {
-        let (d, a) = self.similar_where(id, k, &HitFilter::default())?;
-        Ok((d, a.hits))
-    }
-
-    /// [`Engine::similar`] among the shapes `filter` admits ([`Engine::search_where`]).
-    ///
-    /// # Errors
-    /// As [`Engine::similar`].
-    pub fn similar_where(
-        &self,
-        id: ShapeId,
-        k: usize,
-        filter: &HitFilter,
-    ) -> Result<(String, Answer), EngineError> {
+    pub fn query_of(&self, id: ShapeId) -> Result<(String, Vec<f32>), EngineError> {
         let store = &self.inner.store;
         let rec = store
             .shape(id)
@@ -783,8 +780,117 @@ impl Engine {
             .descriptor(id, &rec.descriptor_id)
             .map_err(|e| EngineError::store("reading the descriptor", e))?
             .ok_or_else(|| EngineError::NotReady(format!("shape `{id}` has no descriptor")))?;
-        let hits = self.search_where(&rec.descriptor_id, &d.values, k, Some(id), filter)?;
-        Ok((rec.descriptor_id, hits))
+        Ok((rec.descriptor_id, d.values))
+    }
+
+    /// The `k` nearest shapes of a stored, ready shape (itself excluded): its descriptor id and
+    /// the hits.
+    ///
+    /// # Errors
+    /// [`EngineError::NotFound`] if unknown, [`EngineError::NotReady`] without a descriptor.
+    pub fn similar(&self, id: ShapeId, k: usize) -> Result<(String, Vec<Hit>), EngineError> {
+        let (d, a) = self.similar_where(id, k, &HitFilter::default())?;
+        Ok((d, a.hits))
+    }
+
+    /// [`Engine::similar`] among the shapes `filter` admits ([`Engine::search_where`]).
+    ///
+    /// # Errors
+    /// As [`Engine::similar`].
+    pub fn similar_where(
+        &self,
+        id: ShapeId,
+        k: usize,
+        filter: &HitFilter,
+    ) -> Result<(String, Answer), EngineError> {
+        let (descriptor_id, query) = self.query_of(id)?;
+        let hits = self.search_where(&descriptor_id, &query, k, Some(id), filter)?;
+        Ok((descriptor_id, hits))
+    }
+
+    /// Changes a shape's name, label or metadata (no recompute: the geometry is the same),
+    /// in the store and in what searches show and filter on. The caller flushes.
+    ///
+    /// # Errors
+    /// [`EngineError::NotFound`] for an unknown shape; a store error (an over-long name or
+    /// label is [`tdsearch_store::StoreError::Invalid`]).
+    pub fn edit(&self, id: ShapeId, edit: &ShapeEdit) -> Result<ShapeRecord, EngineError> {
+        let _serial = self.inner.edits.lock().unwrap_or_else(|e| e.into_inner());
+        let rec = self
+            .inner
+            .store
+            .edit_shape(id, edit)
+            .map_err(|e| EngineError::store("editing the shape", e))?
+            .ok_or_else(|| EngineError::NotFound(format!("no shape `{id}`")))?;
+        let mut g = self.write_indexes();
+        // A delete that ran meanwhile removed the meta: an edit must not bring it back.
+        if g.meta.contains_key(&id) {
+            g.set_meta(id, HitMeta { name: rec.name.clone(), label: rec.label.clone() });
+        }
+        Ok(rec)
+    }
+
+    /// Cancels a pending job ([`JobQueue::cancel`]): the job and its shape end `failed` with
+    /// "cancelled", and the shape can be retried. Returns the job as it is now. The caller
+    /// flushes.
+    ///
+    /// # Errors
+    /// [`EngineError::NotFound`] for an unknown job, [`EngineError::Conflict`] for one a worker
+    /// is computing or that has finished.
+    pub fn cancel_job(&self, job: JobId) -> Result<JobRecord, EngineError> {
+        let outcome = match self.inner.queue.cancel(job, "cancelled by a client") {
+            Err(tdsearch_queue::QueueError::UnknownJob(_)) => {
+                return Err(EngineError::NotFound(format!("no job `{job}`")))
+            }
+            r => r.map_err(|e| EngineError::queue("cancelling the job", e))?,
+        };
+        let record = |engine: &Engine| {
+            engine
+                .inner
+                .queue
+                .job(job)
+                .map_err(|e| EngineError::queue("reading the job", e))?
+                .ok_or_else(|| EngineError::NotFound(format!("no job `{job}`")))
+        };
+        match outcome {
+            Cancelled::Cancelled => {
+                self.inner.completions.notify_waiters();
+                record(self)
+            }
+            Cancelled::Running => Err(EngineError::Conflict(format!(
+                "job `{job}` is running: only a pending job can be cancelled"
+            ))),
+            Cancelled::Finished(state) => Err(EngineError::Conflict(format!(
+                "job `{job}` has already finished ({})",
+                match state {
+                    JobState::Done => "done",
+                    _ => "failed",
+                }
+            ))),
+        }
+    }
+
+    /// Queues a failed shape again ([`JobQueue::retry`]): a new job under the shape's
+    /// descriptor id. Returns it. The caller flushes.
+    ///
+    /// # Errors
+    /// [`EngineError::NotFound`] for an unknown shape, [`EngineError::Conflict`] for one that
+    /// has not failed.
+    pub fn retry(&self, id: ShapeId) -> Result<JobId, EngineError> {
+        match self.inner.queue.retry(id).map_err(|e| EngineError::queue("retrying the shape", e))? {
+            None => Err(EngineError::NotFound(format!("no shape `{id}`"))),
+            Some(Retried::Queued(job)) => {
+                self.inner.wake.notify();
+                Ok(job)
+            }
+            Some(Retried::NotFailed(status)) => Err(EngineError::Conflict(format!(
+                "shape `{id}` has not failed (status {}): only a failed shape can be retried",
+                match status {
+                    ShapeStatus::Ready => "ready",
+                    _ => "queued",
+                }
+            ))),
+        }
     }
 
     /// Deletes a shape from the store and every index; false when it did not exist.
@@ -886,6 +992,58 @@ pub fn compute_job(
 /// What the compute step of one job did: the shape, the descriptor id, and the vector with
 /// its seconds or the failure reason.
 type Ran = (ShapeId, String, Result<(Vec<f32>, f64), String>);
+
+/// One search of a loaded tier under the indexes' read lock ([`Engine::search_where`]).
+fn search_tier(
+    g: &Indexes,
+    ix: &Tier,
+    query: &[f32],
+    k: usize,
+    exclude: Option<ShapeId>,
+    filter: &HitFilter,
+    exact_filter_fraction: f64,
+) -> Result<Answer, EngineError> {
+    let admits = |id: ShapeId| filter.admits(g.meta.get(&id));
+    // A label repeated in the filter is one set, visited once.
+    let labels: BTreeSet<&String> = filter.labels.iter().collect();
+    let sets: Vec<&HashSet<ShapeId>> =
+        labels.into_iter().filter_map(|l| g.by_label.get(l)).collect();
+    let admitted: usize = sets.iter().map(|s| s.len()).sum();
+    let narrow =
+        !filter.labels.is_empty() && (admitted as f64) < exact_filter_fraction * ix.len() as f64;
+    let result = if narrow {
+        // The exact answer among the admitted shapes alone (a full scan with a predicate
+        // per row, or a graph search skipping 95% of its nodes, costs far more).
+        let candidates = sets.into_iter().flat_map(|s| s.iter().copied());
+        ix.exact.search_among(query, k, exclude, candidates).map(|n| (n, SearchPath::Exact))
+    } else {
+        let pred: Option<&dyn Fn(ShapeId) -> bool> =
+            if filter.labels.is_empty() { None } else { Some(&admits) };
+        ix.search(query, k, exclude, pred, filter.exact)
+    };
+    let (neighbors, path) = result.map_err(|e| match e {
+        IndexError::Engine(m) => EngineError::Index(format!("approximate index: {m}")),
+        e => EngineError::InvalidParameter(format!("bad query vector: {e}")),
+    })?;
+    Ok(Answer { hits: hits_of(g, neighbors), path })
+}
+
+/// Hits with names and labels from memory. Every indexed shape has its meta (ingest adds it
+/// before the job can finish, delete removes both under the write lock); one without is
+/// skipped, as deleted.
+fn hits_of(g: &Indexes, neighbors: Vec<tdsearch_index::Neighbor<ShapeId>>) -> Vec<Hit> {
+    neighbors
+        .into_iter()
+        .filter_map(|n| {
+            g.meta.get(&n.key).map(|m| Hit {
+                id: n.key,
+                name: m.name.clone(),
+                label: m.label.clone(),
+                distance: n.distance,
+            })
+        })
+        .collect()
+}
 
 fn unknown_descriptor(descriptor_id: &str) -> EngineError {
     let shown: String = descriptor_id.chars().take(80).collect();

@@ -23,6 +23,10 @@ pub enum EngineError {
     /// The shape exists but has no descriptor (queued, running or failed).
     #[error("{0}")]
     NotReady(String),
+    /// The shape or job is not in a state that allows the operation (cancelling a running or
+    /// finished job, retrying a shape that has not failed).
+    #[error("{0}")]
+    Conflict(String),
     /// A request parameter is invalid (a query vector of the wrong length, an unknown
     /// descriptor id, ...).
     #[error("{0}")]

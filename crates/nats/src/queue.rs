@@ -17,8 +17,9 @@ use async_nats::jetstream::{
 };
 use futures_util::StreamExt;
 use tdsearch_queue::{
-    Applied, Claimed, ContentHash, Finish, JobId, JobQueue, JobRecord, QueueError, Recovered,
-    ShapeId, ShapeRecord, SledQueue, Store, StoredDescriptor, Submitted, DEFAULT_MAX_ATTEMPTS,
+    Applied, Cancelled, Claimed, ContentHash, Finish, JobId, JobQueue, JobRecord, QueueError,
+    Recovered, Retried, ShapeId, ShapeRecord, SledQueue, Store, StoredDescriptor, Submitted,
+    DEFAULT_MAX_ATTEMPTS,
 };
 use tokio::io::AsyncReadExt;
 
@@ -707,6 +708,44 @@ impl JobQueue for NatsQueue {
             self.local("requeue_all: the primary holds the records")?.requeue_all(descriptor_id)?;
         self.reconcile()?;
         Ok(n)
+    }
+
+    /// Cancelled in the primary's records, then its message is deleted from the jobs stream
+    /// so no worker is handed it. A worker of another process already computing it is not
+    /// told: its result arrives for a finished job and is dropped.
+    fn cancel(&self, job: JobId, reason: &str) -> Result<Cancelled, QueueError> {
+        if self.held().contains_key(&job) {
+            return Ok(Cancelled::Running);
+        }
+        let out = self.local("cancel: the primary holds the records")?.cancel(job, reason)?;
+        if out == Cancelled::Cancelled {
+            let subject = self.inner.opts.jobs_subject(&job.to_string());
+            let stream = &self.inner.jet.jobs_stream;
+            let deleted = self.run(async {
+                let msg = stream.get_last_raw_message_by_subject(&subject).await?;
+                stream.delete_message(msg.sequence).await.map_err(async_nats::Error::from)
+            });
+            if let Err(e) = deleted {
+                // Harmless: a worker computes it and its result is dropped.
+                tracing::debug!(job = %job, error = %e, "cancelled job's message not deleted");
+            }
+        }
+        Ok(out)
+    }
+
+    fn retry(&self, shape: ShapeId) -> Result<Option<Retried>, QueueError> {
+        let local = self.local("retry: the primary holds the records")?;
+        let out = local.retry(shape)?;
+        if let Some(Retried::Queued(job_id)) = out {
+            let job = local.job(job_id)?.ok_or(QueueError::UnknownJob(job_id))?;
+            let Some(rec) = local.store().shape(shape)? else { return Ok(None) };
+            if let Err(e) = self.publish_job(&JobMsg::new(&job, &rec, 0), &job_id.to_string()) {
+                // Recorded but not published: the next result round publishes it.
+                self.inner.needs_reconcile.store(true, Ordering::SeqCst);
+                return Err(e);
+            }
+        }
+        Ok(out)
     }
 
     fn job(&self, id: JobId) -> Result<Option<JobRecord>, QueueError> {

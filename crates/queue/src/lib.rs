@@ -31,6 +31,6 @@ pub use crate::{
     sled_queue::SledQueue,
 };
 pub use tdsearch_store::{
-    Claimed, ContentHash, Finish, JobId, JobRecord, JobState, Recovered, ShapeId, ShapeRecord,
-    ShapeStatus, Store, StoredDescriptor, Submitted,
+    Cancelled, Claimed, ContentHash, Finish, JobId, JobRecord, JobState, Recovered, Retried,
+    ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor, Submitted,
 };

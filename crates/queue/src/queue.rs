@@ -2,8 +2,8 @@
 //! driver.
 
 use tdsearch_store::{
-    Claimed, ContentHash, Finish, JobId, JobRecord, Recovered, ShapeId, ShapeRecord,
-    StoredDescriptor, Submitted,
+    Cancelled, Claimed, ContentHash, Finish, JobId, JobRecord, Recovered, Retried, ShapeId,
+    ShapeRecord, StoredDescriptor, Submitted,
 };
 
 use crate::error::QueueError;
@@ -143,6 +143,15 @@ pub trait JobQueue: Send + Sync + std::fmt::Debug {
     /// Queues every shape lacking a descriptor under `descriptor_id` (reindex). Returns the
     /// number queued.
     fn requeue_all(&self, descriptor_id: &str) -> Result<usize, QueueError>;
+
+    /// Cancels a pending job: it and its shape are failed with `reason` and no worker will
+    /// compute it (one already holding it is not stopped: [`Cancelled::Running`], and a result
+    /// it publishes later is dropped). [`QueueError::UnknownJob`] for an unknown id.
+    fn cancel(&self, job: JobId, reason: &str) -> Result<Cancelled, QueueError>;
+
+    /// Queues a failed shape again under its descriptor id (a new job, attempts from 0);
+    /// `None` for an unknown shape.
+    fn retry(&self, shape: ShapeId) -> Result<Option<Retried>, QueueError>;
 
     /// The job with this id.
     fn job(&self, id: JobId) -> Result<Option<JobRecord>, QueueError>;

@@ -1,8 +1,8 @@
 //! [`SledQueue`]: the embedded [`JobQueue`], on the store's sled trees.
 
 use tdsearch_store::{
-    Claimed, ContentHash, Finish, JobId, JobRecord, Recovered, ShapeId, ShapeRecord, Store,
-    StoredDescriptor, Submitted,
+    Cancelled, Claimed, ContentHash, Finish, JobId, JobRecord, Recovered, Retried, ShapeId,
+    ShapeRecord, Store, StoredDescriptor, Submitted,
 };
 
 use crate::error::{map_store, QueueError};
@@ -99,6 +99,14 @@ impl JobQueue for SledQueue {
 
     fn requeue_all(&self, descriptor_id: &str) -> Result<usize, QueueError> {
         self.store.requeue_all(descriptor_id).map_err(map_store)
+    }
+
+    fn cancel(&self, job: JobId, reason: &str) -> Result<Cancelled, QueueError> {
+        self.store.cancel_job(job, reason).map_err(map_store)
+    }
+
+    fn retry(&self, shape: ShapeId) -> Result<Option<Retried>, QueueError> {
+        self.store.retry_shape(shape).map_err(map_store)
     }
 
     fn job(&self, id: JobId) -> Result<Option<JobRecord>, QueueError> {

@@ -6,7 +6,8 @@
 use std::collections::HashSet;
 
 use tdsearch_store::{
-    ContentHash, Finish, JobState, ShapeId, ShapeRecord, ShapeStatus, StoredDescriptor, Submitted,
+    Cancelled, ContentHash, Finish, JobState, Retried, ShapeId, ShapeRecord, ShapeStatus,
+    StoredDescriptor, Submitted,
 };
 
 use crate::queue::{run_once, JobFailure, JobQueue, Outcome, DEFAULT_MAX_ATTEMPTS};
@@ -24,6 +25,8 @@ pub fn run_all<Q: JobQueue, G>(make: impl Fn() -> (Q, G)) {
     crashes_are_counted_then_fail_the_job(&make().0);
     run_once_drains_and_records(&make().0);
     jobs_are_listed_in_order(&make().0);
+    cancel_takes_back_a_pending_job_only(&make().0);
+    retry_requeues_a_failed_shape_only(&make().0);
 }
 
 /// A mesh whose bytes depend on `n`, stored in `q`, and a record for it.
@@ -237,4 +240,56 @@ pub fn jobs_are_listed_in_order(q: &dyn JobQueue) {
     assert_eq!(page.iter().map(|j| j.id).collect::<Vec<_>>(), jobs[..3], "first page");
     let rest = q.jobs(Some(page[2].id), 10).unwrap();
     assert_eq!(rest.iter().map(|j| j.id).collect::<Vec<_>>(), jobs[3..], "after the cursor");
+}
+
+/// A pending job cancelled is failed with the reason and never handed to a worker; one held by
+/// a worker, or finished, is left alone; an unknown id is an error.
+pub fn cancel_takes_back_a_pending_job_only(q: &dyn JobQueue) {
+    let (_, cancelled) = enqueue(q, 300);
+    let (held_shape, held) = enqueue(q, 301);
+    let c = q.claim().unwrap().expect("a pending job");
+    assert_eq!(c.job.id, cancelled, "FIFO");
+    // Give it back, then take the other one, so one job is pending and one in flight.
+    assert!(q.release(cancelled).unwrap());
+    assert_eq!(q.cancel(cancelled, "cancelled by test").unwrap(), Cancelled::Cancelled);
+    assert_eq!(
+        state(q, cancelled),
+        JobState::Failed { reason: "cancelled by test".into() },
+        "a cancelled job is failed with the reason"
+    );
+    let c = q.claim().unwrap().expect("the other job");
+    assert_eq!(c.job.id, held, "a cancelled job is never claimed");
+    assert_eq!(q.cancel(held, "x").unwrap(), Cancelled::Running, "a held job is not taken back");
+    assert_eq!(
+        q.complete(held, held_shape, descriptor(1.0)).unwrap(),
+        Finish::Applied { shape_updated: true }
+    );
+    assert_eq!(
+        q.cancel(held, "x").unwrap(),
+        Cancelled::Finished(JobState::Done),
+        "a finished job stays finished"
+    );
+    assert!(matches!(
+        q.cancel(tdsearch_store::JobId::from_u128(u128::MAX - 7), "x"),
+        Err(crate::QueueError::UnknownJob(_))
+    ));
+    assert!(q.claim().unwrap().is_none(), "nothing left to claim");
+}
+
+/// A failed shape retried gets a new job that a worker claims and completes; a ready shape is
+/// not retried; an unknown shape is `None`.
+pub fn retry_requeues_a_failed_shape_only(q: &dyn JobQueue) {
+    let (shape, job) = enqueue(q, 310);
+    let c = q.claim().unwrap().expect("a pending job");
+    q.fail(c.job.id, shape, "no luck").unwrap();
+    let Some(Retried::Queued(again)) = q.retry(shape).unwrap() else {
+        panic!("a failed shape is queued again")
+    };
+    assert_ne!(again, job, "a retry is a new job");
+    assert_eq!(state(q, again), JobState::Pending);
+    let c = q.claim().unwrap().expect("the retried job");
+    assert_eq!((c.job.id, c.shape.id, c.job.attempts), (again, shape, 1));
+    q.complete(again, shape, descriptor(2.0)).unwrap();
+    assert_eq!(q.retry(shape).unwrap(), Some(Retried::NotFailed(ShapeStatus::Ready)));
+    assert_eq!(q.retry(ShapeId::random()).unwrap(), None);
 }

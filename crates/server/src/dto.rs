@@ -123,6 +123,78 @@ pub struct UploadResponse {
     /// The full shape, for `200` (duplicate) and `201` (ready within `?wait=`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub shape: Option<ShapeView>,
+    /// For a duplicate: the fields this upload gave (`name`, `label`, `metadata`) that differ
+    /// from the stored shape's and were not applied: an upload never changes a stored shape
+    /// (`PATCH /v1/shapes/{id}` does). Absent when empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ignored: Vec<String>,
+}
+
+/// One file of a batch upload (several `file` parts in one `POST /v1/shapes`).
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct BatchItem {
+    /// The part's file name.
+    pub file: Option<String>,
+    /// The status an upload of this file alone would have answered: `202` stored and
+    /// queued, `200` a duplicate, or an error status with `error`.
+    pub status: u16,
+    /// The shape id (stored or duplicate).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shape_id: Option<String>,
+    /// The job computing its descriptor.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub job_id: Option<String>,
+    /// True when the same geometry was already stored.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub duplicate: Option<bool>,
+    /// For a duplicate: the fields given that were not applied (as in [`UploadResponse`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ignored: Vec<String>,
+    /// Why this file was refused.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<crate::error::ErrorDetail>,
+}
+
+/// The answer (`207`) to a batch upload.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct BatchUploadResponse {
+    /// Files stored (or found stored): durable when this answer is sent.
+    pub stored: usize,
+    /// Files refused (each item says why).
+    pub refused: usize,
+    /// One per `file` part, in order.
+    pub items: Vec<BatchItem>,
+}
+
+/// The body of `PATCH /v1/shapes/{id}`: a JSON merge patch (RFC 7396) of the shape's
+/// descriptive fields. A field left out stays as it is; `null` removes it. The geometry, and
+/// so the descriptor, never changes.
+#[derive(Debug, Clone, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct ShapePatch {
+    /// The new display name; `null` removes it.
+    #[serde(default, deserialize_with = "present")]
+    #[schema(value_type = Option<String>)]
+    pub name: Option<Option<String>>,
+    /// The new class label; `null` removes it. `?label=` filters see it at once.
+    #[serde(default, deserialize_with = "present")]
+    #[schema(value_type = Option<String>)]
+    pub label: Option<Option<String>>,
+    /// Merged into the stored metadata key by key (a key set to `null` is removed, an object
+    /// merges into an object); `null` removes every key.
+    #[serde(default, deserialize_with = "present")]
+    #[schema(value_type = Option<Object>)]
+    pub metadata: Option<Option<serde_json::Map<String, serde_json::Value>>>,
+}
+
+/// A field that is present in the JSON (`null` included) deserializes to `Some`; one that is
+/// absent falls back to `#[serde(default)]` (`None`).
+fn present<'de, D, T>(d: D) -> Result<Option<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Deserialize<'de>,
+{
+    T::deserialize(d).map(Some)
 }
 
 /// Query parameters of `POST /v1/shapes`.
@@ -254,6 +326,55 @@ pub struct DescriptorQuery {
     pub descriptor: Vec<f32>,
     /// Its parameter identifier; default: the configured descriptor.
     pub descriptor_id: Option<String>,
+}
+
+/// One query of `POST /v1/search/batch`: a stored shape (its neighbours, itself excluded)
+/// or a descriptor.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct BatchQuery {
+    /// A stored, ready shape: as `GET /v1/shapes/{id}/similar`.
+    pub shape_id: Option<String>,
+    /// A descriptor (128 values): as `POST /v1/search` with JSON.
+    pub descriptor: Option<Vec<f32>>,
+}
+
+/// `POST /v1/search/batch`: many searches in one request, with one `k` and filter.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct BatchSearchRequest {
+    /// The queries (1 to 256), each a `shape_id` or a `descriptor`.
+    pub queries: Vec<BatchQuery>,
+    /// Neighbours per query, 1 to `server.max_k` (default 10).
+    pub k: Option<usize>,
+    /// Only shapes with one of these labels.
+    #[serde(default)]
+    pub labels: Vec<String>,
+    /// Answer from the exact scan even when an approximate index exists.
+    #[serde(default)]
+    pub exact: bool,
+    /// The parameter identifier of the `descriptor` queries; default: the configured one.
+    pub descriptor_id: Option<String>,
+}
+
+/// One answer of a batch search, in the order of the queries.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct BatchSearchResult {
+    /// The status this query alone would have answered (200, or 404/409/422 with `error`).
+    pub status: u16,
+    /// The answer, when `status` is 200.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub result: Option<SimilarResponse>,
+    /// Why this query has no answer.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<crate::error::ErrorDetail>,
+}
+
+/// The answer of `POST /v1/search/batch`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct BatchSearchResponse {
+    /// One per query, in order.
+    pub results: Vec<BatchSearchResult>,
 }
 
 /// A job.

@@ -73,7 +73,7 @@ pub struct ErrorBody {
 }
 
 /// `error` inside [`ErrorBody`].
-#[derive(Debug, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct ErrorDetail {
     /// Stable machine-readable code, e.g. `malformed_mesh`, `not_found`, `queue_full`.
     pub code: String,
@@ -158,16 +158,24 @@ impl ApiError {
     }
 }
 
+impl ApiError {
+    /// The message a client sees: the error's own, except "internal error" for a fault
+    /// (whose cause is logged, never sent).
+    pub fn public_message(&self) -> String {
+        match self {
+            Self::Internal(_) => "internal error".to_string(),
+            other => other.to_string(),
+        }
+    }
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let (status, code) = self.status_and_code();
-        let message = match &self {
-            Self::Internal(err) => {
-                tracing::error!(error = format!("{err:#}"), "internal error");
-                "internal error".to_string()
-            }
-            other => other.to_string(),
-        };
+        if let Self::Internal(err) = &self {
+            tracing::error!(error = format!("{err:#}"), "internal error");
+        }
+        let message = self.public_message();
         let body = ErrorBody { error: ErrorDetail { code: code.to_string(), message } };
         let mut response = (status, axum::Json(body)).into_response();
         if let Self::QueueFull { retry_after_secs, .. } = self {
@@ -189,7 +197,7 @@ impl From<tdsearch_engine::EngineError> for ApiError {
             E::Mesh(m) => m.into(),
             E::Undescribable(m) => Self::Undescribable(m),
             E::NotFound(m) => Self::NotFound(m),
-            E::NotReady(m) => Self::Conflict(m),
+            E::NotReady(m) | E::Conflict(m) => Self::Conflict(m),
             E::InvalidParameter(m) => Self::InvalidParameter(m),
             E::Queue { context, source: tdsearch_queue::QueueError::Transport(m) } => {
                 tracing::error!(%context, error = %m, "job queue unavailable");

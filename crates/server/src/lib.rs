@@ -23,8 +23,9 @@ pub use crate::config::{
     DEFAULT_CONFIG_TOML, ENV_PREFIX,
 };
 pub use crate::dto::{
-    DescriptorQuery, DescriptorView, FieldView, Hit, JobList, JobView, Readiness, ShapeList,
-    ShapeView, SimilarResponse, UploadResponse,
+    BatchItem, BatchQuery, BatchSearchRequest, BatchSearchResponse, BatchSearchResult,
+    BatchUploadResponse, DescriptorQuery, DescriptorView, FieldView, Hit, JobList, JobView,
+    Readiness, ShapeList, ShapeView, SimilarResponse, UploadResponse,
 };
 pub use crate::error::{ApiError, ErrorBody, ErrorDetail};
 pub use crate::routes::openapi::{document as openapi_document, ApiDoc};

@@ -40,6 +40,8 @@ pub(crate) const META_SCHEMA_VERSION: &[u8] = b"schema_version";
 
 /// Limits on stored strings, so a record cannot grow without bound.
 pub(crate) const MAX_NAME_BYTES: usize = 1024;
+/// Largest metadata object, as compact JSON (the server's limit on what it accepts).
+pub(crate) const MAX_METADATA_BYTES: usize = 64 * 1024;
 /// Longest descriptor identifier.
 pub(crate) const MAX_DESCRIPTOR_ID_BYTES: usize = 512;
 /// Longest format string.

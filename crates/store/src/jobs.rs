@@ -8,8 +8,8 @@ use crate::codec::{self, tree};
 use crate::error::StoreError;
 use crate::ids::{JobId, ShapeId};
 use crate::records::{
-    Claimed, Finish, JobRecord, JobState, Recovered, ShapeRecord, ShapeStatus, StoredDescriptor,
-    Submitted,
+    Cancelled, Claimed, Finish, JobRecord, JobState, Recovered, Retried, ShapeEdit, ShapeRecord,
+    ShapeStatus, StoredDescriptor, Submitted,
 };
 use crate::store::{abort, now_ms, tx_err, Store};
 
@@ -92,7 +92,7 @@ pub(crate) fn fail_if_pending(
     Ok(())
 }
 
-fn validate(shape: &ShapeRecord) -> Result<(), StoreError> {
+pub(crate) fn validate(shape: &ShapeRecord) -> Result<(), StoreError> {
     let too_long = |what: &str, s: &str, max: usize| {
         (s.len() > max).then(|| StoreError::Invalid(format!("{what} longer than {max} bytes")))
     };
@@ -101,6 +101,15 @@ fn validate(shape: &ShapeRecord) -> Result<(), StoreError> {
         shape.label.as_deref().and_then(|n| too_long("label", n, codec::MAX_NAME_BYTES)),
         too_long("format", &shape.format, codec::MAX_FORMAT_BYTES),
         too_long("descriptor id", &shape.descriptor_id, codec::MAX_DESCRIPTOR_ID_BYTES),
+        (!shape.metadata.is_empty()
+            && serde_json::to_vec(&shape.metadata)
+                .map_or(true, |b| b.len() > codec::MAX_METADATA_BYTES))
+        .then(|| {
+            StoreError::Invalid(format!(
+                "metadata larger than {} bytes as JSON",
+                codec::MAX_METADATA_BYTES
+            ))
+        }),
     ];
     match checks.into_iter().flatten().next() {
         Some(e) => Err(e),
@@ -546,6 +555,128 @@ impl Store {
             i.pending_count.fetch_add(1, Ordering::Relaxed);
         }
         Ok(step == 2)
+    }
+
+    /// Cancels a pending job in one transaction: the job is failed with `reason`, leaves the
+    /// queue, and its shape (if this is its current job) is failed with the same reason, so
+    /// [`Store::retry_shape`] can queue it again. A job a worker holds is not touched
+    /// ([`Cancelled::Running`]); a finished one neither. [`StoreError::UnknownJob`] for an
+    /// unknown id. Not flushed.
+    pub fn cancel_job(&self, job_id: JobId, reason: &str) -> Result<Cancelled, StoreError> {
+        let i = &*self.inner;
+        let k = job_id.to_key();
+        let reason = cap_reason(reason);
+        let now = now_ms();
+        let (outcome, removed) = (&i.jobs, &i.shapes, &i.pending, &i.inflight)
+            .transaction(|(jobs, shapes, pending, inflight)| {
+                let Some(jv) = jobs.get(k)? else { return abort(StoreError::UnknownJob(job_id)) };
+                let job = match codec::decode_job(job_id, &jv) {
+                    Ok(j) => j,
+                    Err(e) => return abort(e),
+                };
+                if job.state != JobState::Pending {
+                    return Ok((Cancelled::Finished(job.state), false));
+                }
+                if inflight.get(k)?.is_some() {
+                    return Ok((Cancelled::Running, false));
+                }
+                let removed = pending.remove(&k)?.is_some();
+                write_failed_with_shape(jobs, shapes, &k, job, &reason, now)?;
+                Ok((Cancelled::Cancelled, removed))
+            })
+            .map_err(tx_err)?;
+        if removed {
+            i.pending_count.fetch_sub(1, Ordering::Relaxed);
+        }
+        Ok(outcome)
+    }
+
+    /// Queues a failed shape again under its descriptor id, in one transaction: a new pending
+    /// job (attempts 0), the shape `Queued` with it. A shape that has not failed is left as it
+    /// is ([`Retried::NotFailed`]); `None` for an unknown shape. Not flushed.
+    pub fn retry_shape(&self, shape_id: ShapeId) -> Result<Option<Retried>, StoreError> {
+        let i = &*self.inner;
+        let k = shape_id.to_key();
+        let new_job = self.new_job_id()?;
+        let now = now_ms();
+        let out = (&i.shapes, &i.jobs, &i.pending)
+            .transaction(|(shapes, jobs, pending)| {
+                let Some(sv) = shapes.get(k)? else { return Ok(None) };
+                let mut s = match codec::decode_shape(shape_id, &sv) {
+                    Ok(s) => s,
+                    Err(e) => return abort(e),
+                };
+                if !matches!(s.status, ShapeStatus::Failed { .. }) {
+                    return Ok(Some(Retried::NotFailed(s.status)));
+                }
+                let job = JobRecord {
+                    id: new_job,
+                    shape_id,
+                    descriptor_id: s.descriptor_id.clone(),
+                    state: JobState::Pending,
+                    attempts: 0,
+                    created_at_ms: now,
+                    finished_at_ms: None,
+                };
+                s.status = ShapeStatus::Queued;
+                s.job_id = Some(new_job);
+                shapes.insert(&k, codec::encode_shape(&s))?;
+                jobs.insert(&new_job.to_key(), codec::encode_job(&job))?;
+                pending.insert(&new_job.to_key(), &k)?;
+                Ok(Some(Retried::Queued(new_job)))
+            })
+            .map_err(tx_err)?;
+        if matches!(out, Some(Retried::Queued(_))) {
+            i.pending_count.fetch_add(1, Ordering::Relaxed);
+        }
+        Ok(out)
+    }
+
+    /// Changes a shape's name, label or metadata in one transaction (the label index moves
+    /// with the label); the geometry, status and descriptors stay. Returns the edited record,
+    /// `None` for an unknown shape. [`StoreError::Invalid`] for a name or label over the
+    /// record limits. Not flushed.
+    pub fn edit_shape(
+        &self,
+        shape_id: ShapeId,
+        edit: &ShapeEdit,
+    ) -> Result<Option<ShapeRecord>, StoreError> {
+        let i = &*self.inner;
+        let k = shape_id.to_key();
+        (&i.shapes, &i.by_label)
+            .transaction(|(shapes, by_label)| {
+                let Some(sv) = shapes.get(k)? else { return Ok(None) };
+                let mut s = match codec::decode_shape(shape_id, &sv) {
+                    Ok(s) => s,
+                    Err(e) => return abort(e),
+                };
+                let old_label = s.label.clone();
+                if let Some(name) = &edit.name {
+                    s.name.clone_from(name);
+                }
+                if let Some(label) = &edit.label {
+                    s.label.clone_from(label);
+                }
+                match &edit.metadata {
+                    None => {}
+                    Some(None) => s.metadata.clear(),
+                    Some(Some(patch)) => crate::records::merge_metadata(&mut s.metadata, patch),
+                }
+                if let Err(e) = validate(&s) {
+                    return abort(e);
+                }
+                if old_label != s.label {
+                    if let Some(l) = &old_label {
+                        by_label.remove(codec::label_key(l, shape_id))?;
+                    }
+                    if let Some(l) = &s.label {
+                        by_label.insert(codec::label_key(l, shape_id), &[])?;
+                    }
+                }
+                shapes.insert(&k, codec::encode_shape(&s))?;
+                Ok(Some(s))
+            })
+            .map_err(tx_err)
     }
 
     /// Number of pending jobs (O(1): a counter beside the tree; in-flight jobs not included).

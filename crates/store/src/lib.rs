@@ -66,8 +66,8 @@ pub use crate::{
     error::{DbError, ParseIdError, StoreError},
     ids::{ContentHash, JobId, ShapeId},
     records::{
-        Claimed, Finish, JobRecord, JobState, Metadata, Recovered, ShapeRecord, ShapeStatus,
-        StoredDescriptor, Submitted,
+        merge_metadata, Cancelled, Claimed, Finish, JobRecord, JobState, Metadata, Recovered,
+        Retried, ShapeEdit, ShapeRecord, ShapeStatus, StoredDescriptor, Submitted,
     },
     store::{now_ms, Store},
     upgrade::SCHEMA_VERSION,

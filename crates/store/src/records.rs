@@ -144,3 +144,121 @@ pub struct Recovered {
     /// process each time) and were failed instead.
     pub failed: usize,
 }
+
+/// An edit of a shape's descriptive fields ([`Store::edit_shape`](crate::Store::edit_shape)):
+/// `None` leaves a field as it is; `Some(None)` clears a name or label. Nothing here changes the
+/// geometry, so no descriptor is recomputed.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ShapeEdit {
+    /// The new name, or `Some(None)` to remove it.
+    pub name: Option<Option<String>>,
+    /// The new label, or `Some(None)` to remove it.
+    pub label: Option<Option<String>>,
+    /// A JSON merge patch (RFC 7396) of the metadata: each key set to `null` is removed, an
+    /// object merges into an object key by key, any other value replaces; `Some(None)` removes
+    /// every key.
+    pub metadata: Option<Option<Metadata>>,
+}
+
+/// What [`Store::cancel_job`](crate::Store::cancel_job) did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Cancelled {
+    /// The job was pending: it is failed with the reason, and so is its shape (which can be
+    /// retried).
+    Cancelled,
+    /// A worker holds the job: it cannot be taken back.
+    Running,
+    /// The job had already finished (done, failed or superseded): nothing changed.
+    Finished(JobState),
+}
+
+/// What [`Store::retry_shape`](crate::Store::retry_shape) did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Retried {
+    /// A new pending job was queued; the shape is `Queued` again.
+    Queued(JobId),
+    /// The shape has not failed (it is queued or ready): nothing changed.
+    NotFailed(ShapeStatus),
+}
+
+/// Applies a JSON merge patch (RFC 7396) to a metadata object ([`ShapeEdit::metadata`]).
+pub fn merge_metadata(target: &mut Metadata, patch: &Metadata) {
+    for (k, v) in patch {
+        match v {
+            serde_json::Value::Null => {
+                target.remove(k);
+            }
+            serde_json::Value::Object(p) => {
+                if let Some(serde_json::Value::Object(t)) = target.get_mut(k) {
+                    merge_metadata(t, p);
+                } else {
+                    let mut fresh = Metadata::new();
+                    merge_metadata(&mut fresh, p);
+                    target.insert(k.clone(), serde_json::Value::Object(fresh));
+                }
+            }
+            other => {
+                target.insert(k.clone(), other.clone());
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn merge_patch_follows_rfc_7396() {
+        // The examples of RFC 7396, appendix A, that apply to objects.
+        let obj = |v: serde_json::Value| v.as_object().cloned().unwrap();
+        let cases = [
+            (
+                serde_json::json!({"a": "b"}),
+                serde_json::json!({"a": "c"}),
+                serde_json::json!({"a": "c"}),
+            ),
+            (
+                serde_json::json!({"a": "b"}),
+                serde_json::json!({"b": "c"}),
+                serde_json::json!({"a": "b", "b": "c"}),
+            ),
+            (serde_json::json!({"a": "b"}), serde_json::json!({"a": null}), serde_json::json!({})),
+            (
+                serde_json::json!({"a": "b", "b": "c"}),
+                serde_json::json!({"a": null}),
+                serde_json::json!({"b": "c"}),
+            ),
+            (
+                serde_json::json!({"a": ["b"]}),
+                serde_json::json!({"a": "c"}),
+                serde_json::json!({"a": "c"}),
+            ),
+            (
+                serde_json::json!({"a": {"b": "c"}}),
+                serde_json::json!({"a": {"b": "d", "c": null}}),
+                serde_json::json!({"a": {"b": "d"}}),
+            ),
+            (
+                serde_json::json!({"a": [{"b": "c"}]}),
+                serde_json::json!({"a": [1]}),
+                serde_json::json!({"a": [1]}),
+            ),
+            (
+                serde_json::json!({"e": null}),
+                serde_json::json!({"a": 1}),
+                serde_json::json!({"e": null, "a": 1}),
+            ),
+            (
+                serde_json::json!({}),
+                serde_json::json!({"a": {"bb": {"ccc": null}}}),
+                serde_json::json!({"a": {"bb": {}}}),
+            ),
+        ];
+        for (target, patch, want) in cases {
+            let mut t = obj(target);
+            merge_metadata(&mut t, &obj(patch.clone()));
+            assert_eq!(serde_json::Value::Object(t), want, "patch {patch}");
+        }
+    }
+}

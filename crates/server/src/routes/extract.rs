@@ -74,7 +74,7 @@ pub(crate) fn format_hint(
     Ok(None)
 }
 
-fn check_text(field: &str, v: Option<String>) -> Result<Option<String>, ApiError> {
+pub(crate) fn check_text(field: &str, v: Option<String>) -> Result<Option<String>, ApiError> {
     match v {
         Some(s) if s.chars().count() > MAX_NAME_LEN => Err(ApiError::InvalidParameter(format!(
             "`{field}` is longer than {MAX_NAME_LEN} characters"
@@ -109,13 +109,46 @@ pub(crate) struct MeshUpload {
     pub(crate) meta: UploadMeta,
 }
 
-/// Reads a raw or multipart mesh body.
+/// Most `file` parts of one multipart upload.
+pub(crate) const MAX_BATCH_FILES: usize = 256;
+
+/// One file of an upload: its part's file name, and the mesh or why this file cannot be
+/// taken (empty, unknown format) while the others can.
+pub(crate) struct UploadPart {
+    pub(crate) file_name: Option<String>,
+    pub(crate) upload: Result<MeshUpload, ApiError>,
+}
+
+/// Reads a raw or multipart mesh body that must hold exactly one mesh.
 pub(crate) async fn read_mesh_body(
     state: &AppState,
     query: &UploadQuery,
     headers: &HeaderMap,
     req: Request,
 ) -> Result<MeshUpload, ApiError> {
+    let mut parts = read_mesh_parts(state, query, headers, req).await?;
+    if parts.len() > 1 {
+        return Err(ApiError::BadRequest(
+            "several `file` parts: this endpoint takes one mesh".into(),
+        ));
+    }
+    parts.pop().map_or_else(
+        || Err(ApiError::BadRequest("multipart upload without a `file` field".into())),
+        |p| p.upload,
+    )
+}
+
+/// Reads a raw body (one mesh) or a multipart form with one or more `file` parts (at most
+/// [`MAX_BATCH_FILES`]), in order. The form's `label`, `metadata` and `format` fields (or the
+/// query's) apply to every file; `name` names a single file, and with several files each is
+/// named after its file name. A problem of the whole request is an `Err`; one of a single file
+/// (empty, unknown format) is that part's `upload`.
+pub(crate) async fn read_mesh_parts(
+    state: &AppState,
+    query: &UploadQuery,
+    headers: &HeaderMap,
+    req: Request,
+) -> Result<Vec<UploadPart>, ApiError> {
     let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok());
     let is_multipart = content_type
         .is_some_and(|ct| ct.trim().to_ascii_lowercase().starts_with("multipart/form-data"));
@@ -132,13 +165,15 @@ pub(crate) async fn read_mesh_body(
             label: check_text("label", query.label.clone())?,
             metadata: parse_metadata(query.metadata.as_deref())?,
         };
-        return Ok(MeshUpload { bytes, hint, meta });
+        return Ok(vec![UploadPart {
+            file_name: None,
+            upload: Ok(MeshUpload { bytes, hint, meta }),
+        }]);
     }
     let mut multipart = Multipart::from_request(req, state)
         .await
         .map_err(|e| ApiError::BadRequest(e.body_text()))?;
-    let mut file: Option<(Bytes, Option<String>, Option<String>)> = None;
-    let mut several_files = false;
+    let mut files: Vec<(Bytes, Option<String>, Option<String>)> = Vec::new();
     let (mut name, mut label, mut metadata, mut format) =
         (query.name.clone(), query.label.clone(), query.metadata.clone(), query.format.clone());
     loop {
@@ -150,18 +185,15 @@ pub(crate) async fn read_mesh_body(
         let field_name = field.name().unwrap_or("").to_string();
         match field_name.as_str() {
             "file" | "mesh" => {
-                if file.is_some() {
-                    // Not silently the last one: one upload is one shape. The rest of the
-                    // body is read (the body limit and upload deadline bound it) so the
-                    // client, still sending, gets the answer instead of a reset connection.
-                    several_files = true;
-                    let _ = field.bytes().await.map_err(|e| multipart_error(&e))?;
-                    continue;
+                if files.len() == MAX_BATCH_FILES {
+                    return Err(ApiError::InvalidParameter(format!(
+                        "at most {MAX_BATCH_FILES} files in one upload"
+                    )));
                 }
                 let file_name = field.file_name().map(str::to_string);
                 let ct = field.content_type().map(str::to_string);
                 let data = field.bytes().await.map_err(|e| multipart_error(&e))?;
-                file = Some((data, file_name, ct));
+                files.push((data, file_name, ct));
             }
             "name" | "label" | "metadata" | "format" => {
                 let text = field.text().await.map_err(|e| multipart_error(&e))?;
@@ -184,29 +216,43 @@ pub(crate) async fn read_mesh_body(
             }
         }
     }
-    if several_files {
-        return Err(ApiError::BadRequest(
-            "several `file` parts in one upload: send one mesh per request (batch uploads are \
-             not supported yet)"
-                .into(),
+    if files.is_empty() {
+        return Err(ApiError::BadRequest("multipart upload without a `file` field".into()));
+    }
+    if files.len() > 1 && name.as_deref().is_some_and(|n| !n.is_empty()) {
+        return Err(ApiError::InvalidParameter(
+            "`name` names one file: with several files each is named after its file name".into(),
         ));
     }
-    let Some((bytes, file_name, part_ct)) = file else {
-        return Err(ApiError::BadRequest("multipart upload without a `file` field".into()));
-    };
-    if bytes.is_empty() {
-        return Err(ApiError::MalformedMesh("the uploaded file is empty".into()));
-    }
-    let hint = format_hint(format.as_deref(), part_ct.as_deref(), file_name.as_deref())?;
-    let name = name.or_else(|| {
-        file_name.as_deref().map(|n| n.rsplit_once('.').map_or(n, |(stem, _)| stem).to_string())
-    });
-    let meta = UploadMeta {
-        name: check_text("name", name)?,
-        label: check_text("label", label)?,
-        metadata: parse_metadata(metadata.as_deref())?,
-    };
-    Ok(MeshUpload { bytes, hint, meta })
+    let label = check_text("label", label)?;
+    let metadata = parse_metadata(metadata.as_deref())?;
+    let name = check_text("name", name)?;
+    Ok(files
+        .into_iter()
+        .map(|(bytes, file_name, part_ct)| {
+            let upload = (|| {
+                if bytes.is_empty() {
+                    return Err(ApiError::MalformedMesh("the uploaded file is empty".into()));
+                }
+                let hint =
+                    format_hint(format.as_deref(), part_ct.as_deref(), file_name.as_deref())?;
+                let stem = file_name.as_deref().map(|n| {
+                    n.rsplit_once('.')
+                        .map_or(n, |(stem, _)| stem)
+                        .chars()
+                        .take(MAX_NAME_LEN)
+                        .collect()
+                });
+                let meta = UploadMeta {
+                    name: name.clone().or(check_text("name", stem)?),
+                    label: label.clone(),
+                    metadata: metadata.clone(),
+                };
+                Ok(MeshUpload { bytes, hint, meta })
+            })();
+            UploadPart { file_name, upload }
+        })
+        .collect())
 }
 
 fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {
@@ -242,20 +288,23 @@ const MAX_FILTER_LABELS: usize = 64;
 /// [`HitFilter`]; the other parameters are the typed query's. Too many labels, or a label
 /// longer than a stored one can be, is a 422.
 pub(crate) fn label_filter(raw_query: Option<&str>) -> Result<HitFilter, ApiError> {
-    let mut labels = Vec::new();
-    for (key, value) in form_urlencoded::parse(raw_query.unwrap_or("").as_bytes()) {
-        if key != "label" {
-            continue;
-        }
-        if labels.len() == MAX_FILTER_LABELS {
-            return Err(ApiError::InvalidParameter(format!(
-                "at most {MAX_FILTER_LABELS} `label` parameters"
-            )));
-        }
-        let label = check_text("label", Some(value.into_owned()))?.unwrap_or_default();
-        labels.push(label);
+    let labels = form_urlencoded::parse(raw_query.unwrap_or("").as_bytes())
+        .filter(|(key, _)| key == "label")
+        .take(MAX_FILTER_LABELS + 1)
+        .map(|(_, value)| value.into_owned())
+        .collect();
+    Ok(HitFilter { labels: check_labels(labels)?, exact: false })
+}
+
+/// A label filter's labels: at most [`MAX_FILTER_LABELS`], none longer than a stored label
+/// can be (422).
+pub(crate) fn check_labels(labels: Vec<String>) -> Result<Vec<String>, ApiError> {
+    if labels.len() > MAX_FILTER_LABELS {
+        return Err(ApiError::InvalidParameter(format!(
+            "at most {MAX_FILTER_LABELS} `label` parameters"
+        )));
     }
-    Ok(HitFilter { labels, exact: false })
+    labels.into_iter().map(|l| Ok(check_text("label", Some(l))?.unwrap_or_default())).collect()
 }
 
 /// Default page size of the list endpoints (`GET /v1/shapes`, `GET /v1/jobs`).

@@ -1,6 +1,7 @@
-//! `GET /v1/jobs` and `GET /v1/jobs/{id}`.
+//! `GET /v1/jobs`, `GET /v1/jobs/{id}` and `POST /v1/jobs/{id}/cancel`.
 
 use axum::extract::State;
+use axum::http::HeaderMap;
 use axum::Json;
 use tdsearch_queue::JobId;
 use utoipa_axum::router::OpenApiRouter;
@@ -13,7 +14,10 @@ use crate::state::AppState;
 
 /// The routes of this module.
 pub(crate) fn router() -> OpenApiRouter<AppState> {
-    OpenApiRouter::new().routes(routes!(get_job)).routes(routes!(list_jobs))
+    OpenApiRouter::new()
+        .routes(routes!(get_job))
+        .routes(routes!(list_jobs))
+        .routes(routes!(cancel_job))
 }
 
 /// Most jobs one `GET /v1/jobs?status=` looks at: a rare status costs bounded work per page;
@@ -53,11 +57,11 @@ pub(crate) async fn list_jobs(
             for job in jobs {
                 scanned += 1;
                 after = Some(job.id);
-                let (status, reason) = job_status_of(&engine, job.shape_id, &job.state);
-                if q.status.is_some_and(|want| want != status) {
+                let view = view_of(&engine, job);
+                if q.status.is_some_and(|want| want != view.state) {
                     continue;
                 }
-                items.push(view_of(job, status, reason));
+                items.push(view);
                 if items.len() == limit {
                     break;
                 }
@@ -73,11 +77,9 @@ pub(crate) async fn list_jobs(
     .await
 }
 
-fn view_of(
-    job: tdsearch_queue::JobRecord,
-    state: crate::dto::JobStatus,
-    reason: Option<String>,
-) -> JobView {
+/// The wire view of a job record.
+pub(crate) fn view_of(engine: &tdsearch_engine::Engine, job: tdsearch_queue::JobRecord) -> JobView {
+    let (state, reason) = job_status_of(engine, job.shape_id, &job.state);
     JobView {
         id: job.id.to_string(),
         shape_id: job.shape_id.to_string(),
@@ -110,8 +112,37 @@ pub(crate) async fn get_job(
             .job(job_id)
             .map_err(ApiError::internal)?
             .ok_or_else(|| ApiError::NotFound(format!("no job `{job_id}`")))?;
-        let (state, reason) = job_status_of(&engine, job.shape_id, &job.state);
-        Ok(Json(view_of(job, state, reason)))
+        Ok(Json(view_of(&engine, job)))
     })
     .await
+}
+
+/// Cancel a pending job: it ends `failed` with the reason "cancelled by a client", and so
+/// does its shape, which `POST /v1/shapes/{id}/retry` can queue again. A job a worker is
+/// computing, or one that has finished, answers `409`.
+#[utoipa::path(
+    post, path = "/v1/jobs/{id}/cancel", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    security((), ("bearer" = []), ("api_key" = [])),
+    responses((status = 200, description = "Cancelled", body = JobView),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 404, body = ErrorBody),
+        (status = 409, description = "Running or finished", body = ErrorBody))
+)]
+pub(crate) async fn cancel_job(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    ApiPath(id): ApiPath<String>,
+) -> Result<Json<JobView>, ApiError> {
+    state.authorize_write(&headers)?;
+    let job_id: JobId = id.parse().map_err(|_| {
+        ApiError::NotFound(format!("no job `{}`", id.chars().take(64).collect::<String>()))
+    })?;
+    let engine = state.engine().clone();
+    let job = {
+        let e = engine.clone();
+        blocking(move || Ok(e.cancel_job(job_id)?)).await?
+    };
+    engine.store().flush_async().await.map_err(ApiError::internal)?;
+    Ok(Json(view_of(&engine, job)))
 }

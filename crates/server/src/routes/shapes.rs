@@ -6,20 +6,20 @@ use axum::extract::{RawQuery, Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
-use tdsearch_store::{ShapeId, ShapeRecord, ShapeStatus};
+use tdsearch_store::{ShapeEdit, ShapeId, ShapeRecord, ShapeStatus};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use tdsearch_engine::{prepare_mesh, read_canonical, Engine, HitFilter, Ingested};
+use tdsearch_engine::{prepare_mesh, read_canonical, Engine, HitFilter, Ingested, UploadMeta};
 
 use crate::dto::{
-    status_of, view, FieldView, KQuery, ListQuery, ShapeList, ShapeState, ShapeView,
-    SimilarResponse, UploadQuery, UploadResponse,
+    status_of, view, BatchItem, BatchUploadResponse, FieldView, JobView, KQuery, ListQuery,
+    ShapeList, ShapePatch, ShapeState, ShapeView, SimilarResponse, UploadQuery, UploadResponse,
 };
-use crate::error::{ApiError, ApiPath, ApiQuery, ErrorBody};
+use crate::error::{ApiError, ApiJson, ApiPath, ApiQuery, ErrorBody, ErrorDetail};
 use crate::routes::extract::{
-    blocking, check_k, label_filter, page_limit, parse_shape_id, read_mesh_body, truncate,
-    MeshUpload,
+    blocking, check_k, check_text, label_filter, page_limit, parse_shape_id, read_mesh_parts,
+    truncate, MeshUpload, UploadPart,
 };
 use crate::state::AppState;
 
@@ -27,9 +27,11 @@ use crate::state::AppState;
 pub(crate) fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
         .routes(routes!(list_shapes, upload))
-        .routes(routes!(get_shape, delete_shape))
+        .routes(routes!(get_shape, delete_shape, patch_shape))
         .routes(routes!(similar))
         .routes(routes!(field))
+        .routes(routes!(mesh))
+        .routes(routes!(retry))
 }
 
 fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
@@ -44,12 +46,15 @@ fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
 ///
 /// The body is the mesh (raw bytes with a Content-Type such as `model/x-ply`, or `?format=`),
 /// or `multipart/form-data` with a `file` field plus optional `name`, `label`, `metadata`.
+/// Several `file` parts (at most 256) are several shapes: the answer is `207` with one item
+/// per file, in order, each with the status its own upload would have had (`label`,
+/// `metadata` and `format` apply to every file; each is named after its file name).
 /// Nothing is acknowledged before the mesh file, the shape record and the job are durable.
 #[utoipa::path(
     post, path = "/v1/shapes", tag = "shapes",
     params(UploadQuery),
     request_body(
-        description = "A mesh (PLY, OFF, OBJ, STL, glTF/GLB; a point cloud as PLY/OFF/OBJ without faces): the raw body with a mesh Content-Type (or `application/octet-stream` and ?format=, or the content sniffed), optionally `Content-Encoding: gzip`; or one `file` part of multipart/form-data",
+        description = "A mesh (PLY, OFF, OBJ, STL, glTF/GLB; a point cloud as PLY/OFF/OBJ without faces): the raw body with a mesh Content-Type (or `application/octet-stream` and ?format=, or the content sniffed), optionally `Content-Encoding: gzip`; or multipart/form-data with one `file` part, or several (a batch: `207`)",
         content(
             (Vec<u8> = "application/octet-stream"),
             (Vec<u8> = "model/x-ply"),
@@ -65,6 +70,7 @@ fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
         (status = 202, description = "Stored and queued", body = UploadResponse),
         (status = 201, description = "Ready within ?wait=", body = UploadResponse),
         (status = 200, description = "The same geometry is already stored", body = UploadResponse),
+        (status = 207, description = "Several files: one outcome per file, in order", body = BatchUploadResponse),
         (status = 400, description = "Malformed mesh", body = ErrorBody),
         (status = 401, description = "API key missing", body = ErrorBody),
         (status = 403, description = "API key wrong", body = ErrorBody),
@@ -124,17 +130,21 @@ pub(crate) async fn upload(
             retry_after_secs: state.config().workers.retry_after_secs,
         });
     }
-    let MeshUpload { bytes, hint, meta } = read_mesh_body(&state, &query, &headers, req).await?;
-    let ingested = {
-        let permit = state.cpu_permit().await?;
-        let e = engine.clone();
-        blocking(move || {
-            let _permit = permit;
-            let prepared = prepare_mesh(&bytes, hint, e.limits())?;
-            Ok(e.ingest(&prepared, meta)?)
-        })
-        .await?
+    let mut parts = read_mesh_parts(&state, &query, &headers, req).await?;
+    if parts.len() > 1 {
+        if wait.is_some() {
+            return Err(ApiError::InvalidParameter(
+                "`wait` applies to one file: poll the shapes of a batch".into(),
+            ));
+        }
+        return upload_batch(&state, parts).await;
+    }
+    let Some(UploadPart { upload, .. }) = parts.pop() else {
+        return Err(ApiError::BadRequest("multipart upload without a `file` field".into()));
     };
+    let upload = upload?;
+    let given = upload.meta.clone();
+    let ingested = ingest_one(&state, upload).await?;
     engine.store().flush_async().await.map_err(ApiError::internal)?;
     let shape_id = ingested.shape_id();
     let location = state.url(&format!("/v1/shapes/{shape_id}"));
@@ -158,6 +168,7 @@ pub(crate) async fn upload(
                         },
                         duplicate: false,
                         shape: None,
+                        ignored: Vec::new(),
                     };
                     return Ok((StatusCode::ACCEPTED, [(header::LOCATION, location)], Json(body))
                         .into_response());
@@ -167,6 +178,7 @@ pub(crate) async fn upload(
     };
     let duplicate = status_code == StatusCode::OK;
     let rec = rec.ok_or_else(|| ApiError::NotFound(format!("no shape `{shape_id}`")))?;
+    let ignored = if duplicate { ignored_fields(&given, &rec) } else { Vec::new() };
     let shape = view(&engine, rec, true)?;
     let body = UploadResponse {
         shape_id: shape.id.clone(),
@@ -174,8 +186,120 @@ pub(crate) async fn upload(
         status: shape.status,
         duplicate,
         shape: Some(shape),
+        ignored,
     };
     Ok((status_code, [(header::LOCATION, location)], Json(body)).into_response())
+}
+
+/// Parses, cleans and stores one mesh and queues its job (not flushed).
+async fn ingest_one(state: &AppState, upload: MeshUpload) -> Result<Ingested, ApiError> {
+    let MeshUpload { bytes, hint, meta } = upload;
+    let permit = state.cpu_permit().await?;
+    let e = state.engine().clone();
+    blocking(move || {
+        let _permit = permit;
+        let prepared = prepare_mesh(&bytes, hint, e.limits())?;
+        Ok(e.ingest(&prepared, meta)?)
+    })
+    .await
+}
+
+/// Several files of one multipart upload: each is stored and queued as if uploaded alone
+/// (or refused alone), in order, then everything stored is flushed once and the answer (207)
+/// gives each file's outcome with the status its own upload would have had.
+async fn upload_batch(state: &AppState, parts: Vec<UploadPart>) -> Result<Response, ApiError> {
+    let engine = state.engine().clone();
+    let max_depth = state.config().workers.max_queue_depth;
+    let mut outcomes = Vec::with_capacity(parts.len());
+    for UploadPart { file_name, upload } in parts {
+        let outcome = async {
+            let upload = upload?;
+            let depth = {
+                let e = engine.clone();
+                blocking(move || e.queue().depth().map_err(ApiError::internal)).await?
+            };
+            if depth >= max_depth {
+                return Err(ApiError::QueueFull {
+                    depth,
+                    retry_after_secs: state.config().workers.retry_after_secs,
+                });
+            }
+            let given = upload.meta.clone();
+            Ok((ingest_one(state, upload).await?, given))
+        }
+        .await;
+        outcomes.push((file_name, outcome));
+    }
+    engine.store().flush_async().await.map_err(ApiError::internal)?;
+    let e = engine.clone();
+    let items = blocking(move || {
+        outcomes
+            .into_iter()
+            .map(|(file, outcome)| {
+                Ok(match outcome {
+                    Ok((Ingested::Queued { shape_id, job_id }, _)) => BatchItem {
+                        file,
+                        status: StatusCode::ACCEPTED.as_u16(),
+                        shape_id: Some(shape_id.to_string()),
+                        job_id: Some(job_id.to_string()),
+                        duplicate: Some(false),
+                        ignored: Vec::new(),
+                        error: None,
+                    },
+                    Ok((Ingested::Duplicate { shape_id }, given)) => {
+                        let rec = load_shape(&e, shape_id)?;
+                        BatchItem {
+                            file,
+                            status: StatusCode::OK.as_u16(),
+                            shape_id: Some(shape_id.to_string()),
+                            job_id: rec.job_id.map(|j| j.to_string()),
+                            duplicate: Some(true),
+                            ignored: ignored_fields(&given, &rec),
+                            error: None,
+                        }
+                    }
+                    Err(err) => {
+                        let (status, code) = err.status_and_code();
+                        if matches!(err, ApiError::Internal(_)) {
+                            tracing::error!(error = ?err, "batch upload: a file failed");
+                        }
+                        BatchItem {
+                            file,
+                            status: status.as_u16(),
+                            shape_id: None,
+                            job_id: None,
+                            duplicate: None,
+                            ignored: Vec::new(),
+                            error: Some(ErrorDetail {
+                                code: code.to_string(),
+                                message: err.public_message(),
+                            }),
+                        }
+                    }
+                })
+            })
+            .collect::<Result<Vec<_>, ApiError>>()
+    })
+    .await?;
+    let stored = items.iter().filter(|i| i.error.is_none()).count();
+    let body = BatchUploadResponse { stored, refused: items.len() - stored, items };
+    Ok((StatusCode::MULTI_STATUS, Json(body)).into_response())
+}
+
+/// The fields an upload gave that differ from the stored duplicate's (the rule: an upload of
+/// stored geometry changes nothing; the answer names what it did not apply).
+fn ignored_fields(given: &UploadMeta, stored: &ShapeRecord) -> Vec<String> {
+    let mut out = Vec::new();
+    if given.name.is_some() && given.name != stored.name {
+        out.push("name".to_string());
+    }
+    if given.label.is_some() && given.label != stored.label {
+        out.push("label".to_string());
+    }
+    if !given.metadata.is_empty() && given.metadata != stored.metadata {
+        out.push("metadata".to_string());
+    }
+    out
 }
 
 /// Waits until the shape's job has finished (ready or failed), the time is up, or the service
@@ -273,6 +397,126 @@ pub(crate) async fn delete_shape(
     }
     state.engine().store().flush_async().await.map_err(ApiError::internal)?;
     Ok(StatusCode::NO_CONTENT)
+}
+
+/// Edit a shape's name, label or metadata: a JSON merge patch (RFC 7396; a field left out
+/// stays, `null` removes it, `metadata` merges key by key). Nothing is recomputed. Answers the
+/// shape as it is now.
+#[utoipa::path(
+    patch, path = "/v1/shapes/{id}", tag = "shapes",
+    params(("id" = String, Path, description = "Shape id")),
+    request_body(content(
+        (ShapePatch = "application/merge-patch+json"),
+        (ShapePatch = "application/json"),
+    )),
+    security((), ("bearer" = []), ("api_key" = [])),
+    responses((status = 200, body = ShapeView), (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 404, body = ErrorBody), (status = 413, body = ErrorBody),
+        (status = 415, description = "Not a JSON body", body = ErrorBody),
+        (status = 422, description = "Unknown field, wrong type, or over the limits", body = ErrorBody))
+)]
+pub(crate) async fn patch_shape(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    ApiPath(id): ApiPath<String>,
+    ApiJson(patch): ApiJson<ShapePatch>,
+) -> Result<Json<ShapeView>, ApiError> {
+    state.authorize_write(&headers)?;
+    let id = parse_shape_id(&id)?;
+    let edit = ShapeEdit {
+        name: patch.name.map(|n| check_text("name", n)).transpose()?,
+        label: patch.label.map(|l| check_text("label", l)).transpose()?,
+        metadata: patch.metadata,
+    };
+    let engine = state.engine().clone();
+    let rec = {
+        let e = engine.clone();
+        blocking(move || Ok(e.edit(id, &edit)?)).await?
+    };
+    engine.store().flush_async().await.map_err(ApiError::internal)?;
+    blocking(move || view(&engine, rec, true).map(Json)).await
+}
+
+/// Queue a failed shape again: a new job under its descriptor id (`202`, the job; its
+/// `Location` is the job). Only a failed shape can be retried (`409` otherwise).
+#[utoipa::path(
+    post, path = "/v1/shapes/{id}/retry", tag = "shapes",
+    params(("id" = String, Path, description = "Shape id")),
+    security((), ("bearer" = []), ("api_key" = [])),
+    responses((status = 202, description = "Queued again", body = JobView),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 404, body = ErrorBody),
+        (status = 409, description = "The shape has not failed", body = ErrorBody),
+        (status = 503, description = "Queue full (Retry-After), or shutting down", body = ErrorBody),
+        (status = 507, description = "Too little free disk space", body = ErrorBody))
+)]
+pub(crate) async fn retry(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    ApiPath(id): ApiPath<String>,
+) -> Result<Response, ApiError> {
+    state.authorize_write(&headers)?;
+    let id = parse_shape_id(&id)?;
+    let engine = state.engine().clone();
+    let depth = {
+        let e = engine.clone();
+        blocking(move || e.queue().depth().map_err(ApiError::internal)).await?
+    };
+    if depth >= state.config().workers.max_queue_depth {
+        return Err(ApiError::QueueFull {
+            depth,
+            retry_after_secs: state.config().workers.retry_after_secs,
+        });
+    }
+    let job_id = {
+        let e = engine.clone();
+        blocking(move || Ok(e.retry(id)?)).await?
+    };
+    engine.store().flush_async().await.map_err(ApiError::internal)?;
+    let job = blocking(move || {
+        let job = engine
+            .queue()
+            .job(job_id)
+            .map_err(ApiError::internal)?
+            .ok_or_else(|| ApiError::NotFound(format!("no job `{job_id}`")))?;
+        Ok(crate::routes::jobs::view_of(&engine, job))
+    })
+    .await?;
+    let location = state.url(&format!("/v1/jobs/{job_id}"));
+    Ok((StatusCode::ACCEPTED, [(header::LOCATION, location)], Json(job)).into_response())
+}
+
+/// The stored mesh: the cleaned geometry as OFF (`model/x-off`; what the descriptor was
+/// computed from: the upload's format, as read, is the shape's `format`). A point cloud is an
+/// OFF without faces.
+#[utoipa::path(
+    get, path = "/v1/shapes/{id}/mesh", tag = "shapes",
+    params(("id" = String, Path, description = "Shape id")),
+    responses((status = 200, description = "The mesh as OFF", content_type = "model/x-off", body = Vec<u8>),
+        (status = 404, body = ErrorBody))
+)]
+pub(crate) async fn mesh(
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<String>,
+) -> Result<Response, ApiError> {
+    let id = parse_shape_id(&id)?;
+    let engine = state.engine().clone();
+    let (bytes, file) = blocking(move || {
+        let rec = load_shape(&engine, id)?;
+        let bytes = engine.store().mesh_blob(&rec.mesh_hash).map_err(ApiError::internal)?;
+        Ok((bytes, format!("{id}.off")))
+    })
+    .await?;
+    let disposition = format!("attachment; filename=\"{file}\"");
+    Ok((
+        [
+            (header::CONTENT_TYPE, "model/x-off".to_string()),
+            (header::CONTENT_DISPOSITION, disposition),
+        ],
+        bytes,
+    )
+        .into_response())
 }
 
 /// The k nearest stored shapes of a ready shape (itself excluded).

@@ -1,0 +1,328 @@
+//! Operations on stored shapes and jobs over real HTTP (issue 16): editing a shape's name,
+//! label and metadata (`PATCH`), the duplicate-upload rule, cancelling a pending job,
+//! retrying a failed shape, and reading the stored mesh back.
+
+use std::time::Duration;
+
+use serde_json::{json, Value};
+use tdsearch_e2e::*;
+
+const WAIT: Duration = Duration::from_secs(120);
+
+fn patch(c: &reqwest::blocking::Client, url: &str, ct: &str, body: &str) -> (u16, Value) {
+    let r = c.patch(url).header("content-type", ct).body(body.to_string()).send().expect("patch");
+    let s = r.status().as_u16();
+    (s, r.json().unwrap_or(Value::Null))
+}
+
+fn post(c: &reqwest::blocking::Client, url: &str) -> (u16, Value) {
+    let r = c.post(url).send().expect("post");
+    let s = r.status().as_u16();
+    (s, r.json().unwrap_or(Value::Null))
+}
+
+fn ids(list: &Value) -> Vec<String> {
+    list["items"]
+        .as_array()
+        .or_else(|| list["hits"].as_array())
+        .expect("a list")
+        .iter()
+        .map(|v| v["id"].as_str().expect("id").to_string())
+        .collect()
+}
+
+#[test]
+fn edit_cancel_retry_and_read_the_mesh_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let meshes = mesh_family(3);
+    let off = |i: usize| to_off(&meshes[i].1);
+
+    // Phase 1, no workers: jobs stay pending, so they can be cancelled.
+    let mut cfg = test_config(dir.path());
+    cfg.workers.enabled = false;
+    let server = TestServer::start(cfg);
+    let meta = "%7B%22a%22%3A1%2C%22b%22%3A%7B%22c%22%3A2%7D%7D"; // {"a":1,"b":{"c":2}}
+    let (s, a) = upload(&c, &server.base, "?name=a&label=x", "model/x-off", off(0));
+    assert_eq!(s, 202, "{a}");
+    let (s, b) = upload(
+        &c,
+        &server.base,
+        &format!("?name=b&label=x&metadata={meta}"),
+        "model/x-off",
+        off(1),
+    );
+    assert_eq!(s, 202, "{b}");
+    let (s, third) = upload(&c, &server.base, "?label=x", "model/x-off", off(2));
+    assert_eq!(s, 202, "{third}");
+    let (a_id, a_job) = (a["shape_id"].as_str().unwrap(), a["job_id"].as_str().unwrap());
+    let b_id = b["shape_id"].as_str().unwrap();
+
+    // Cancel: the job and its shape fail with the reason; a second cancel is a conflict.
+    let (s, j) = post(&c, &server.url(&format!("/v1/jobs/{a_job}/cancel")));
+    assert_eq!(s, 200, "{j}");
+    assert_eq!(
+        (j["state"].as_str(), j["reason"].as_str()),
+        (Some("failed"), Some("cancelled by a client"))
+    );
+    let (s, v) = get_json(&c, &server.url(&format!("/v1/shapes/{a_id}")));
+    assert_eq!((s, v["status"].as_str()), (200, Some("failed")), "{v}");
+    assert!(v["reason"].as_str().unwrap().contains("cancelled"), "{v}");
+    let (s, e) = post(&c, &server.url(&format!("/v1/jobs/{a_job}/cancel")));
+    assert_eq!(s, 409, "{e}");
+    assert_error(&e, "conflict");
+    let (s, e) = post(&c, &server.url("/v1/jobs/00000000000000000000000000000001/cancel"));
+    assert_eq!(s, 404, "{e}");
+    let (s, e) = post(&c, &server.url("/v1/jobs/not-a-job/cancel"));
+    assert_eq!(s, 404, "{e}");
+    let (s, list) = get_json(&c, &server.url("/v1/jobs?status=pending"));
+    assert_eq!((s, ids(&list).len()), (200, 2), "two jobs left pending: {list}");
+
+    // Retry: a new pending job, 202 with its Location; a shape that has not failed is 409.
+    let r = c.post(server.url(&format!("/v1/shapes/{a_id}/retry"))).send().unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let location = r.headers()["location"].to_str().unwrap().to_string();
+    let retried: Value = r.json().unwrap();
+    let new_job = retried["id"].as_str().unwrap().to_string();
+    assert_ne!(new_job, a_job);
+    assert_eq!(location, format!("/v1/jobs/{new_job}"));
+    assert_eq!(
+        (retried["state"].as_str(), retried["attempts"].as_u64()),
+        (Some("pending"), Some(0))
+    );
+    let (_, v) = get_json(&c, &server.url(&format!("/v1/shapes/{a_id}")));
+    assert_eq!(
+        (v["status"].as_str(), v["job_id"].as_str()),
+        (Some("queued"), Some(new_job.as_str()))
+    );
+    let (s, e) = post(&c, &server.url(&format!("/v1/shapes/{a_id}/retry")));
+    assert_eq!(s, 409, "a queued shape is not retried: {e}");
+    let (s, _) = post(&c, &server.url(&format!("/v1/shapes/{}/retry", "f".repeat(32))));
+    assert_eq!(s, 404);
+
+    // PATCH: a merge patch of name, label and metadata; unknown fields and non-JSON refused.
+    let url_b = server.url(&format!("/v1/shapes/{b_id}"));
+    let body = r#"{"label": "y", "metadata": {"b": {"c": null, "d": 3}, "e": "f"}}"#;
+    let (s, v) = patch(&c, &url_b, "application/merge-patch+json", body);
+    assert_eq!(s, 200, "{v}");
+    assert_eq!(v["label"], "y");
+    assert_eq!(v["name"], "b", "a field left out stays");
+    assert_eq!(v["metadata"], json!({"a": 1, "b": {"d": 3}, "e": "f"}));
+    let (s, v) = patch(&c, &url_b, "application/json", r#"{"name": null}"#);
+    assert_eq!((s, v["name"].clone()), (200, Value::Null), "null removes: {v}");
+    let (s, e) = patch(&c, &url_b, "application/json", r#"{"status": "ready"}"#);
+    assert_eq!(s, 422, "only name, label and metadata can be edited: {e}");
+    let (s, e) = patch(&c, &url_b, "application/json", r#"{"metadata": [1]}"#);
+    assert_eq!(s, 422, "{e}");
+    let (s, e) =
+        patch(&c, &url_b, "application/json", &json!({"label": "l".repeat(300)}).to_string());
+    assert_eq!(s, 422, "{e}");
+    let (s, e) = patch(&c, &url_b, "text/plain", r#"{"label": "z"}"#);
+    assert_eq!(s, 415, "{e}");
+    let (s, e) = patch(&c, &url_b, "application/json", "{not json");
+    assert_eq!(s, 400, "{e}");
+    let (s, _) =
+        patch(&c, &server.url(&format!("/v1/shapes/{}", "0".repeat(32))), "application/json", "{}");
+    assert_eq!(s, 404);
+    let (_, list) = get_json(&c, &server.url("/v1/shapes?label=y"));
+    assert_eq!(ids(&list), vec![b_id.to_string()], "the label index follows the edit");
+    let (_, list) = get_json(&c, &server.url("/v1/shapes?label=x"));
+    assert_eq!(ids(&list).len(), 2, "{list}");
+
+    // The stored mesh, as the canonical OFF.
+    let r = c.get(server.url(&format!("/v1/shapes/{b_id}/mesh"))).send().unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    assert_eq!(r.headers()["content-type"], "model/x-off");
+    let bytes = r.bytes().unwrap();
+    let back = tdsearch_mesh::read_mesh(&bytes, None, &Default::default()).expect("an OFF");
+    assert_eq!(back.mesh.n_vertices(), meshes[1].1.n_vertices());
+    assert_eq!(back.mesh.n_faces(), meshes[1].1.n_faces());
+    let (s, _) = get_json(&c, &server.url(&format!("/v1/shapes/{}/mesh", "0".repeat(32))));
+    assert_eq!(s, 404);
+
+    // A duplicate upload changes nothing and says which of its fields it did not apply.
+    let (s, d) = upload(&c, &server.base, "?name=b2&label=y", "model/x-off", off(1));
+    assert_eq!(s, 200, "{d}");
+    assert_eq!((d["duplicate"].as_bool(), d["ignored"].clone()), (Some(true), json!(["name"])));
+    let (s, d) = upload(&c, &server.base, "", "model/x-off", off(1));
+    assert_eq!(s, 200, "{d}");
+    assert!(d.get("ignored").is_none(), "nothing given, nothing ignored: {d}");
+    server.stop();
+
+    // Phase 2, with workers: the retried job is computed; the edits survived the restart.
+    let server = TestServer::start(test_config(dir.path()));
+    for id in [a_id, b_id] {
+        let v = wait_done(&c, &server.base, id, WAIT);
+        assert_eq!(v["status"], "ready", "{v}");
+    }
+    let (_, v) = get_json(&c, &server.url(&format!("/v1/shapes/{b_id}")));
+    assert_eq!((v["label"].as_str(), v["name"].clone()), (Some("y"), Value::Null), "{v}");
+    let (s, e) = post(&c, &server.url(&format!("/v1/jobs/{new_job}/cancel")));
+    assert_eq!(s, 409, "a done job is not cancelled: {e}");
+    let (s, e) = post(&c, &server.url(&format!("/v1/shapes/{a_id}/retry")));
+    assert_eq!(s, 409, "a ready shape is not retried: {e}");
+    // Searches filter on the edited label at once.
+    let (s, hits) = get_json(&c, &server.url(&format!("/v1/shapes/{a_id}/similar?label=y")));
+    assert_eq!(s, 200, "{hits}");
+    assert_eq!(ids(&hits), vec![b_id.to_string()]);
+    let (_, v) = patch(
+        &c,
+        &server.url(&format!("/v1/shapes/{b_id}")),
+        "application/json",
+        r#"{"label": "x"}"#,
+    );
+    assert_eq!(v["label"], "x");
+    let (_, hits) = get_json(&c, &server.url(&format!("/v1/shapes/{a_id}/similar?label=y")));
+    assert!(ids(&hits).is_empty(), "{hits}");
+    let (_, hits) = get_json(&c, &server.url(&format!("/v1/shapes/{a_id}/similar?label=x")));
+    assert_eq!(ids(&hits).len(), 2, "{hits}");
+    let m = c.get(server.url("/metrics")).send().unwrap().text().unwrap();
+    assert!(
+        !m.lines().any(|l| l.starts_with("tdsearch_http_undocumented_responses_total{")),
+        "responses the OpenAPI document does not declare:\n{m}"
+    );
+    server.stop();
+
+    // With API keys, every write here needs one.
+    let mut cfg = test_config(dir.path());
+    cfg.server.api_keys = vec!["secret-key-1".into()];
+    let server = TestServer::start(cfg);
+    let (s, _) = patch(&c, &server.url(&format!("/v1/shapes/{b_id}")), "application/json", "{}");
+    assert_eq!(s, 401);
+    let (s, _) = post(&c, &server.url(&format!("/v1/shapes/{a_id}/retry")));
+    assert_eq!(s, 401);
+    let (s, _) = post(&c, &server.url(&format!("/v1/jobs/{new_job}/cancel")));
+    assert_eq!(s, 401);
+    let r = c
+        .patch(server.url(&format!("/v1/shapes/{b_id}")))
+        .header("authorization", "Bearer secret-key-1")
+        .header("content-type", "application/json")
+        .body(r#"{"metadata": null}"#)
+        .send()
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    assert_eq!(r.json::<Value>().unwrap()["metadata"], json!({}));
+    server.stop();
+}
+
+/// Several `file` parts in one upload are several shapes, each answered as its own upload
+/// would have been (207); `POST /v1/search/batch` answers many queries in order, each as
+/// `/similar` or `/search` would have.
+#[test]
+fn batch_uploads_and_batch_searches() {
+    use reqwest::blocking::multipart::{Form, Part};
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let server = TestServer::start(test_config(dir.path()));
+    let family = mesh_family(6);
+    let part = |i: usize| Part::bytes(to_off(&family[i].1)).file_name(format!("m{i}.off"));
+    let form = Form::new()
+        .text("label", "batch")
+        .part("file", part(0))
+        .part("file", part(1))
+        .part("file", Part::bytes(Vec::new()).file_name("empty.off"))
+        .part("file", Part::bytes(b"hello".to_vec()).file_name("notes.txt"))
+        .part("file", part(0))
+        .part("file", part(2));
+    let r = c.post(server.url("/v1/shapes")).multipart(form).send().unwrap();
+    assert_eq!(r.status().as_u16(), 207);
+    let v: Value = r.json().unwrap();
+    let items = v["items"].as_array().unwrap();
+    let statuses: Vec<u64> = items.iter().map(|i| i["status"].as_u64().unwrap()).collect();
+    assert_eq!(statuses[..3], [202, 202, 400], "{v}");
+    assert!(statuses[3] == 400 || statuses[3] == 415, "{v}");
+    assert_eq!(statuses[4..], [200, 202], "{v}");
+    assert_eq!((v["stored"].as_u64(), v["refused"].as_u64()), (Some(4), Some(2)), "{v}");
+    let files: Vec<&str> = items.iter().map(|i| i["file"].as_str().unwrap()).collect();
+    assert_eq!(files, ["m0.off", "m1.off", "empty.off", "notes.txt", "m0.off", "m2.off"]);
+    assert_eq!(items[4]["shape_id"], items[0]["shape_id"], "the repeat is the first shape");
+    assert_eq!(items[4]["duplicate"], true);
+    assert!(items[2]["error"]["code"].is_string() && items[2].get("shape_id").is_none());
+    let ids: Vec<String> =
+        [0, 1, 5].iter().map(|&i| items[i]["shape_id"].as_str().unwrap().to_string()).collect();
+    for (id, name) in ids.iter().zip(["m0", "m1", "m2"]) {
+        let v = wait_done(&c, &server.base, id, WAIT);
+        assert_eq!((v["status"].as_str(), v["name"].as_str()), (Some("ready"), Some(name)));
+        assert_eq!(v["label"], "batch", "the form's label applies to every file");
+    }
+    // Rules of a batch: no `name` (each file has its own), no `wait`.
+    let form = Form::new().text("name", "x").part("file", part(3)).part("file", part(4));
+    let r = c.post(server.url("/v1/shapes")).multipart(form).send().unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+    let form = Form::new().part("file", part(3)).part("file", part(4));
+    let r = c.post(server.url("/v1/shapes?wait=5")).multipart(form).send().unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+    // The single-file answer is unchanged by all this.
+    let r = c.post(server.url("/v1/shapes")).multipart(Form::new().part("file", part(3))).send();
+    let one: Value = r.unwrap().json().unwrap();
+    assert!(one["shape_id"].is_string() && one.get("items").is_none(), "{one}");
+    let fourth = one["shape_id"].as_str().unwrap().to_string();
+    wait_done(&c, &server.base, &fourth, WAIT);
+
+    // Batch search: shape ids and descriptors, in order, each as it would be alone.
+    let (_, a) = get_json(&c, &server.url(&format!("/v1/shapes/{}", ids[0])));
+    let a_desc = a["descriptor"]["values"].clone();
+    let body = json!({
+        "k": 3,
+        "queries": [
+            {"shape_id": ids[0]},
+            {"shape_id": ids[1]},
+            {"descriptor": a_desc},
+            {"shape_id": "0".repeat(32)},
+            {},
+            {"shape_id": ids[2], "descriptor": a_desc},
+            {"descriptor": [1.0, 2.0]},
+        ]
+    });
+    let r = c.post(server.url("/v1/search/batch")).json(&body).send().unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let v: Value = r.json().unwrap();
+    let results = v["results"].as_array().unwrap();
+    let statuses: Vec<u64> = results.iter().map(|r| r["status"].as_u64().unwrap()).collect();
+    assert_eq!(statuses, [200, 200, 200, 404, 422, 422, 422], "{v}");
+    for (i, id) in ids[..2].iter().enumerate() {
+        let (_, alone) = get_json(&c, &server.url(&format!("/v1/shapes/{id}/similar?k=3")));
+        assert_eq!(results[i]["result"]["hits"], alone["hits"], "query {i} as /similar");
+        assert_eq!(results[i]["result"]["query"], json!(id));
+    }
+    let hits = results[2]["result"]["hits"].as_array().unwrap();
+    assert_eq!(hits[0]["id"], json!(ids[0]));
+    assert_eq!(hits[0]["distance"].as_f64(), Some(0.0));
+    let alone = c
+        .post(server.url("/v1/search?k=3"))
+        .json(&json!({"descriptor": a_desc}))
+        .send()
+        .unwrap()
+        .json::<Value>()
+        .unwrap();
+    assert_eq!(results[2]["result"]["hits"], alone["hits"], "as /search");
+    assert_error(&results[3], "not_found");
+    // A label filter and `exact` apply to every query.
+    let body = json!({"k": 10, "labels": ["batch"], "exact": true,
+        "queries": [{"shape_id": fourth}, {"descriptor": a_desc}]});
+    let v: Value =
+        c.post(server.url("/v1/search/batch")).json(&body).send().unwrap().json().unwrap();
+    for r in v["results"].as_array().unwrap() {
+        let hits = r["result"]["hits"].as_array().unwrap();
+        assert_eq!(hits.len(), 3, "the three shapes labelled batch: {r}");
+        assert!(hits.iter().all(|h| h["label"] == "batch"), "{r}");
+        assert_eq!(r["result"]["search"], "exact");
+    }
+    // Whole-request limits.
+    let many: Vec<Value> = (0..257).map(|_| json!({"descriptor": a_desc})).collect();
+    for bad in [
+        json!({"queries": many}),
+        json!({"queries": []}),
+        json!({"k": 0, "queries": [{"descriptor": a_desc}]}),
+        json!({"queries": [], "extra": 1}),
+    ] {
+        let r = c.post(server.url("/v1/search/batch")).json(&bad).send().unwrap();
+        assert_eq!(r.status().as_u16(), 422, "{bad}");
+    }
+    let m = c.get(server.url("/metrics")).send().unwrap().text().unwrap();
+    assert!(
+        !m.lines().any(|l| l.starts_with("tdsearch_http_undocumented_responses_total{")),
+        "responses the OpenAPI document does not declare:\n{m}"
+    );
+    server.stop();
+}
