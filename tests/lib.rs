@@ -456,6 +456,29 @@ pub fn wait_done(c: &reqwest::blocking::Client, base: &str, id: &str, timeout: D
     }
 }
 
+/// No response so far had a status the OpenAPI document does not declare for its route
+/// (`tdsearch_http_undocumented_responses_total`, crates/server/src/contract.rs). `/metrics`
+/// needs an admin key when keys are configured: pass it, or the check would read nothing.
+pub fn assert_contract_held(c: &reqwest::blocking::Client, base: &str, admin_key: Option<&str>) {
+    let mut req = c.get(format!("{base}/metrics"));
+    if let Some(k) = admin_key {
+        req = req.bearer_auth(k);
+    }
+    let r = req.send().expect("GET /metrics");
+    assert_eq!(r.status().as_u16(), 200, "GET /metrics");
+    let m = r.text().expect("metrics text");
+    assert!(m.contains("tdsearch_http_requests_total"), "metrics without request counts:\n{m}");
+    let undocumented: Vec<&str> = m
+        .lines()
+        .filter(|l| l.starts_with("tdsearch_http_undocumented_responses_total{"))
+        .collect();
+    assert!(
+        undocumented.is_empty(),
+        "responses the OpenAPI document does not declare:\n{}",
+        undocumented.join("\n")
+    );
+}
+
 /// Asserts that a response body has the error shape with `code`.
 pub fn assert_error(v: &Value, code: &str) {
     assert_eq!(v["error"]["code"].as_str(), Some(code), "body: {v}");

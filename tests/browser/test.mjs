@@ -75,8 +75,9 @@ function startProxy(origin) {
   return new Promise((resolve) => server.listen(0, '127.0.0.1', () => resolve(server)));
 }
 
-async function api(pathAndQuery, init) {
-  const resp = await fetch(`${ctx.origin}${BASE_PATH}/${pathAndQuery}`, init);
+/** A request to the API of the server at `origin` (default: the main one), answered as {status, json}. */
+async function api(pathAndQuery, init, origin = ctx.origin) {
+  const resp = await fetch(`${origin}${BASE_PATH}/${pathAndQuery}`, init);
   const text = await resp.text();
   return { status: resp.status, json: text ? JSON.parse(text) : null };
 }
@@ -149,6 +150,12 @@ function viewStats(page) {
 
 const meshFile = (name, mesh) => ({ name, mimeType: 'application/octet-stream', buffer: Buffer.from(mesh.text) });
 
+/** An OFF file the service refuses (400 malformed_mesh): a coordinate is not a number. */
+const BROKEN_OFF = 'OFF\n3 1 0\n0 0 0\n1 0 0\n0 one 0\n3 0 1 2\n';
+
+/** The row of a shape in the stored-shape list. */
+const rowOf = (page, id) => page.locator(`#shape-rows tr[data-id="${id}"]`);
+
 before(async () => {
   fs.mkdirSync(ARTIFACTS, { recursive: true });
   ctx.tmp = fs.mkdtempSync(path.join(os.tmpdir(), 'tdsearch-browser-'));
@@ -204,7 +211,7 @@ test('the page loads under the base path, keyboard first', async () => {
 
 test('a malformed mesh is rejected with the API error message', async () => {
   const page = ctx.page;
-  const bad = 'OFF\n3 1 0\n0 0 0\n1 0 0\n0 one 0\n3 0 1 2\n';
+  const bad = BROKEN_OFF;
   await page.setInputFiles('#file-input', { name: 'broken.off', mimeType: 'application/octet-stream', buffer: Buffer.from(bad) });
   await page.click('#submit-button');
   await page.waitForSelector('#error:not([hidden])', { timeout: 30_000 });
@@ -305,16 +312,19 @@ test('the neighbour gallery shows the other shape with its distance; the 3D view
   await page.screenshot({ path: path.join(ARTIFACTS, 'page.png'), fullPage: true });
 });
 
-test('axe-core finds no WCAG 2 A/AA violation on the filled page', async () => {
-  const page = ctx.page;
+/** Runs axe-core (WCAG 2.0/2.1 A and AA rules) on the page as it is: the violations found, described. */
+async function axeViolations(page) {
   // Evaluated over the DevTools protocol, so the page's CSP (no inline scripts) stays on.
-  await page.evaluate(fs.readFileSync(AXE, 'utf8'));
+  if (!await page.evaluate(() => !!window.axe)) await page.evaluate(fs.readFileSync(AXE, 'utf8'));
   const result = await page.evaluate(() => window.axe.run(document, {
     runOnly: { type: 'tag', values: ['wcag2a', 'wcag2aa', 'wcag21a', 'wcag21aa'] },
   }));
-  const found = result.violations.map((v) => `${v.id} (${v.impact}): ${v.help} at ${v.nodes.slice(0, 3).map((n) => n.target.join(' ')).join('; ')}`);
-  assert.deepEqual(found, []);
   assert.ok(result.passes.length > 10, 'axe ran its rules');
+  return result.violations.map((v) => `${v.id} (${v.impact}): ${v.help} at ${v.nodes.slice(0, 3).map((n) => n.target.join(' ')).join('; ')}`);
+}
+
+test('axe-core finds no WCAG 2 A/AA violation on the filled page', async () => {
+  assert.deepEqual(await axeViolations(ctx.page), []);
 });
 
 test('clicking a neighbour makes it the query', async () => {
@@ -492,6 +502,206 @@ test('works behind a reverse proxy that adds its own prefix', async () => {
   await page.close();
 });
 
+test('several files chosen at once go up in one multipart request, with each file\'s outcome', async () => {
+  const page = ctx.page;
+  const files = [
+    meshFile('pebble.off', icosphere(2, [1, 0.8, 1.2])),
+    meshFile('donut.off', torus(1, 0.5, 32, 14)),
+    { name: 'broken.off', mimeType: 'application/octet-stream', buffer: Buffer.from(BROKEN_OFF) },
+  ];
+  await page.setInputFiles('#file-input', files);
+  await waitText(page, '#drop-file', '3 files');
+  await waitText(page, '#query-name', 'pebble.off (preview, the first of 3 files');
+  assert.ok(await page.locator('#name-input').isDisabled(), 'one name for several files is offered');
+  await page.fill('#label-input', 'batch');
+  const isUpload = (r) => r.method() === 'POST' && new URL(r.url()).pathname.endsWith('/v1/shapes');
+  const uploads = [];
+  const onRequest = (r) => { if (isUpload(r)) uploads.push(r); };
+  page.on('request', onRequest);
+  const answered = page.waitForResponse((resp) => isUpload(resp.request()));
+  await page.click('#submit-button');
+  // One multipart request (Chromium does not expose file-backed bodies; the 207 answer with an
+  // item per file shows every file went in it, and that no `name` did: that would be a 422).
+  const resp = await answered;
+  assert.equal(resp.status(), 207);
+  const ans = await resp.json();
+  assert.match(resp.request().headers()['content-type'], /^multipart\/form-data; boundary=/);
+  assert.deepEqual(ans.items.map((i) => [i.file, i.status]), [['pebble.off', 202], ['donut.off', 202], ['broken.off', 400]]);
+  // Each file's outcome: the two stored ones followed until ready, the bad one with the API's message.
+  await page.waitForFunction(() => document.querySelectorAll('#batch-results li[data-state="ready"]').length === 2,
+    null, { timeout: READY_TIMEOUT });
+  await waitText(page, '#status', '3 files uploaded in one request: 2 ready, 1 refused');
+  page.off('request', onRequest);
+  assert.equal(uploads.length, 1, `${uploads.length} upload requests`);
+  const refused = page.locator('#batch-results li[data-file="broken.off"]');
+  assert.equal(await refused.getAttribute('data-state'), 'refused');
+  const shown = await refused.textContent();
+  assert.ok(shown.includes(ans.items[2].error.message) && shown.includes('HTTP 400'), shown);
+  for (const item of ans.items.slice(0, 2)) {
+    const li = page.locator(`#batch-results li[data-file="${item.file}"]`);
+    assert.match(await li.textContent(), new RegExp(`stored as shape ${item.shape_id.slice(0, 8)}, ready`));
+    const rec = await api(`v1/shapes/${item.shape_id}`);
+    assert.equal(rec.json.status, 'ready');
+    assert.equal(rec.json.label, 'batch');
+    assert.equal(rec.json.name, item.file.replace(/\.off$/, ''));
+    await rowOf(page, item.shape_id).waitFor();
+  }
+  ctx.ids.batch = ans.items.slice(0, 2).map((i) => i.shape_id);
+  await page.screenshot({ path: path.join(ARTIFACTS, 'batch.png'), fullPage: true });
+  assert.deepEqual(await axeViolations(page), [], 'axe on the batch results');
+  // Show opens one of them as the query.
+  await page.locator('#batch-results li[data-file="donut.off"] button').click();
+  await waitText(page, '#query-name', 'donut');
+  // One file again: the name field is back, suggested from the file.
+  await page.setInputFiles('#file-input', meshFile('egg.off', icosphere(3, [1, 1, 1.6])));
+  assert.ok(await page.locator('#name-input').isEnabled());
+  assert.equal(await page.inputValue('#name-input'), 'egg');
+  await page.fill('#label-input', '');
+});
+
+test('a shape\'s name, label and metadata are edited with a JSON merge patch', async () => {
+  const page = ctx.page;
+  const id = ctx.ids.sphere;
+  const patches = [];
+  const onRequest = (r) => { if (r.method() === 'PATCH') patches.push(r); };
+  page.on('request', onRequest);
+  try {
+    await rowOf(page, id).locator('button.edit').click();
+    await page.locator('#edit-dialog').waitFor();
+    assert.equal(await page.inputValue('#edit-name'), 'sphere');
+    assert.equal(await page.inputValue('#edit-label'), 'round');
+    assert.deepEqual(JSON.parse(await page.inputValue('#edit-metadata')), {});
+    // Metadata that is not a JSON object is refused in the page, before anything is sent.
+    for (const bad of ['["not", "an object"]', '{"source": "browser test"']) {
+      await page.fill('#edit-metadata', bad);
+      await page.click('#edit-save');
+      await waitText(page, '#edit-error', 'Metadata must be a JSON object');
+      assert.equal(await page.getAttribute('#edit-metadata', 'aria-invalid'), 'true');
+    }
+    assert.equal(patches.length, 0, 'invalid metadata was sent');
+    await page.screenshot({ path: path.join(ARTIFACTS, 'edit.png'), fullPage: false });
+    assert.deepEqual(await axeViolations(page), [], 'axe on the edit dialog');
+    // Only what changed is sent, as application/merge-patch+json.
+    await page.fill('#edit-label', 'ball');
+    await page.fill('#edit-metadata', '{"source": "browser test", "tags": {"colour": "grey"}}');
+    const sent = page.waitForRequest((r) => r.method() === 'PATCH');
+    await page.click('#edit-save');
+    const req = await sent;
+    assert.ok(req.url().endsWith(`/v1/shapes/${id}`), req.url());
+    assert.equal(req.headers()['content-type'], 'application/merge-patch+json');
+    assert.deepEqual(req.postDataJSON(), { label: 'ball', metadata: { source: 'browser test', tags: { colour: 'grey' } } });
+    await page.locator('#edit-dialog').waitFor({ state: 'hidden' });
+    await waitText(page, '#list-status', 'Saved sphere: name “sphere”, label “ball”, metadata {"source":"browser test","tags":{"colour":"grey"}}');
+    await waitText(page, `#shape-rows tr[data-id="${id}"]`, 'ball');
+    let rec = await api(`v1/shapes/${id}`);
+    assert.equal(rec.json.label, 'ball');
+    assert.deepEqual(rec.json.metadata, { source: 'browser test', tags: { colour: 'grey' } });
+    // The detail shows it, and the label filter finds the shape by its new label.
+    await rowOf(page, id).locator('button[aria-label^="Show"]').click();
+    await waitText(page, '#query-meta', 'label ball');
+    await waitText(page, '#query-meta', 'metadata {"source":"browser test","tags":{"colour":"grey"}}');
+    await page.fill('#label-filter', 'ball');
+    await page.press('#label-filter', 'Enter');
+    await page.waitForFunction((want) => [...document.querySelectorAll('#shape-rows tr')].map((tr) => tr.dataset.id).join() === want, id);
+    await page.fill('#label-filter', '');
+    await page.press('#label-filter', 'Enter');
+    await page.waitForFunction(() => document.querySelectorAll('#shape-rows tr').length === 3);
+    // A key deleted from the text area is removed with null; the query panel's Edit button opens the same dialog.
+    await page.click('#edit-shape');
+    await page.locator('#edit-dialog').waitFor();
+    await page.fill('#edit-metadata', '{"source": "browser test"}');
+    const second = page.waitForRequest((r) => r.method() === 'PATCH');
+    await page.click('#edit-save');
+    assert.deepEqual((await second).postDataJSON(), { metadata: { tags: null } });
+    await page.locator('#edit-dialog').waitFor({ state: 'hidden' });
+    await waitText(page, '#query-meta', 'metadata {"source":"browser test"}');
+    rec = await api(`v1/shapes/${id}`);
+    assert.deepEqual(rec.json.metadata, { source: 'browser test' });
+
+    // The service's own error is shown in the dialog: here the shape was deleted meanwhile (404).
+    const gone = ctx.ids.batch[0];
+    await rowOf(page, gone).locator('button.edit').click();
+    await page.locator('#edit-dialog').waitFor();
+    assert.equal((await api(`v1/shapes/${gone}`, { method: 'DELETE' })).status, 204);
+    const direct = await api(`v1/shapes/${gone}`, {
+      method: 'PATCH', headers: { 'Content-Type': 'application/merge-patch+json' }, body: '{"label": "late"}',
+    });
+    assert.equal(direct.status, 404);
+    await page.fill('#edit-label', 'late');
+    await page.click('#edit-save');
+    await waitText(page, '#edit-error', direct.json.error.message);
+    await waitText(page, '#edit-error', 'HTTP 404');
+    assert.ok(await page.locator('#edit-dialog').isVisible(), 'the dialog stays open after an error');
+    await page.click('#edit-cancel');
+    await page.locator('#edit-dialog').waitFor({ state: 'hidden' });
+    await page.click('#refresh-list');
+    await page.waitForFunction(() => document.querySelectorAll('#shape-rows tr').length === 2);
+  } finally {
+    page.off('request', onRequest);
+  }
+});
+
+test('a failed shape shows its reason, and Retry queues it again until it is ready', async () => {
+  // A real failed shape: uploaded to a server without workers (its job stays pending), its job
+  // cancelled; then the same data directory served with workers, where it stays failed.
+  const dir = path.join(ctx.tmp, 'data-retry');
+  const pebble = icosphere(2, [1, 0.8, 1.2]);
+  let { child, origin } = await startServer(ctx.bin, dir, { TDSEARCH__WORKERS__ENABLED: 'false' }, 'server-retry-1.log');
+  let id;
+  try {
+    const form = new FormData();
+    form.append('label', 'retried');
+    form.append('file', new Blob([pebble.text]), 'pebble.off');
+    const up = await api('v1/shapes', { method: 'POST', body: form }, origin);
+    assert.equal(up.status, 202, JSON.stringify(up.json));
+    id = up.json.shape_id;
+    const cancelled = await api(`v1/jobs/${up.json.job_id}/cancel`, { method: 'POST' }, origin);
+    assert.equal(cancelled.status, 200, JSON.stringify(cancelled.json));
+    assert.equal(cancelled.json.state, 'failed');
+  } finally {
+    await stopServer(child);
+  }
+  ({ child, origin } = await startServer(ctx.bin, dir, {}, 'server-retry-2.log'));
+  ctx.retryOrigin = origin;
+  const page = await newPage();
+  try {
+    const failed = (await api(`v1/shapes/${id}`, undefined, origin)).json;
+    assert.equal(failed.status, 'failed');
+    assert.ok(failed.reason, 'a failed shape has a reason');
+    await page.goto(`${origin}${BASE_PATH}/`);
+    const row = rowOf(page, id);
+    await row.waitFor();
+    assert.match(await row.locator('td.state').textContent(), new RegExp(`^failed${failed.reason}$`));
+    // Shown as the query: its reason and a Retry button there too.
+    await row.locator('button[aria-label^="Show"]').click();
+    await waitText(page, '#query-meta', `status failed, reason: ${failed.reason}`);
+    assert.ok(await page.locator('#retry-shape').isVisible(), 'no Retry button in the query panel');
+    await page.screenshot({ path: path.join(ARTIFACTS, 'failed.png'), fullPage: true });
+    assert.deepEqual(await axeViolations(page), [], 'axe on a failed shape');
+    // Retry from the list: POST .../retry (202, a new pending job), then followed like an upload.
+    const answered = page.waitForResponse((r) => r.request().method() === 'POST' && r.url().endsWith(`/v1/shapes/${id}/retry`));
+    await row.locator('button.retry').click();
+    const resp = await answered;
+    assert.equal(resp.status(), 202);
+    const job = await resp.json();
+    assert.equal(job.shape_id, id);
+    assert.notEqual(job.state, 'failed');
+    await waitText(page, '#status', 'is ready', READY_TIMEOUT);
+    assert.ok(await page.locator('#job li[data-step="ready"].done').count(), 'the progress shows ready');
+    assert.ok(await page.locator('#error').isHidden());
+    await waitText(page, `#shape-rows tr[data-id="${id}"] td.state`, 'ready');
+    assert.equal(await row.locator('button.retry').count(), 0, 'a ready shape offers Retry');
+    await page.waitForFunction(() => Number(document.querySelector('#viewer').dataset.triangles) > 0);
+    assert.ok(await page.locator('#retry-shape').isHidden());
+    const ready = (await api(`v1/shapes/${id}`, undefined, origin)).json;
+    assert.equal(ready.status, 'ready');
+    assert.equal(ready.job_id, job.id);
+  } finally {
+    await page.close();
+    await stopServer(child);
+  }
+});
+
 test('with API keys configured, writes need the key typed into the page', async () => {
   const key = 'browser-test-key-0123';
   const { child, origin } = await startServer(ctx.bin, path.join(ctx.tmp, 'data-keys'),
@@ -513,6 +723,15 @@ test('with API keys configured, writes need the key typed into the page', async 
     await page.click('#submit-button');
     await waitText(page, '#status', 'is ready', READY_TIMEOUT);
     assert.ok(await page.locator('#error').isHidden());
+    // An edit sends the key the same way.
+    const id = await page.locator('#viewer').getAttribute('data-shape-id');
+    await rowOf(page, id).locator('button.edit').click();
+    await page.fill('#edit-label', 'keyed');
+    const sent = page.waitForRequest((r) => r.method() === 'PATCH');
+    await page.click('#edit-save');
+    assert.equal((await sent).headers().authorization, `Bearer ${key}`);
+    await waitText(page, `#shape-rows tr[data-id="${id}"]`, 'keyed');
+    assert.equal((await api(`v1/shapes/${id}`, undefined, origin)).json.label, 'keyed');
     await page.reload();
     assert.equal(await page.inputValue('#api-key'), key, 'the key survives a reload of the tab');
   } finally {
@@ -523,7 +742,7 @@ test('with API keys configured, writes need the key typed into the page', async 
 
 test('the page made no request outside its origin and raised no script error', () => {
   const origins = new Set(ctx.requests.map((u) => new URL(u).origin));
-  const allowed = new Set([ctx.origin, new URL(ctx.proxyUrl).origin, ctx.keyOrigin].filter(Boolean));
+  const allowed = new Set([ctx.origin, new URL(ctx.proxyUrl).origin, ctx.keyOrigin, ctx.retryOrigin].filter(Boolean));
   for (const o of origins) assert.ok(allowed.has(o), `request to ${o}`);
   assert.ok(ctx.requests.length > 10);
   assert.deepEqual(ctx.pageErrors, []);

@@ -9,9 +9,11 @@ use serde_json::{json, Value};
 use tdsearch_e2e::*;
 use tdsearch_mesh::TriMesh;
 
+mod access;
 mod isolation;
 mod nats;
 mod operations;
+mod snapshots;
 
 const WAIT: Duration = Duration::from_secs(120);
 
@@ -207,7 +209,7 @@ fn formats_similar_bruteforce_and_restart() {
     assert_eq!(j["shape_id"].as_str(), Some(ids[1].as_str()));
 
     // Metrics and OpenAPI.
-    assert_contract_held(&c, &server.base);
+    assert_contract_held(&c, &server.base, None);
     let m = c.get(server.url("/metrics")).send().unwrap().text().unwrap();
     for name in [
         "tdsearch_queue_depth",
@@ -655,23 +657,8 @@ fn every_error_status_from_real_requests() {
     let (s, _) = get_json(&c, &server.url("/healthz"));
     assert_eq!(s, 200, "still alive");
     // Every status above, each error on purpose, is one the OpenAPI document declares.
-    assert_contract_held(&c, &server.base);
+    assert_contract_held(&c, &server.base, Some("key-0123456789"));
     server.stop();
-}
-
-/// No response so far had a status the OpenAPI document does not declare for its route
-/// (`tdsearch_http_undocumented_responses_total`, crates/server/src/contract.rs).
-fn assert_contract_held(c: &reqwest::blocking::Client, base: &str) {
-    let m = c.get(format!("{base}/metrics")).send().unwrap().text().unwrap();
-    let undocumented: Vec<&str> = m
-        .lines()
-        .filter(|l| l.starts_with("tdsearch_http_undocumented_responses_total{"))
-        .collect();
-    assert!(
-        undocumented.is_empty(),
-        "responses the OpenAPI document does not declare:\n{}",
-        undocumented.join("\n")
-    );
 }
 
 /// Kill the server with SIGKILL while jobs are queued and running; after a restart every

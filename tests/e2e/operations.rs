@@ -176,11 +176,7 @@ fn edit_cancel_retry_and_read_the_mesh_back() {
     assert!(ids(&hits).is_empty(), "{hits}");
     let (_, hits) = get_json(&c, &server.url(&format!("/v1/shapes/{a_id}/similar?label=x")));
     assert_eq!(ids(&hits).len(), 2, "{hits}");
-    let m = c.get(server.url("/metrics")).send().unwrap().text().unwrap();
-    assert!(
-        !m.lines().any(|l| l.starts_with("tdsearch_http_undocumented_responses_total{")),
-        "responses the OpenAPI document does not declare:\n{m}"
-    );
+    assert_contract_held(&c, &server.base, None);
     server.stop();
 
     // With API keys, every write here needs one.
@@ -319,10 +315,6 @@ fn batch_uploads_and_batch_searches() {
         let r = c.post(server.url("/v1/search/batch")).json(&bad).send().unwrap();
         assert_eq!(r.status().as_u16(), 422, "{bad}");
     }
-    let m = c.get(server.url("/metrics")).send().unwrap().text().unwrap();
-    assert!(
-        !m.lines().any(|l| l.starts_with("tdsearch_http_undocumented_responses_total{")),
-        "responses the OpenAPI document does not declare:\n{m}"
-    );
+    assert_contract_held(&c, &server.base, None);
     server.stop();
 }

@@ -86,6 +86,65 @@ export async function uploadShape(file, { name, label } = {}) {
   return { httpStatus: r.status, ...r.json };
 }
 
+/** The most `file` parts one upload takes. */
+export const MAX_BATCH_FILES = 256;
+
+/**
+ * POST /v1/shapes as one multipart/form-data request with several `file` parts (and `label`,
+ * which applies to every file; each shape is named after its file). Answers 207
+ * {stored, refused, items: [{file, status, shape_id, job_id, duplicate, ignored, error}]},
+ * one item per file in order, each with the status its own upload would have had.
+ */
+export async function uploadShapes(files, { label } = {}) {
+  const form = new FormData();
+  if (label) form.append('label', label);
+  for (const file of files) form.append('file', file, file.name || 'mesh');
+  const r = await call('POST', 'v1/shapes', { body: form, write: true });
+  return { httpStatus: r.status, ...r.json };
+}
+
+/**
+ * PATCH /v1/shapes/{id} with a JSON merge patch (RFC 7396) of `name`, `label` and `metadata`:
+ * a field left out stays, `null` removes it. Answers the shape as it is now.
+ */
+export async function editShape(id, patch) {
+  const r = await call('PATCH', `v1/shapes/${encodeURIComponent(id)}`, {
+    body: JSON.stringify(patch),
+    headers: { 'Content-Type': 'application/merge-patch+json' },
+    write: true,
+  });
+  return r.json;
+}
+
+/** POST /v1/shapes/{id}/retry: queues a failed shape again. Answers its new job (202). */
+export async function retryShape(id) {
+  return (await call('POST', `v1/shapes/${encodeURIComponent(id)}/retry`, { write: true })).json;
+}
+
+/**
+ * The JSON merge patch (RFC 7396) that turns the object `from` into `to`: keys of `from` that
+ * `to` lacks are null (removed), objects on both sides are patched key by key, any other
+ * changed value is replaced. `{}` when nothing changed. (A merge patch cannot set a value to
+ * null: null always removes.)
+ */
+export function mergePatch(from, to) {
+  const isObject = (v) => v !== null && typeof v === 'object' && !Array.isArray(v);
+  const patch = {};
+  for (const key of Object.keys(from)) {
+    if (!Object.hasOwn(to, key)) patch[key] = null;
+  }
+  for (const [key, value] of Object.entries(to)) {
+    const old = from[key];
+    if (isObject(old) && isObject(value)) {
+      const inner = mergePatch(old, value);
+      if (Object.keys(inner).length) patch[key] = inner;
+    } else if (!Object.hasOwn(from, key) || JSON.stringify(old) !== JSON.stringify(value)) {
+      patch[key] = value;
+    }
+  }
+  return patch;
+}
+
 /** GET /v1/shapes/{id}. */
 export async function getShape(id, signal) {
   return (await call('GET', `v1/shapes/${encodeURIComponent(id)}`, { signal })).json;

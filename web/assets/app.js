@@ -1,7 +1,8 @@
-// The tdsearch page: upload (store or search-only), job progress, the query in 3D with its
-// temperature field, its TD histogram, its nearest neighbours, and the stored-shape list. A
-// file chosen or dropped is previewed at once (read in the page by meshparse.js), meshes and
-// point clouds alike.
+// The tdsearch page: upload (store or search-only; several files in one upload), job progress,
+// the query in 3D with its temperature field, its TD histogram, its nearest neighbours, and the
+// stored-shape list (edit a shape's name, label and metadata; retry a failed one). A file
+// chosen or dropped is previewed at once (read in the page by meshparse.js), meshes and point
+// clouds alike.
 import * as api from './api.js';
 import { Viewer, renderThumbnail, colormapCss } from './viewer.js';
 import { histogramPlot, highlightSeries, sparkline, seriesColour } from './plot.js';
@@ -12,17 +13,20 @@ const $ = (id) => document.getElementById(id);
 const ui = {
   form: $('upload-form'), drop: $('drop-zone'), file: $('file-input'), dropFile: $('drop-file'),
   name: $('name-input'), label: $('label-input'), k: $('k-input'), submit: $('submit-button'),
-  job: $('job'), status: $('status'), error: $('error'),
+  job: $('job'), status: $('status'), error: $('error'), batch: $('batch-results'),
   queryName: $('query-name'), queryMeta: $('query-meta'), canvas: $('viewer'), fallback: $('viewer-fallback'),
+  shapeActions: $('shape-actions'), editButton: $('edit-shape'), retryButton: $('retry-shape'),
   legendMin: $('legend-min'), legendMax: $('legend-max'), hist: $('histogram'),
   nnStatus: $('nn-status'), gallery: $('gallery'),
   listForm: $('list-form'), labelFilter: $('label-filter'), pageSize: $('page-size'), rows: $('shape-rows'),
   listStatus: $('list-status'), first: $('first-page'), prev: $('prev-page'), next: $('next-page'),
   pageNo: $('page-no'), refresh: $('refresh-list'), apiKey: $('api-key'),
+  editDialog: $('edit-dialog'), editForm: $('edit-form'), editWhich: $('edit-which'), editName: $('edit-name'),
+  editLabel: $('edit-label'), editMetadata: $('edit-metadata'), editError: $('edit-error'), editSave: $('edit-save'),
 };
 
 const state = {
-  file: null,
+  files: [], // the chosen files: one, or several for one batch upload
   suggestedName: '',
   query: null, // {kind: 'stored'|'search'|'preview', id?, title, descriptor, neighbours}
   loadToken: 0,
@@ -31,6 +35,7 @@ const state = {
   page: 0,
   nextCursor: null,
   fields: new Map(), // id -> field (small LRU)
+  editing: null, // the shape record the edit dialog was opened with
 };
 
 let viewer = null;
@@ -79,12 +84,20 @@ function sizeOf(mesh) {
 
 function setStatus(text) { ui.status.textContent = text; }
 
-function showError(err, prefix = '') {
-  if (!err) { ui.error.hidden = true; ui.error.textContent = ''; return; }
-  const msg = err instanceof api.ApiError
+/** An error as the page shows it: the service's own message, with its code and HTTP status. */
+function errorText(err, prefix = '') {
+  return err instanceof api.ApiError
     ? `${prefix}${err.message}${err.code && err.status ? ` (${err.code}, HTTP ${err.status})` : ''}`
     : `${prefix}${err.message || err}`;
-  ui.error.textContent = msg;
+}
+
+const KEY_HINT = ' Enter an API key that allows writes (under “Stored shapes”).';
+
+function notAllowed(err) { return err.status === 401 || err.status === 403; }
+
+function showError(err, prefix = '') {
+  if (!err) { ui.error.hidden = true; ui.error.textContent = ''; return; }
+  ui.error.textContent = errorText(err, prefix);
   ui.error.hidden = false;
 }
 
@@ -112,22 +125,40 @@ function acceptable(file) {
   return !m || api.formatOf(file.name) !== '';
 }
 
-function chooseFile(file) {
-  if (file && !acceptable(file)) {
+/** Takes the files chosen or dropped: one (previewed, named after it) or several (one batch upload). */
+function chooseFiles(list) {
+  const files = [...(list || [])];
+  const refused = files.filter((f) => !acceptable(f));
+  if (refused.length) {
     // Keep the previous choice (its name stays on the drop zone); say why this one is refused.
-    showError(new Error(`${file.name} is not a mesh file the service reads: choose a PLY, OFF, OBJ, STL, GLB or glTF file.`));
+    const names = refused.map((f) => f.name).join(', ');
+    showError(new Error(refused.length === 1
+      ? `${names} is not a mesh file the service reads: choose a PLY, OFF, OBJ, STL, GLB or glTF file.`
+      : `${names} are not mesh files the service reads: choose PLY, OFF, OBJ, STL, GLB or glTF files.`));
     return;
   }
-  state.file = file || null;
-  ui.dropFile.textContent = file ? `${file.name} (${fmtBytes(file.size)})` : '';
+  if (files.length > api.MAX_BATCH_FILES) {
+    showError(new Error(`At most ${api.MAX_BATCH_FILES} files go in one upload; ${files.length} were chosen.`));
+    return;
+  }
+  state.files = files;
+  const [file] = files;
+  const batch = files.length > 1;
+  const total = files.reduce((n, f) => n + f.size, 0);
+  ui.dropFile.textContent = batch ? `${files.length} files (${fmtBytes(total)}): ${files.map((f) => f.name).join(', ')}`
+    : file ? `${file.name} (${fmtBytes(file.size)})` : '';
   ui.drop.classList.toggle('has-file', !!file);
+  // Several files: each shape is named after its file (the service refuses one name for all).
+  if (batch && ui.name.value === state.suggestedName) ui.name.value = '';
+  ui.name.disabled = batch;
+  ui.name.placeholder = batch ? 'from each file' : '';
   // Suggest the file's base name, unless the user typed a name of their own.
-  if (file && (!ui.name.value || ui.name.value === state.suggestedName)) {
+  if (file && !batch && (!ui.name.value || ui.name.value === state.suggestedName)) {
     state.suggestedName = file.name.replace(/\.[^.]+$/, '');
     ui.name.value = state.suggestedName;
   }
   showError(null);
-  if (file) previewFile(file);
+  if (file) previewFile(file, files.length);
 }
 
 /** Shows a parsed file (mesh or point cloud) in the 3D view, uncoloured. */
@@ -139,8 +170,8 @@ function showPreview(mesh) {
   viewer.render();
 }
 
-/** Makes the chosen file the query panel's content: its preview, read in the page. */
-async function previewFile(file) {
+/** Makes the chosen file (the first of `count`) the query panel's content: its preview, read in the page. */
+async function previewFile(file, count = 1) {
   const token = ++state.loadToken;
   let mesh = null;
   let problem = '';
@@ -155,7 +186,10 @@ async function previewFile(file) {
   }
   if (token !== state.loadToken) return; // an upload, a search or another file took over
   state.query = { kind: 'preview', id: null, title: file.name, descriptor: null, neighbours: [] };
-  ui.queryName.textContent = `— ${file.name} (preview, not uploaded yet)`;
+  setShapeActions(null);
+  ui.queryName.textContent = count > 1
+    ? `— ${file.name} (preview, the first of ${count} files, not uploaded yet)`
+    : `— ${file.name} (preview, not uploaded yet)`;
   delete ui.canvas.dataset.shapeId;
   setLegend(null);
   histogramPlot(ui.hist, null, []);
@@ -173,7 +207,7 @@ async function previewFile(file) {
   }
 }
 
-ui.file.addEventListener('change', () => chooseFile(ui.file.files[0]));
+ui.file.addEventListener('change', () => chooseFiles(ui.file.files));
 for (const ev of ['dragenter', 'dragover']) {
   ui.drop.addEventListener(ev, (e) => { e.preventDefault(); ui.drop.classList.add('dragging'); });
 }
@@ -181,8 +215,8 @@ for (const ev of ['dragleave', 'dragend']) ui.drop.addEventListener(ev, () => ui
 ui.drop.addEventListener('drop', (e) => {
   e.preventDefault();
   ui.drop.classList.remove('dragging');
-  const f = e.dataTransfer && e.dataTransfer.files && e.dataTransfer.files[0];
-  if (f) chooseFile(f);
+  const files = e.dataTransfer && e.dataTransfer.files;
+  if (files && files.length) chooseFiles(files);
 });
 // Dropping a file elsewhere on the page must not navigate away from it.
 window.addEventListener('dragover', (e) => e.preventDefault());
@@ -204,32 +238,44 @@ for (const r of ui.form.querySelectorAll('input[name="mode"]')) {
 ui.form.addEventListener('submit', async (e) => {
   e.preventDefault();
   showError(null);
-  const file = state.file;
-  if (!file) { showError(new Error('Choose or drop a mesh file first.')); ui.file.focus(); return; }
+  const { files } = state;
+  if (!files.length) { showError(new Error('Choose or drop a mesh file first.')); ui.file.focus(); return; }
+  if (files.length > 1 && mode() === 'search') {
+    showError(new Error(`A search takes one file: choose one, or store these ${files.length} files.`));
+    return;
+  }
   const token = ++state.uploadToken;
+  clearBatch();
   ui.submit.disabled = true;
   try {
-    if (mode() === 'search') await runSearch(file);
-    else await runUpload(file, token);
+    if (mode() === 'search') await runSearch(files[0]);
+    else if (files.length > 1) await runBatchUpload(files, token);
+    else await runUpload(files[0], token);
   } catch (err) {
-    if (err.jobFailed) {
-      showError(err);
-      setStatus('');
-      refreshList();
-      return;
-    }
-    if (err.status === 401 || err.status === 403) {
-      showError(err, 'Not allowed: ');
-      ui.error.textContent += ' Enter an API key that allows writes (under “Stored shapes”).';
-    } else {
-      showError(err, mode() === 'search' ? 'The search failed: ' : 'The file was rejected: ');
-    }
-    setStatus('');
-    ui.job.hidden = true;
+    reportJobError(err, mode() === 'search' ? 'The search failed: '
+      : files.length > 1 ? 'The upload was rejected: ' : 'The file was rejected: ');
   } finally {
     ui.submit.disabled = false;
   }
 });
+
+/** Shows why an upload, a search or a retry went wrong, in the upload panel. */
+function reportJobError(err, prefix) {
+  if (err.jobFailed) {
+    showError(err);
+    setStatus('');
+    refreshList();
+    return;
+  }
+  if (notAllowed(err)) {
+    showError(err, 'Not allowed: ');
+    ui.error.textContent += KEY_HINT;
+  } else {
+    showError(err, prefix);
+  }
+  setStatus('');
+  ui.job.hidden = true;
+}
 
 async function runUpload(file, token) {
   setStatus(`Uploading ${file.name}…`);
@@ -281,6 +327,89 @@ async function followJob(id, token, initial) {
   openShape(id);
 }
 
+// ---------- several files in one upload ----------
+
+function clearBatch() {
+  ui.batch.hidden = true;
+  ui.batch.replaceChildren();
+}
+
+/** One multipart request with a `file` part per file; each file's outcome from the 207 answer, then each shape followed. */
+async function runBatchUpload(files, token) {
+  setStatus(`Uploading ${files.length} files in one request…`);
+  ui.job.hidden = true;
+  const ans = await api.uploadShapes(files, { label: ui.label.value.trim() });
+  const rows = (ans.items || []).map(batchRow);
+  ui.batch.replaceChildren(...rows.map((row) => row.li));
+  ui.batch.hidden = false;
+  setStatus(`Uploaded ${plural(rows.length, 'file')} in one request: ${ans.stored} stored, ${ans.refused} refused.`);
+  refreshList();
+  await followBatch(rows, token);
+}
+
+/** The list item of one file of a batch: stored (then followed), already stored, or refused with the service's message. */
+function batchRow(item) {
+  const li = document.createElement('li');
+  li.dataset.file = item.file || '';
+  const file = document.createElement('span');
+  file.className = 'batch-file';
+  file.textContent = item.file || 'unnamed file';
+  const outcome = document.createElement('span');
+  outcome.className = 'batch-outcome';
+  li.append(file, outcome);
+  const row = { li, outcome, id: item.shape_id, done: '' };
+  if (item.error || !item.shape_id) {
+    li.dataset.state = 'refused';
+    const err = item.error || { code: String(item.status), message: 'no shape id in the answer' };
+    outcome.textContent = errorText(new api.ApiError(item.status, err.code, err.message), 'refused: ');
+    return row;
+  }
+  const ignored = item.ignored && item.ignored.length
+    ? ` (its ${item.ignored.join(' and ')} not changed: edit the shape for that)` : '';
+  row.done = item.duplicate ? `already stored as shape ${shortId(item.shape_id)}${ignored}` : `stored as shape ${shortId(item.shape_id)}`;
+  showBatchState(row, { status: item.duplicate ? 'duplicate' : 'queued' });
+  return row;
+}
+
+function showBatchState(row, rec) {
+  row.li.dataset.state = rec.status;
+  const reason = rec.status === 'failed' ? `: ${rec.reason || 'no reason given'}` : '';
+  row.outcome.textContent = rec.status === 'duplicate' ? row.done : `${row.done}, ${rec.status}${reason}`;
+  if (rec.status === 'ready' && !row.li.querySelector('button')) {
+    const show = document.createElement('button');
+    show.type = 'button';
+    show.textContent = 'Show';
+    show.setAttribute('aria-label', `Show ${rec.name || row.li.dataset.file}`);
+    show.addEventListener('click', () => { openShape(row.id); $('query').focus(); });
+    row.li.append(show);
+  }
+}
+
+/** Polls every shape of a batch until each is ready or failed (as followJob does for one). */
+async function followBatch(rows, token) {
+  let pending = rows.filter((row) => row.id);
+  let delay = 250;
+  while (pending.length) {
+    const recs = await Promise.all(pending.map((row) => api.getShape(row.id).catch((err) => {
+      if (err.status === 404) return { status: 'deleted' };
+      throw err;
+    })));
+    if (token !== state.uploadToken) return; // a newer upload took over
+    pending.forEach((row, i) => showBatchState(row, recs[i]));
+    pending = pending.filter((row) => ['queued', 'running'].includes(row.li.dataset.state));
+    if (pending.length) {
+      await sleep(delay);
+      delay = Math.min(1500, delay * 1.5);
+    }
+  }
+  const count = (st) => rows.filter((row) => row.li.dataset.state === st).length;
+  const parts = [`${count('ready')} ready`];
+  if (count('failed')) parts.push(`${count('failed')} failed`);
+  if (count('refused')) parts.push(`${count('refused')} refused`);
+  setStatus(`${plural(rows.length, 'file')} uploaded in one request: ${parts.join(', ')}.`);
+  refreshList();
+}
+
 async function runSearch(file) {
   setStatus(`Searching with ${file.name} (not stored)…`);
   ui.job.hidden = true;
@@ -288,6 +417,7 @@ async function runSearch(file) {
   describeAxis(res.raw && res.raw.descriptor_id);
   const token = ++state.loadToken;
   state.query = { kind: 'search', id: null, title: file.name, descriptor: res.descriptor, neighbours: res.neighbours };
+  setShapeActions(null);
   ui.queryName.textContent = `— ${file.name} (not stored)`;
   ui.queryMeta.textContent = 'Searched without storing: the file is not kept, so it is shown uncoloured '
     + '(the temperature field is computed for stored shapes only).';
@@ -359,6 +489,7 @@ async function loadQuery(id) {
     if (token !== state.loadToken) return;
     ui.queryName.textContent = '';
     ui.queryMeta.textContent = `Shape ${shortId(id)} could not be loaded: ${err.message}`;
+    setShapeActions(null);
     return;
   }
   if (token !== state.loadToken) return;
@@ -371,8 +502,11 @@ async function loadQuery(id) {
   else if (rec.n_vertices) bits.push(`${rec.n_vertices} vertices`);
   if (rec.n_faces) bits.push(`${rec.n_faces} faces`);
   bits.push(`status ${rec.status}`);
+  if (rec.status === 'failed') bits.push(`reason: ${rec.reason || 'none given'}`);
   if (rec.descriptor_id) bits.push(`descriptor ${rec.descriptor_id}`);
+  if (rec.metadata && Object.keys(rec.metadata).length) bits.push(`metadata ${JSON.stringify(rec.metadata)}`);
   ui.queryMeta.textContent = `Shape ${id}: ${bits.join(', ')}.`;
+  setShapeActions(rec);
   ui.canvas.dataset.shapeId = id;
   describeAxis(rec.descriptor_id || (rec.descriptor && rec.descriptor.id));
   histogramPlot(ui.hist, descriptor, []);
@@ -538,7 +672,12 @@ function rowOf(rec) {
   cell(titleOf(rec), 'name');
   cell(rec.label || '—');
   const st = cell(rec.status, `state state-${rec.status}`);
-  if (rec.status === 'failed' && rec.reason) st.title = rec.reason;
+  if (rec.status === 'failed') {
+    const reason = document.createElement('span');
+    reason.className = 'reason';
+    reason.textContent = rec.reason || 'no reason given';
+    st.append(reason);
+  }
   cell(rec.n_vertices ?? '', 'num');
   cell(fmtDate(createdMs(rec)));
   const actions = cell('', 'actions');
@@ -547,13 +686,29 @@ function rowOf(rec) {
   show.textContent = 'Show';
   show.setAttribute('aria-label', `Show ${titleOf(rec)}`);
   show.addEventListener('click', () => { openShape(id); $('query').focus(); });
+  const edit = document.createElement('button');
+  edit.type = 'button';
+  edit.className = 'edit';
+  edit.textContent = 'Edit';
+  edit.setAttribute('aria-label', `Edit ${titleOf(rec)}`);
+  edit.addEventListener('click', () => openEditor(id));
+  actions.append(show, edit);
+  if (rec.status === 'failed') {
+    const again = document.createElement('button');
+    again.type = 'button';
+    again.className = 'retry';
+    again.textContent = 'Retry';
+    again.setAttribute('aria-label', `Retry ${titleOf(rec)}`);
+    again.addEventListener('click', () => retry(id));
+    actions.append(again);
+  }
   const del = document.createElement('button');
   del.type = 'button';
   del.className = 'danger';
   del.textContent = 'Delete';
   del.setAttribute('aria-label', `Delete ${titleOf(rec)}`);
   del.addEventListener('click', () => removeShape(rec));
-  actions.append(show, del);
+  actions.append(del);
   return tr;
 }
 
@@ -563,7 +718,7 @@ async function removeShape(rec) {
   try {
     await api.deleteShape(id);
   } catch (err) {
-    ui.listStatus.textContent = err.status === 401 || err.status === 403
+    ui.listStatus.textContent = notAllowed(err)
       ? `Not allowed to delete: ${err.message}. Enter an API key that allows writes.`
       : `Delete failed: ${err.message}`;
     return;
@@ -575,6 +730,7 @@ async function removeShape(rec) {
     if (viewer) viewer.clear();
     ui.queryName.textContent = '';
     ui.queryMeta.textContent = 'The query shape was deleted.';
+    setShapeActions(null);
     ui.gallery.replaceChildren();
     histogramPlot(ui.hist, null, []);
     history.replaceState(null, '', location.pathname + location.search);
@@ -584,6 +740,145 @@ async function removeShape(rec) {
   await refreshList();
   ui.listStatus.textContent = `Deleted ${titleOf(rec)}. ${ui.listStatus.textContent}`;
 }
+
+// ---------- a stored shape: edit, retry ----------
+
+/** The query panel's Edit and Retry buttons, for a stored shape (`rec`) or none. */
+function setShapeActions(rec) {
+  ui.shapeActions.hidden = !rec;
+  ui.retryButton.hidden = !rec || rec.status !== 'failed';
+}
+
+ui.editButton.addEventListener('click', () => state.query && state.query.id && openEditor(state.query.id));
+ui.retryButton.addEventListener('click', () => state.query && state.query.id && retry(state.query.id));
+
+/** Queues a failed shape again, then follows it in the upload panel (as an upload) and shows it. */
+async function retry(id) {
+  showError(null);
+  const token = ++state.uploadToken;
+  clearBatch();
+  let job;
+  try {
+    job = await api.retryShape(id);
+  } catch (err) {
+    reportJobError(err, 'Retry failed: ');
+    ui.listStatus.textContent = errorText(err, 'Retry failed: ') + (notAllowed(err) ? KEY_HINT : '');
+    return;
+  }
+  setSteps('queued');
+  setStatus(`Shape ${shortId(id)} is queued again: job ${job.id}.`);
+  refreshList();
+  openShape(id);
+  $('query').focus();
+  try {
+    await followJob(id, token, 'queued');
+  } catch (err) {
+    reportJobError(err, 'Retry failed: ');
+  }
+}
+
+/** Opens the edit dialog with the shape as the service has it now. */
+async function openEditor(id) {
+  let rec;
+  try {
+    rec = await api.getShape(id);
+  } catch (err) {
+    ui.listStatus.textContent = errorText(err, `Shape ${shortId(id)} could not be loaded for editing: `);
+    return;
+  }
+  state.editing = rec;
+  ui.editWhich.textContent = titleOf(rec);
+  ui.editName.value = rec.name || '';
+  ui.editLabel.value = rec.label || '';
+  ui.editMetadata.value = JSON.stringify(rec.metadata || {}, null, 2);
+  ui.editMetadata.removeAttribute('aria-invalid');
+  showEditError(null);
+  ui.editDialog.showModal();
+  ui.editName.focus();
+}
+
+function showEditError(err, prefix = '') {
+  ui.editError.hidden = !err;
+  ui.editError.textContent = err ? errorText(err, prefix) + (notAllowed(err) ? KEY_HINT : '') : '';
+}
+
+/** The metadata text area's value as an object, or an Error saying why it is not a JSON object. */
+function metadataOf(text) {
+  if (!text.trim()) return {};
+  let value;
+  try {
+    value = JSON.parse(text);
+  } catch (err) {
+    throw new Error(`Metadata must be a JSON object, e.g. {"source": "scan"}: ${err.message}.`);
+  }
+  if (value === null || typeof value !== 'object' || Array.isArray(value)) {
+    const what = value === null ? 'null' : Array.isArray(value) ? 'an array' : `a ${typeof value}`;
+    throw new Error(`Metadata must be a JSON object, e.g. {"source": "scan"}, not ${what}.`);
+  }
+  return value;
+}
+
+/** What a shape's name, label and metadata are, for the page's messages. */
+function detailsOf(rec) {
+  const meta = rec.metadata && Object.keys(rec.metadata).length ? JSON.stringify(rec.metadata) : 'none';
+  return `name ${rec.name ? `“${rec.name}”` : 'none'}, label ${rec.label ? `“${rec.label}”` : 'none'}, metadata ${meta}`;
+}
+
+ui.editForm.addEventListener('submit', async (e) => {
+  e.preventDefault();
+  const rec = state.editing;
+  if (!rec) return;
+  let metadata;
+  try {
+    metadata = metadataOf(ui.editMetadata.value);
+  } catch (err) {
+    ui.editMetadata.setAttribute('aria-invalid', 'true');
+    showEditError(err);
+    ui.editMetadata.focus();
+    return;
+  }
+  ui.editMetadata.removeAttribute('aria-invalid');
+  // A JSON merge patch of what changed: null removes a field; metadata is patched key by key.
+  const patch = {};
+  const name = ui.editName.value.trim();
+  const label = ui.editLabel.value.trim();
+  if (name !== (rec.name || '')) patch.name = name || null;
+  if (label !== (rec.label || '')) patch.label = label || null;
+  const metaPatch = api.mergePatch(rec.metadata || {}, metadata);
+  if (Object.keys(metaPatch).length) patch.metadata = metaPatch;
+  if (!Object.keys(patch).length) {
+    closeEditor();
+    ui.listStatus.textContent = `Nothing to save: ${titleOf(rec)} is unchanged.`;
+    return;
+  }
+  ui.editSave.disabled = true;
+  let saved;
+  try {
+    saved = await api.editShape(rec.id, patch);
+  } catch (err) {
+    showEditError(err, 'Not saved: ');
+    return;
+  } finally {
+    ui.editSave.disabled = false;
+  }
+  closeEditor();
+  if (state.query && state.query.kind === 'stored') loadQuery(state.query.id); // its name or a neighbour's label changed
+  await refreshList();
+  ui.listStatus.textContent = `Saved ${titleOf(saved)}: ${detailsOf(saved)}. ${ui.listStatus.textContent}`;
+  // The list was redrawn: give the focus back to the edited shape's row.
+  if (!document.activeElement || document.activeElement === document.body) {
+    const row = [...ui.rows.querySelectorAll('tr')].find((tr) => tr.dataset.id === saved.id);
+    if (row) row.querySelector('button.edit').focus();
+  }
+});
+
+function closeEditor() {
+  state.editing = null;
+  if (ui.editDialog.open) ui.editDialog.close();
+}
+
+$('edit-cancel').addEventListener('click', closeEditor);
+ui.editDialog.addEventListener('close', () => { state.editing = null; });
 
 ui.listForm.addEventListener('submit', (e) => { e.preventDefault(); state.pages = [null]; state.page = 0; refreshList(); });
 ui.refresh.addEventListener('click', () => refreshList());

@@ -41,6 +41,8 @@ enum Command {
     Similar(cmd::similar::Args),
     /// Recompute every stored shape's descriptor with the configured parameters.
     Reindex(cmd::reindex::Args),
+    /// A new data directory from a snapshot of a running service (`POST /v1/snapshots`).
+    Restore(cmd::restore::Args),
     /// Print the shell completion script (bash, zsh, fish, elvish, powershell).
     Completions(cmd::completions::Args),
     /// Print the OpenAPI 3.1 document of the HTTP API (what `GET /v1/openapi.json` serves).
@@ -65,6 +67,7 @@ fn main() -> ExitCode {
         Command::Ingest(a) => cmd::ingest::run(a),
         Command::Similar(a) => cmd::similar::run(a),
         Command::Reindex(a) => cmd::reindex::run(a),
+        Command::Restore(a) => cmd::restore::run(a),
         Command::Completions(a) => cmd::completions::run(a),
         Command::Openapi(a) => cmd::openapi::run(a),
         Command::Seed(a) => cmd::seed::run(a),

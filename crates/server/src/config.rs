@@ -33,6 +33,42 @@ pub struct Config {
     pub queue: QueueConfig,
     /// The search indexes: exact scan, and an HNSW graph for large collections.
     pub index: IndexConfig,
+    /// Rate limits of searches and uploads.
+    pub rate_limit: RateLimitConfig,
+}
+
+/// `[rate_limit]`: token buckets per API key, or per client address without one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RateLimitConfig {
+    /// Sustained `POST /v1/search` and `/v1/search/batch` requests per second (0: unlimited).
+    pub search_per_sec: f64,
+    /// Searches allowed at once above the sustained rate.
+    pub search_burst: u32,
+    /// Sustained uploads per second (0: unlimited).
+    pub upload_per_sec: f64,
+    /// Uploads allowed at once above the sustained rate.
+    pub upload_burst: u32,
+}
+
+/// `server.read_access`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReadAccess {
+    /// Reads need no key.
+    Open,
+    /// Reads need a key (any scope) when keys are configured.
+    Key,
+}
+
+/// `server.metrics_access`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MetricsAccess {
+    /// `/metrics` needs an admin key when keys are configured.
+    Admin,
+    /// `/metrics` never needs a key.
+    Open,
 }
 
 /// `[index]`.
@@ -88,8 +124,22 @@ pub struct ServerConfig {
     pub max_body_bytes: usize,
     /// CORS origins allowed; empty means no CORS headers.
     pub cors_origins: Vec<String>,
-    /// API keys required for writes when non-empty.
+    /// Admin keys (every scope). Any configured key turns access control on.
     pub api_keys: Vec<String>,
+    /// Keys with the read scope only.
+    pub read_keys: Vec<String>,
+    /// Keys with the read and write scopes.
+    pub write_keys: Vec<String>,
+    /// A file of more admin keys, one per line ("" = none).
+    pub api_keys_file: String,
+    /// A file of more read keys ("" = none).
+    pub read_keys_file: String,
+    /// A file of more write keys ("" = none).
+    pub write_keys_file: String,
+    /// Whether reads need a key when keys are configured.
+    pub read_access: ReadAccess,
+    /// Whether `/metrics` needs an admin key when keys are configured.
+    pub metrics_access: MetricsAccess,
     /// Largest `?wait=` in seconds.
     pub max_wait_secs: u64,
     /// Largest `k` for similarity queries.
@@ -130,6 +180,8 @@ pub struct StoreConfig {
     /// writing anything and `/readyz` answers 503 (sled 0.34 can wedge after hitting ENOSPC,
     /// so the service stops writing before the disk is full). 0 disables the check.
     pub min_free_bytes: u64,
+    /// Where `POST /v1/snapshots` writes snapshots ("" = `data_dir/snapshots`).
+    pub snapshot_dir: PathBuf,
 }
 
 /// `[descriptor]`.
@@ -237,8 +289,11 @@ impl Config {
         if s.max_k == 0 {
             return bad("server.max_k must be positive");
         }
-        if s.api_keys.iter().any(|k| k.len() < 8) {
-            return bad("server.api_keys: every key needs at least 8 characters");
+        self.access_keys()?;
+        let r = &self.rate_limit;
+        let rate_ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !(rate_ok(r.search_per_sec) && rate_ok(r.upload_per_sec)) {
+            return bad("rate_limit.*_per_sec must be 0 (unlimited) or positive");
         }
         for origin in &s.cors_origins {
             if !valid_origin(origin) {
@@ -271,6 +326,43 @@ impl Config {
             return bad("index.exact_filter_fraction must be between 0 and 1");
         }
         Ok(())
+    }
+
+    /// Every configured API key with its scope: `server.api_keys` (admin), `read_keys`,
+    /// `write_keys`, and the keys of the `*_keys_file` files (one per line; blank lines and
+    /// lines starting with `#` are skipped).
+    ///
+    /// # Errors
+    /// A key file that cannot be read, or a key shorter than 8 characters.
+    pub fn access_keys(&self) -> Result<Vec<(String, crate::access::Scope)>, ConfigError> {
+        use crate::access::Scope;
+        let s = &self.server;
+        let mut out = Vec::new();
+        for (name, keys, file, scope) in [
+            ("api_keys", &s.api_keys, &s.api_keys_file, Scope::Admin),
+            ("write_keys", &s.write_keys, &s.write_keys_file, Scope::Write),
+            ("read_keys", &s.read_keys, &s.read_keys_file, Scope::Read),
+        ] {
+            let mut all: Vec<String> = keys.iter().map(|k| k.trim().to_string()).collect();
+            if !file.trim().is_empty() {
+                let path = Path::new(file.trim());
+                let text = std::fs::read_to_string(path)
+                    .map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+                all.extend(
+                    text.lines()
+                        .map(str::trim)
+                        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+                        .map(String::from),
+                );
+            }
+            if all.iter().any(|k| k.len() < 8) {
+                return Err(ConfigError::Invalid(format!(
+                    "server.{name}: every key needs at least 8 characters"
+                )));
+            }
+            out.extend(all.into_iter().map(|k| (k, scope)));
+        }
+        Ok(out)
     }
 
     /// What the engine needs of this configuration: the data directory, the descriptor and the
@@ -339,10 +431,20 @@ impl Config {
     /// bug reports, and the keys are the one secret in it.
     pub fn to_toml_string(&self) -> String {
         let mut shown = self.clone();
-        for key in &mut shown.server.api_keys {
+        let s = &mut shown.server;
+        for key in s.api_keys.iter_mut().chain(&mut s.read_keys).chain(&mut s.write_keys) {
             *key = format!("<redacted: {} characters>", key.chars().count());
         }
         toml::to_string_pretty(&shown).unwrap_or_else(|e| format!("# cannot print: {e}\n"))
+    }
+
+    /// The snapshot directory (`store.snapshot_dir`, or `data_dir/snapshots`).
+    pub fn snapshot_dir(&self) -> PathBuf {
+        if self.store.snapshot_dir.as_os_str().is_empty() {
+            self.store.data_dir.join("snapshots")
+        } else {
+            self.store.snapshot_dir.clone()
+        }
     }
 
     /// `server.request_timeout_secs` as a duration.
@@ -485,6 +587,54 @@ mod tests {
         let printed = c.to_toml_string();
         assert!(!printed.contains("0123456789"), "{printed}");
         assert!(printed.contains("<redacted: 10 characters>"), "{printed}");
+    }
+
+    #[test]
+    fn keys_of_every_scope_from_lists_and_files_redacted_in_print() {
+        use crate::access::Scope;
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("keys");
+        std::fs::write(&file, "# one per line\n\n  file-key-0001  \n").unwrap();
+        let c = Config::load(
+            None,
+            env(&[
+                ("TDSEARCH__SERVER__WRITE_KEYS_FILE", file.to_str().unwrap()),
+                ("TDSEARCH__SERVER__READ_KEYS", "[\"reader-0001\"]"),
+                ("TDSEARCH__SERVER__API_KEYS", "[\"admin-0001\"]"),
+            ]),
+        )
+        .unwrap();
+        assert_eq!(
+            c.access_keys().unwrap(),
+            vec![
+                ("admin-0001".to_string(), Scope::Admin),
+                ("file-key-0001".to_string(), Scope::Write),
+                ("reader-0001".to_string(), Scope::Read),
+            ]
+        );
+        let printed = c.to_toml_string();
+        assert!(!printed.contains("reader-0001") && !printed.contains("admin-0001"), "{printed}");
+        assert!(printed.contains(file.to_str().unwrap()), "a file path is not a secret");
+        // A missing file and a short key are configuration errors, not open access.
+        let missing = dir.path().join("nope");
+        assert!(matches!(
+            Config::load(
+                None,
+                env(&[("TDSEARCH__SERVER__API_KEYS_FILE", missing.to_str().unwrap())])
+            ),
+            Err(ConfigError::Read { .. })
+        ));
+        std::fs::write(&file, "short\n").unwrap();
+        assert!(matches!(
+            Config::load(
+                None,
+                env(&[("TDSEARCH__SERVER__READ_KEYS_FILE", file.to_str().unwrap())])
+            ),
+            Err(ConfigError::Invalid(_))
+        ));
+        assert!(
+            Config::load(None, env(&[("TDSEARCH__SERVER__READ_ACCESS", "\"sometimes\"")])).is_err()
+        );
     }
 
     #[test]

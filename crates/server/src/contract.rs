@@ -42,6 +42,14 @@ impl Contract {
         Contract { operations, base_path: base_path.to_string() }
     }
 
+    /// Whether the document has an operation for `method` on the matched `route` (with the
+    /// base path); `false` for a method the route does not serve (it gets 405).
+    pub(crate) fn has_operation(&self, method: &str, route: &str) -> bool {
+        let route = route.strip_prefix(self.base_path.as_str()).unwrap_or(route);
+        let method = if method == "HEAD" { "GET" } else { method };
+        self.operations.get(route).is_some_and(|m| m.contains_key(method))
+    }
+
     /// Whether the document declares `status` for `method` on the matched `route` (with the
     /// base path). Routes the document does not describe are not its business (`true`); a
     /// method it does not describe on a described route must get 405 Method Not Allowed.
@@ -72,5 +80,8 @@ mod tests {
         assert!(!c.declares("PATCH", "/api/v1/shapes", 200));
         assert!(c.declares("PUT", "/api/v1/shapes", 405), "an undescribed method: 405");
         assert!(c.declares("GET", "/", 200), "the web page is not in the document");
+        assert!(c.has_operation("PATCH", "/api/v1/shapes/{id}"));
+        assert!(c.has_operation("HEAD", "/api/v1/shapes/{id}"));
+        assert!(!c.has_operation("PUT", "/api/v1/shapes"));
     }
 }

@@ -43,6 +43,15 @@ pub enum ApiError {
     /// The API key is not one of the configured keys.
     #[error("the API key is not valid")]
     Forbidden,
+    /// The API key is valid but lacks the scope the request needs.
+    #[error("the API key lacks the `{0}` scope this request needs")]
+    InsufficientScope(&'static str),
+    /// Over the rate limit of this client; retry after the given seconds.
+    #[error("too many requests; retry in {retry_after_secs} s")]
+    RateLimited {
+        /// Seconds for `Retry-After`.
+        retry_after_secs: u64,
+    },
     /// The request took longer than the configured timeout.
     #[error("{0}")]
     Timeout(String),
@@ -102,7 +111,8 @@ impl ApiError {
             Self::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
             Self::InvalidParameter(_) => (StatusCode::UNPROCESSABLE_ENTITY, "invalid_parameter"),
             Self::Unauthorized => (StatusCode::UNAUTHORIZED, "unauthorized"),
-            Self::Forbidden => (StatusCode::FORBIDDEN, "forbidden"),
+            Self::Forbidden | Self::InsufficientScope(_) => (StatusCode::FORBIDDEN, "forbidden"),
+            Self::RateLimited { .. } => (StatusCode::TOO_MANY_REQUESTS, "rate_limited"),
             Self::Timeout(_) => (StatusCode::REQUEST_TIMEOUT, "timeout"),
             Self::QueueFull { .. } => (StatusCode::SERVICE_UNAVAILABLE, "queue_full"),
             Self::InsufficientStorage(_) => {
@@ -134,6 +144,7 @@ impl ApiError {
             StatusCode::UNPROCESSABLE_ENTITY => Self::InvalidParameter("invalid request".into()),
             StatusCode::UNAUTHORIZED => Self::Unauthorized,
             StatusCode::FORBIDDEN => Self::Forbidden,
+            StatusCode::TOO_MANY_REQUESTS => Self::RateLimited { retry_after_secs: 1 },
             StatusCode::SERVICE_UNAVAILABLE => Self::Unavailable("service unavailable".into()),
             s if s.is_server_error() => Self::Internal(anyhow::anyhow!("middleware answered {s}")),
             s => Self::BadRequest(s.canonical_reason().unwrap_or("bad request").to_string()),
@@ -178,7 +189,9 @@ impl IntoResponse for ApiError {
         let message = self.public_message();
         let body = ErrorBody { error: ErrorDetail { code: code.to_string(), message } };
         let mut response = (status, axum::Json(body)).into_response();
-        if let Self::QueueFull { retry_after_secs, .. } = self {
+        if let Self::QueueFull { retry_after_secs, .. } | Self::RateLimited { retry_after_secs } =
+            self
+        {
             if let Ok(v) = HeaderValue::from_str(&retry_after_secs.to_string()) {
                 response.headers_mut().insert(header::RETRY_AFTER, v);
             }

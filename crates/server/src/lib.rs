@@ -8,6 +8,7 @@
 //! [`router`] builds the axum router for in-process (`oneshot`) tests. Everything that is not
 //! HTTP (store, queue, indexes, workers, the descriptor pipeline) is `tdsearch-engine`'s.
 
+mod access;
 mod config;
 mod contract;
 mod dto;
@@ -18,9 +19,10 @@ mod startup;
 mod state;
 mod web;
 
+pub use crate::access::Scope;
 pub use crate::config::{
-    Config, ConfigError, DescriptorConfig, LimitsConfig, ServerConfig, StoreConfig, WorkersConfig,
-    DEFAULT_CONFIG_TOML, ENV_PREFIX,
+    Config, ConfigError, DescriptorConfig, LimitsConfig, MetricsAccess, RateLimitConfig,
+    ReadAccess, ServerConfig, StoreConfig, WorkersConfig, DEFAULT_CONFIG_TOML, ENV_PREFIX,
 };
 pub use crate::dto::{
     BatchItem, BatchQuery, BatchSearchRequest, BatchSearchResponse, BatchSearchResult,
@@ -30,5 +32,6 @@ pub use crate::dto::{
 pub use crate::error::{ApiError, ErrorBody, ErrorDetail};
 pub use crate::routes::openapi::{document as openapi_document, ApiDoc};
 pub use crate::routes::router;
+pub use crate::routes::snapshots::{SnapshotList, SnapshotState, SnapshotView};
 pub use crate::startup::{wait_for_signal, Application, ShutdownHandle};
 pub use crate::state::AppState;

@@ -2,7 +2,6 @@
 
 use std::sync::Arc;
 
-use axum::http::HeaderMap;
 use metrics_exporter_prometheus::PrometheusHandle;
 use tokio_util::sync::CancellationToken;
 
@@ -23,8 +22,10 @@ struct StateInner {
     /// Bounds concurrent CPU work on the blocking pool: parsing uploads and computing
     /// descriptors of `POST /v1/search` mesh bodies.
     cpu_permits: Arc<tokio::sync::Semaphore>,
-    /// Hashes of the configured API keys, compared in constant time.
-    key_hashes: Vec<[u8; 32]>,
+    /// API keys, scopes, rate limits.
+    access: crate::access::Access,
+    /// Names of the snapshots being written by this process.
+    snapshots: std::sync::Mutex<std::collections::HashSet<String>>,
     shutdown: CancellationToken,
 }
 
@@ -36,20 +37,28 @@ impl std::fmt::Debug for AppState {
 
 impl AppState {
     /// Builds the state for a router.
-    pub fn new(config: Config, engine: Engine, shutdown: CancellationToken) -> Self {
-        let key_hashes =
-            config.server.api_keys.iter().map(|k| *blake3::hash(k.as_bytes()).as_bytes()).collect();
+    ///
+    /// # Errors
+    /// A key file of the configuration cannot be read, or a key is too short
+    /// ([`Config::access_keys`]).
+    pub fn new(
+        config: Config,
+        engine: Engine,
+        shutdown: CancellationToken,
+    ) -> Result<Self, crate::config::ConfigError> {
+        let access = crate::access::Access::new(&config.access_keys()?, &config);
         let permits = 2 * config.worker_count().max(1);
-        Self {
+        Ok(Self {
             inner: Arc::new(StateInner {
                 metrics: crate::metrics::handle(),
                 cpu_permits: Arc::new(tokio::sync::Semaphore::new(permits)),
-                key_hashes,
+                access,
+                snapshots: std::sync::Mutex::default(),
                 config,
                 engine,
                 shutdown,
             }),
-        }
+        })
     }
 
     /// The configuration.
@@ -98,60 +107,16 @@ impl AppState {
         format!("{}{path}", self.inner.config.server.base_path)
     }
 
-    /// Checks the API key of a write. No configured keys: everything is allowed. Otherwise a key
-    /// must be given (401) and be one of the configured ones (403). Keys are compared through
-    /// their blake3 hashes with a constant-time comparison over every configured key.
-    pub(crate) fn authorize_write(&self, headers: &HeaderMap) -> Result<(), ApiError> {
-        if self.inner.key_hashes.is_empty() {
-            return Ok(());
-        }
-        let given = headers
-            .get(axum::http::header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer ").or_else(|| v.strip_prefix("bearer ")))
-            .or_else(|| headers.get("x-api-key").and_then(|v| v.to_str().ok()))
-            .map(str::trim);
-        let Some(given) = given.filter(|g| !g.is_empty()) else {
-            return Err(ApiError::Unauthorized);
-        };
-        let h = blake3::hash(given.as_bytes());
-        let mut matched = 0u8;
-        for k in &self.inner.key_hashes {
-            matched |= constant_time_eq(h.as_bytes(), k);
-        }
-        if matched == 1 {
-            Ok(())
-        } else {
-            Err(ApiError::Forbidden)
-        }
+    /// Runs `f` on the names of the snapshots this process is writing.
+    pub(crate) fn snapshots_in_progress<T>(
+        &self,
+        f: impl FnOnce(&mut std::collections::HashSet<String>) -> T,
+    ) -> T {
+        f(&mut self.inner.snapshots.lock().unwrap_or_else(|e| e.into_inner()))
     }
-}
 
-/// 1 when equal, 0 otherwise, without data-dependent branches.
-fn constant_time_eq(a: &[u8; 32], b: &[u8; 32]) -> u8 {
-    let mut diff = 0u8;
-    for (x, y) in a.iter().zip(b) {
-        diff |= x ^ y;
-    }
-    // diff == 0 -> 1, else 0
-    (((u16::from(diff)).wrapping_sub(1) >> 8) & 1) as u8
-}
-
-#[cfg(test)]
-mod tests {
-    use super::constant_time_eq;
-
-    #[test]
-    fn constant_time_eq_is_equality() {
-        let a = [7u8; 32];
-        let mut b = a;
-        assert_eq!(constant_time_eq(&a, &b), 1);
-        for i in 0..32 {
-            for bit in 0..8 {
-                b = a;
-                b[i] ^= 1 << bit;
-                assert_eq!(constant_time_eq(&a, &b), 0);
-            }
-        }
+    /// Keys, scopes and rate limits ([`crate::access`]).
+    pub(crate) fn access(&self) -> &crate::access::Access {
+        &self.inner.access
     }
 }

@@ -13,7 +13,7 @@ fn app(dir: &std::path::Path, tweak: impl FnOnce(&mut Config)) -> axum::Router {
     config.store.data_dir = dir.to_path_buf();
     tweak(&mut config);
     let engine = Engine::open(&config.engine_options().expect("options")).expect("engine");
-    router(AppState::new(config, engine, CancellationToken::new()))
+    router(AppState::new(config, engine, CancellationToken::new()).expect("state"))
 }
 
 async fn call(app: &axum::Router, req: Request<Body>) -> (StatusCode, serde_json::Value) {

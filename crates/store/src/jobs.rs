@@ -134,6 +134,7 @@ impl Store {
     /// (`Queued`, the new job). Returns [`Submitted::Duplicate`] without writing anything when a
     /// shape with the same mesh hash exists. Not flushed: the caller flushes before acknowledging.
     pub fn submit(&self, mut shape: ShapeRecord) -> Result<Submitted, StoreError> {
+        let _writing = self.writing();
         validate(&shape)?;
         let i = &*self.inner;
         let _guard = i.blob_lock.read().unwrap_or_else(|p| p.into_inner());
@@ -192,6 +193,7 @@ impl Store {
     /// in one transaction. Safe with many concurrent claimers (each job goes to one). Jobs whose
     /// shape vanished are dropped on the way. `None` when nothing is pending.
     pub fn claim_job(&self) -> Result<Option<Claimed>, StoreError> {
+        let _writing = self.writing();
         let i = &*self.inner;
         loop {
             let Some((k, _)) = i.pending.first()? else { return Ok(None) };
@@ -282,6 +284,7 @@ impl Store {
             &[u8],
         ) -> crate::store::TxResult<(ShapeStatus, JobState)>,
     ) -> Result<Finish, StoreError> {
+        let _writing = self.writing();
         let i = &*self.inner;
         let jk = job_id.to_key();
         let now = now_ms();
@@ -360,6 +363,7 @@ impl Store {
         max_attempts: u32,
         isolated: bool,
     ) -> Result<Recovered, StoreError> {
+        let _writing = self.writing();
         let i = &*self.inner;
         let mut out = Recovered::default();
         let keys: Vec<sled::IVec> = i.inflight.iter().keys().collect::<Result<_, _>>()?;
@@ -411,6 +415,7 @@ impl Store {
     /// Gives a claimed job back without counting the attempt (graceful shutdown): `inflight` ->
     /// `pending`. Returns whether it was in flight.
     pub fn release_job(&self, job_id: JobId) -> Result<bool, StoreError> {
+        let _writing = self.writing();
         let i = &*self.inner;
         let k = job_id.to_key();
         let released = (&i.inflight, &i.pending, &i.jobs)
@@ -444,6 +449,7 @@ impl Store {
     /// failed as "superseded". Old descriptors are kept. Returns the number of jobs queued.
     /// One transaction per shape; not flushed.
     pub fn requeue_all(&self, descriptor_id: &str) -> Result<usize, StoreError> {
+        let _writing = self.writing();
         if descriptor_id.len() > codec::MAX_DESCRIPTOR_ID_BYTES {
             return Err(StoreError::Invalid("descriptor id too long".to_owned()));
         }
@@ -524,6 +530,7 @@ impl Store {
         max_attempts: u32,
         reason: &str,
     ) -> Result<bool, StoreError> {
+        let _writing = self.writing();
         let i = &*self.inner;
         let k = job_id.to_key();
         let now = now_ms();
@@ -563,6 +570,7 @@ impl Store {
     /// ([`Cancelled::Running`]); a finished one neither. [`StoreError::UnknownJob`] for an
     /// unknown id. Not flushed.
     pub fn cancel_job(&self, job_id: JobId, reason: &str) -> Result<Cancelled, StoreError> {
+        let _writing = self.writing();
         let i = &*self.inner;
         let k = job_id.to_key();
         let reason = cap_reason(reason);
@@ -595,6 +603,7 @@ impl Store {
     /// job (attempts 0), the shape `Queued` with it. A shape that has not failed is left as it
     /// is ([`Retried::NotFailed`]); `None` for an unknown shape. Not flushed.
     pub fn retry_shape(&self, shape_id: ShapeId) -> Result<Option<Retried>, StoreError> {
+        let _writing = self.writing();
         let i = &*self.inner;
         let k = shape_id.to_key();
         let new_job = self.new_job_id()?;
@@ -641,6 +650,7 @@ impl Store {
         shape_id: ShapeId,
         edit: &ShapeEdit,
     ) -> Result<Option<ShapeRecord>, StoreError> {
+        let _writing = self.writing();
         let i = &*self.inner;
         let k = shape_id.to_key();
         (&i.shapes, &i.by_label)

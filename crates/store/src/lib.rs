@@ -59,6 +59,7 @@ mod error;
 mod ids;
 mod jobs;
 mod records;
+mod snapshot;
 mod store;
 mod upgrade;
 
@@ -69,6 +70,7 @@ pub use crate::{
         merge_metadata, Cancelled, Claimed, Finish, JobRecord, JobState, Metadata, Recovered,
         Retried, ShapeEdit, ShapeRecord, ShapeStatus, StoredDescriptor, Submitted,
     },
+    snapshot::SnapshotInfo,
     store::{now_ms, Store},
     upgrade::SCHEMA_VERSION,
 };

@@ -45,8 +45,11 @@ pub(crate) struct Inner {
     /// Number of shapes, kept the same way.
     pub(crate) shape_count: AtomicI64,
     /// Serialises deleting a blob file against submitting a shape that needs it: `submit` holds
-    /// it shared, `delete_shape` exclusively.
+    /// it shared, `delete_shape` exclusively (and a snapshot shared while it copies blobs).
     pub(crate) blob_lock: RwLock<()>,
+    /// Held shared by every write to the database, exclusively by [`Store::snapshot`] while it
+    /// copies the trees. Always taken before `blob_lock`.
+    pub(crate) write_gate: RwLock<()>,
     pub(crate) schema_version: u32,
 }
 
@@ -96,12 +99,19 @@ impl Store {
             pending_count: AtomicI64::new(0),
             shape_count: AtomicI64::new(0),
             blob_lock: RwLock::new(()),
+            write_gate: RwLock::new(()),
             schema_version,
             db,
         };
         inner.pending_count.store(inner.pending.len() as i64, Ordering::Relaxed);
         inner.shape_count.store(inner.shapes.len() as i64, Ordering::Relaxed);
         Ok(Store { inner: Arc::new(inner) })
+    }
+
+    /// The write gate, shared: every write to the database holds it (see
+    /// [`Store::snapshot`]).
+    pub(crate) fn writing(&self) -> std::sync::RwLockReadGuard<'_, ()> {
+        self.inner.write_gate.read().unwrap_or_else(|p| p.into_inner())
     }
 
     /// The data directory.
@@ -225,6 +235,7 @@ impl Store {
     /// its mesh blob. Returns whether it existed. Not flushed: flush before acknowledging.
     pub fn delete_shape(&self, id: ShapeId) -> Result<bool, StoreError> {
         let i = &*self.inner;
+        let _writing = self.writing();
         let _guard = i.blob_lock.write().unwrap_or_else(|p| p.into_inner());
         let key = id.to_key();
         let desc_keys: Vec<sled::IVec> =

@@ -1,7 +1,6 @@
 //! `GET /v1/jobs`, `GET /v1/jobs/{id}` and `POST /v1/jobs/{id}/cancel`.
 
 use axum::extract::State;
-use axum::http::HeaderMap;
 use axum::Json;
 use tdsearch_queue::JobId;
 use utoipa_axum::router::OpenApiRouter;
@@ -131,10 +130,8 @@ pub(crate) async fn get_job(
 )]
 pub(crate) async fn cancel_job(
     State(state): State<AppState>,
-    headers: HeaderMap,
     ApiPath(id): ApiPath<String>,
 ) -> Result<Json<JobView>, ApiError> {
-    state.authorize_write(&headers)?;
     let job_id: JobId = id.parse().map_err(|_| {
         ApiError::NotFound(format!("no job `{}`", id.chars().take(64).collect::<String>()))
     })?;

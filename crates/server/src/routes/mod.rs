@@ -25,6 +25,7 @@ pub(crate) mod jobs;
 pub(crate) mod openapi;
 pub(crate) mod search;
 pub(crate) mod shapes;
+pub(crate) mod snapshots;
 
 /// The whole application: every route under `server.base_path`, with request ids, tracing,
 /// CORS (configured origins only), compression, the request timeout (408), the body limit
@@ -59,6 +60,11 @@ pub fn router(state: AppState) -> Router {
     }
     let contract = std::sync::Arc::new(crate::contract::Contract::new(&doc, &cfg.base_path));
     let api = api
+        // Keys, scopes and rate limits, by matched route, before any handler or body read.
+        .route_layer(axum::middleware::from_fn_with_state(
+            (state.clone(), std::sync::Arc::clone(&contract)),
+            crate::access::authorize,
+        ))
         .layer(axum::Extension(openapi::ServedDocument(std::sync::Arc::new(doc))))
         .layer(
             ServiceBuilder::new()

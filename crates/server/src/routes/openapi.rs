@@ -32,12 +32,14 @@ use crate::state::AppState;
         (name = "search", description = "k nearest neighbours by L2 distance between descriptors"),
         (name = "jobs", description = "Descriptor jobs"),
         (name = "health", description = "Liveness, readiness, metrics"),
+        (name = "operations", description = "Snapshots of the whole service (admin)"),
     )
 )]
 pub struct ApiDoc;
 
-/// The two ways to send an API key (`server.api_keys`; without configured keys every route
-/// is open, which the write operations' `security` lists as the empty requirement `{}`).
+/// The two ways to send an API key (`server.api_keys`, `write_keys`, `read_keys`; without
+/// configured keys every route is open, which each operation's `security` lists as the empty
+/// requirement `{}`).
 struct SecuritySchemes;
 
 impl Modify for SecuritySchemes {
@@ -94,10 +96,62 @@ fn add_common_responses(doc: &mut utoipa::openapi::OpenApi) {
     }
 }
 
+/// Security requirements and the 401/403/429 answers of every operation, from the rule the
+/// access middleware applies ([`crate::access::rule_of`]): an open route has none; any other
+/// may need a key (the empty requirement `{}` first: without configured keys, or for a read
+/// with `server.read_access = "open"`, none is needed); a rate-limited one may answer 429.
+fn add_access(doc: &mut utoipa::openapi::OpenApi) {
+    use utoipa::openapi::security::SecurityRequirement;
+    let error = |description: &str| {
+        ResponseBuilder::new()
+            .description(description)
+            .content(
+                "application/json",
+                ContentBuilder::new().schema(Some(Ref::from_schema_name("ErrorBody"))).build(),
+            )
+            .build()
+    };
+    for (path, item) in &mut doc.paths.paths {
+        for (method, op) in [
+            (axum::http::Method::GET, &mut item.get),
+            (axum::http::Method::POST, &mut item.post),
+            (axum::http::Method::PUT, &mut item.put),
+            (axum::http::Method::PATCH, &mut item.patch),
+            (axum::http::Method::DELETE, &mut item.delete),
+        ] {
+            let Some(op) = op else { continue };
+            let rule = crate::access::rule_of(&method, path);
+            let Some(scope) = rule.scope else {
+                op.security = None;
+                continue;
+            };
+            let no_scopes: [&str; 0] = [];
+            op.security = Some(vec![
+                SecurityRequirement::default(),
+                SecurityRequirement::new("bearer", no_scopes),
+                SecurityRequirement::new("api_key", no_scopes),
+            ]);
+            let responses = &mut op.responses.responses;
+            responses.entry("401".into()).or_insert_with(|| {
+                error(&format!("An API key with the `{}` scope is needed", scope.as_str())).into()
+            });
+            responses
+                .entry("403".into())
+                .or_insert_with(|| error("The API key is not valid, or lacks the scope").into());
+            if rule.rate.is_some() {
+                responses.entry("429".into()).or_insert_with(|| {
+                    error("Over this client's rate limit (`[rate_limit]`); Retry-After").into()
+                });
+            }
+        }
+    }
+}
+
 /// The router of every API route and its finished document.
 pub(crate) fn api() -> (axum::Router<AppState>, utoipa::openapi::OpenApi) {
     let (router, mut doc) = api_routes().split_for_parts();
     add_common_responses(&mut doc);
+    add_access(&mut doc);
     (router, doc)
 }
 
@@ -107,6 +161,7 @@ fn api_routes() -> OpenApiRouter<AppState> {
         .merge(crate::routes::shapes::router())
         .merge(crate::routes::search::router())
         .merge(crate::routes::jobs::router())
+        .merge(crate::routes::snapshots::router())
         .merge(crate::routes::health::router())
         .routes(routes!(openapi_json))
 }

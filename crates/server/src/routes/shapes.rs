@@ -87,7 +87,6 @@ pub(crate) async fn upload(
     headers: HeaderMap,
     req: Request,
 ) -> Result<Response, ApiError> {
-    state.authorize_write(&headers)?;
     if state.shutdown().is_cancelled() {
         return Err(ApiError::Unavailable("the service is shutting down".into()));
     }
@@ -385,10 +384,8 @@ pub(crate) async fn list_shapes(
 )]
 pub(crate) async fn delete_shape(
     State(state): State<AppState>,
-    headers: HeaderMap,
     ApiPath(id): ApiPath<String>,
 ) -> Result<StatusCode, ApiError> {
-    state.authorize_write(&headers)?;
     let id = parse_shape_id(&id)?;
     let engine = state.engine().clone();
     let existed = blocking(move || engine.delete(id).map_err(ApiError::internal)).await?;
@@ -418,11 +415,9 @@ pub(crate) async fn delete_shape(
 )]
 pub(crate) async fn patch_shape(
     State(state): State<AppState>,
-    headers: HeaderMap,
     ApiPath(id): ApiPath<String>,
     ApiJson(patch): ApiJson<ShapePatch>,
 ) -> Result<Json<ShapeView>, ApiError> {
-    state.authorize_write(&headers)?;
     let id = parse_shape_id(&id)?;
     let edit = ShapeEdit {
         name: patch.name.map(|n| check_text("name", n)).transpose()?,
@@ -453,10 +448,8 @@ pub(crate) async fn patch_shape(
 )]
 pub(crate) async fn retry(
     State(state): State<AppState>,
-    headers: HeaderMap,
     ApiPath(id): ApiPath<String>,
 ) -> Result<Response, ApiError> {
-    state.authorize_write(&headers)?;
     let id = parse_shape_id(&id)?;
     let engine = state.engine().clone();
     let depth = {
