@@ -28,16 +28,19 @@ fn status(c: &reqwest::blocking::Client, base: &str, id: &str) -> String {
 
 /// The service SIGKILLed three times while its one worker computes the same job, 0.8 s into
 /// it (the reproduction of F2, which failed that job: with `TDSEARCH__WORKERS__ISOLATE=false`
-/// this test fails): with isolation the job is ready at the end.
+/// this test fails, since the job is then computed in the service and ends within the window
+/// or with the service): with isolation the job is ready at the end.
 #[test]
 fn sigkill_three_times_during_one_job_does_not_fail_it() {
     real_binary();
     let dir = tempfile::tempdir().unwrap();
-    let env = [("TDSEARCH__WORKERS__COUNT", "1")];
+    // Every attempt waits 2.5 s in its compute process before computing (a test hook), so the
+    // job is still running 0.8 s in on any machine: a fast one finished it within the window.
+    let env = [("TDSEARCH__WORKERS__COUNT", "1"), ("TDSEARCH_TEST_COMPUTE_DELAY_MS", "2500")];
     let c = client();
     let mut server = ChildServer::spawn(dir.path(), &env);
     let (s, v) =
-        upload(&c, &server.base, "?name=long", "application/octet-stream", sphere(100, 1.2));
+        upload(&c, &server.base, "?name=long", "application/octet-stream", sphere(40, 1.2));
     assert_eq!(s, 202, "{v}");
     let id = v["shape_id"].as_str().unwrap().to_string();
     for kill in 1..=3 {

@@ -126,6 +126,11 @@ pub(crate) fn compute_stored(
 /// when computations run in child processes.
 pub(crate) const ABORT_ON_NAME_ENV: &str = "TDSEARCH_TEST_ABORT_ON_NAME";
 
+/// Test hook (the fault tests): a compute process started with this variable set to a number
+/// of milliseconds waits that long before it computes, so a test can kill the service while a
+/// job is certainly running however fast the machine is.
+pub(crate) const COMPUTE_DELAY_ENV: &str = "TDSEARCH_TEST_COMPUTE_DELAY_MS";
+
 /// Whether the test hook names `name`.
 pub(crate) fn abort_hook(name: Option<&str>) -> bool {
     static HOOK: std::sync::OnceLock<Option<String>> = std::sync::OnceLock::new();
@@ -157,6 +162,9 @@ pub fn child_main(descriptor_id: &str, limits: Limits, abort: bool) -> i32 {
         std::process::abort();
     }
     exit_with_parent();
+    if let Some(ms) = std::env::var(COMPUTE_DELAY_ENV).ok().and_then(|v| v.parse::<u64>().ok()) {
+        std::thread::sleep(std::time::Duration::from_millis(ms.min(60_000)));
+    }
     let mut bytes = Vec::new();
     if std::io::stdin().read_to_end(&mut bytes).is_err() {
         return 2;
