@@ -4,8 +4,9 @@ graph, side by side on one seeded store (python3 standard library + Debian's `wr
 
 1. Seeds DIR with N synthetic ready shapes (`tdsearch seed`, reused when DIR is seeded; 100
    classes, so each `label=class-C` admits 1% of the shapes).
-2. Exact run: `tdsearch serve` with `index.approximate_min_vectors = 0`; wrk (random stored ids)
-   for each connection count.
+2. Exact runs: `tdsearch serve` with `index.approximate_min_vectors = 0`, once per value of
+   `--exact-batch` (`index.exact_batch_max`: 1 = every search scans alone, 64 = the default,
+   concurrent searches share a scan); wrk (random stored ids) for each connection count.
 3. Approximate run: the default `[index]`; waits until answers say `"search": "approximate"`
    (the graph is built in the background; the build time is printed), then the same wrk runs,
    then recall@10 of 1,000 random ids against `?exact=true` on the same server, unfiltered and
@@ -13,6 +14,7 @@ graph, side by side on one seeded store (python3 standard library + Debian's `wr
 Prints markdown tables; also what `/readyz` took and the server's RSS.
 
     python3 scripts/bench/ann_http.py [--shapes 100000] [--data /tmp/tds-ann] [--duration 30]
+        [--exact-batch 1,64] [--skip-graph]
 """
 
 import argparse
@@ -28,10 +30,12 @@ import harness as H  # noqa: E402
 import load as L  # noqa: E402
 
 
-def serve(binary, data, did, approximate_min, tag):
+def serve(binary, data, did, approximate_min, tag, batch_max=None):
     cfg = os.path.join(data, f"ann-{tag}.toml")
     with open(cfg, "w") as f:
         f.write(f"[index]\napproximate_min_vectors = {approximate_min}\n")
+        if batch_max is not None:
+            f.write(f"exact_batch_max = {batch_max}\n")
         if did:
             f.write(f'[descriptor]\nspec = "{did}"\n')
     srv = H.Server(binary, data, config=cfg, log_path=os.path.join(data, f"ann-{tag}.log"))
@@ -69,6 +73,9 @@ def main():
     ap.add_argument("--duration", type=int, default=30)
     ap.add_argument("--connections", default="1,64")
     ap.add_argument("--recall-queries", type=int, default=1000)
+    ap.add_argument("--exact-batch", default="1,64",
+                    help="index.exact_batch_max values of the exact runs (comma-separated)")
+    ap.add_argument("--skip-graph", action="store_true", help="exact runs only")
     args = ap.parse_args()
     binary = H.find_binary(args.bin)
     data = args.data or f"/tmp/tds-ann-{args.shapes}"
@@ -78,14 +85,23 @@ def main():
     conns = [int(c) for c in args.connections.split(",")]
     rows = []
 
-    srv, ready = serve(binary, data, did, 0, "exact")
-    try:
-        print(f"exact: /readyz after {ready:.1f} s, RSS {srv.rss_kb() / 1024:.0f} MB", file=sys.stderr)
-        assert similar(srv.port, ids[0])["search"] == "exact"
-        for r in runs(srv.port, ids_file, conns, args.duration):
-            rows.append(("exact scan", r))
-    finally:
-        srv.stop(timeout=120)
+    for b in [int(x) for x in args.exact_batch.split(",") if x]:
+        srv, ready = serve(binary, data, did, 0, f"exact-{b}", b)
+        try:
+            print(f"exact (exact_batch_max {b}): /readyz after {ready:.1f} s, "
+                  f"RSS {srv.rss_kb() / 1024:.0f} MB", file=sys.stderr)
+            assert similar(srv.port, ids[0])["search"] == "exact"
+            for r in runs(srv.port, ids_file, conns, args.duration):
+                rows.append((f"exact scan, `exact_batch_max = {b}`", r))
+        finally:
+            srv.stop(timeout=120)
+    if args.skip_graph:
+        print("\n| index | connections | req/s | p50 ms | p99 ms | p99.9 ms | statuses |")
+        print("|---|---|---|---|---|---|---|")
+        for name, r in rows:
+            print(f"| {name} | {r['conns']} | {r['rps']:.0f} | {r['p50_ms']:.2f} | "
+                  f"{r['p99_ms']:.2f} | {r['p999_ms']:.2f} | {json.dumps(r['statuses'])} |")
+        return 0
 
     srv, ready = serve(binary, data, did, 20000, "approx")
     try:

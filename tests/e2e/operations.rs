@@ -318,3 +318,69 @@ fn batch_uploads_and_batch_searches() {
     assert_contract_held(&c, &server.base, None);
     server.stop();
 }
+
+/// Issue 16's descriptor-id bug stays fixed: 1,000 `POST /v1/search` with random
+/// `descriptor_id`s each answer 422 at once (no index is built or kept for them), while
+/// `/similar` from another connection keeps answering, and the real descriptor id still
+/// searches. (The time taken is printed, not asserted: speed is a benchmark's business.)
+#[test]
+fn random_descriptor_ids_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let server = TestServer::start(test_config(dir.path()));
+    let mut ids = Vec::new();
+    for (i, (label, m)) in mesh_family(4).iter().enumerate() {
+        let (s, v) =
+            upload(&c, &server.base, &format!("?name=m{i}&label={label}"), "model/off", to_off(m));
+        assert_eq!(s, 202, "{v}");
+        ids.push(v["shape_id"].as_str().expect("shape id").to_string());
+    }
+    for id in &ids {
+        assert_eq!(wait_done(&c, &server.base, id, WAIT)["status"], "ready");
+    }
+    let (s, d) = get_json(&c, &server.url(&format!("/v1/shapes/{}", ids[1])));
+    assert_eq!(s, 200, "{d}");
+    let real_id = d["descriptor_id"].as_str().expect("descriptor id").to_string();
+    let dim = d["descriptor"]["values"].as_array().map_or(128, Vec::len);
+    let vector = vec![0.25f32; dim];
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let similar_ok = std::sync::atomic::AtomicUsize::new(0);
+    let started = std::time::Instant::now();
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            let c = client();
+            while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+                let (st, v) =
+                    get_json(&c, &server.url(&format!("/v1/shapes/{}/similar?k=2", ids[2])));
+                assert_eq!(st, 200, "/similar during the random ids: {v}");
+                similar_ok.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            }
+        });
+        let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+        for i in 0..1000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let random_id = format!("td/{x:016x}/{i}");
+            let body = json!({"descriptor_id": random_id, "descriptor": vector});
+            let r = c.post(server.url("/v1/search?k=3")).json(&body).send().unwrap();
+            let st = r.status().as_u16();
+            let v: Value = r.json().unwrap_or(Value::Null);
+            assert_eq!(st, 422, "{random_id}: {v}");
+            assert_error(&v, "invalid_parameter");
+        }
+        stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    });
+    eprintln!(
+        "1,000 random descriptor ids refused in {:.2} s; {} /similar answered meanwhile",
+        started.elapsed().as_secs_f64(),
+        similar_ok.load(std::sync::atomic::Ordering::SeqCst)
+    );
+    assert!(similar_ok.load(std::sync::atomic::Ordering::SeqCst) > 0);
+    let body = json!({"descriptor_id": real_id, "descriptor": vector});
+    let r = c.post(server.url("/v1/search?k=3")).json(&body).send().unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let v: Value = r.json().unwrap();
+    assert_eq!(v["hits"].as_array().map(Vec::len), Some(3), "{v}");
+    server.stop();
+}

@@ -18,6 +18,7 @@ use tdsearch_store::{
     now_ms, ShapeEdit, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor,
 };
 
+use crate::coalesce::{Coalescer, Query};
 use crate::error::EngineError;
 use crate::isolate::{abort_hook, compute_stored};
 use crate::prepare::{read_canonical, PreparedMesh};
@@ -242,6 +243,8 @@ struct EngineInner {
     compute_exe: Option<PathBuf>,
     ann: AnnOptions,
     indexes: RwLock<Indexes>,
+    /// Shares one exact scan among concurrent searches ([`crate::coalesce`]).
+    coalescer: Coalescer,
     /// Serialises [`Engine::edit`]s, so the in-memory names and labels follow the store's
     /// order of edits.
     edits: Mutex<()>,
@@ -343,6 +346,7 @@ impl Engine {
                     }
                     ix
                 }),
+                coalescer: Coalescer::default(),
                 edits: Mutex::new(()),
                 running: Mutex::new(HashSet::new()),
                 wake: Wake::default(),
@@ -692,7 +696,8 @@ impl Engine {
     /// [`Engine::search`] among the shapes `filter` admits: the filter runs inside the search,
     /// so the answer has `k` hits whenever `k` shapes match. Names and labels come from memory.
     /// The HNSW graph answers when there is one, unless `filter.exact` or a filter admits few
-    /// shapes ([`crate::tier`]).
+    /// shapes ([`crate::tier`]). An unfiltered exact search shares its scan with the ones
+    /// running beside it ([`crate::coalesce`]).
     ///
     /// # Errors
     /// As [`Engine::search`].
@@ -709,7 +714,56 @@ impl Engine {
         let Some(ix) = g.loaded.get(descriptor_id) else {
             return Ok(Answer { hits: Vec::new(), path: SearchPath::Exact });
         };
+        let batch_max = self.inner.ann.exact_batch_max;
+        if batch_max > 1 && filter.labels.is_empty() && (filter.exact || ix.ann.is_none()) {
+            drop(g);
+            let q = Query { vector: query.to_vec(), k, exclude };
+            let neighbors = self.inner.coalescer.search(descriptor_id, q, batch_max, |batch| {
+                self.scan_exact(descriptor_id, batch)
+            })?;
+            let g = self.read_indexes();
+            return Ok(Answer { hits: hits_of(&g, neighbors), path: SearchPath::Exact });
+        }
         search_tier(&g, ix, query, k, exclude, filter, self.inner.ann.exact_filter_fraction)
+    }
+
+    /// One exact scan for a batch of searches of `descriptor_id` (the coalescer's leader
+    /// runs it): valid queries through [`FlatIndex::search_batch`] at the largest `k` (a
+    /// top-k is a prefix of a larger top-k: the order is total), a bad one alone to its error.
+    fn scan_exact(
+        &self,
+        descriptor_id: &str,
+        batch: &[Query],
+    ) -> Vec<Result<Vec<tdsearch_index::Neighbor<ShapeId>>, EngineError>> {
+        let g = self.read_indexes();
+        let Some(ix) = g.loaded.get(descriptor_id) else {
+            return batch.iter().map(|_| Ok(Vec::new())).collect();
+        };
+        let one = |q: &Query| ix.exact.search(&q.vector, q.k, q.exclude).map_err(|e| bad_query(&e));
+        let dim = ix.exact.dim();
+        let valid = |q: &Query| q.vector.len() == dim && q.vector.iter().all(|x| x.is_finite());
+        let good: Vec<&Query> = batch.iter().filter(|q| valid(q)).collect();
+        if good.len() < 2 {
+            return batch.iter().map(one).collect();
+        }
+        let k_max = good.iter().map(|q| q.k).max().unwrap_or(0);
+        let flat: Vec<f32> = good.iter().flat_map(|q| q.vector.iter().copied()).collect();
+        let excludes: Vec<Option<ShapeId>> = good.iter().map(|q| q.exclude).collect();
+        let mut answers = match ix.exact.search_batch(&flat, k_max, Some(&excludes)) {
+            Ok(a) => a.into_iter(),
+            Err(_) => return batch.iter().map(one).collect(),
+        };
+        batch
+            .iter()
+            .map(|q| {
+                if !valid(q) {
+                    return one(q);
+                }
+                let mut n = answers.next().unwrap_or_default();
+                n.truncate(q.k);
+                Ok(n)
+            })
+            .collect()
     }
 
     /// [`Engine::search_where`] for many queries (`(vector, exclude)` each) of one descriptor
@@ -1043,6 +1097,10 @@ fn hits_of(g: &Indexes, neighbors: Vec<tdsearch_index::Neighbor<ShapeId>>) -> Ve
             })
         })
         .collect()
+}
+
+fn bad_query(e: &IndexError) -> EngineError {
+    EngineError::InvalidParameter(format!("bad query vector: {e}"))
 }
 
 fn unknown_descriptor(descriptor_id: &str) -> EngineError {

@@ -31,6 +31,7 @@
 //! # Ok(()) }
 //! ```
 
+mod coalesce;
 mod engine;
 mod error;
 pub mod isolate;

@@ -26,6 +26,9 @@ pub struct AnnOptions {
     /// A filtered query whose filter admits less than this fraction of the shapes is answered
     /// by the exact scan of the admitted shapes.
     pub exact_filter_fraction: f64,
+    /// Concurrent unfiltered exact searches of one descriptor id that share one scan, at most
+    /// ([`crate::coalesce`]; 1: every search scans alone).
+    pub exact_batch_max: usize,
 }
 
 impl Default for AnnOptions {
@@ -35,6 +38,7 @@ impl Default for AnnOptions {
             params: HnswParams::default(),
             build_threads: 2,
             exact_filter_fraction: 0.05,
+            exact_batch_max: 64,
         }
     }
 }

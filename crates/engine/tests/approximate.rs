@@ -149,3 +149,42 @@ fn below_the_threshold_every_answer_is_exact() {
     assert_eq!(a.path, SearchPath::Exact);
     assert_eq!(a.hits.len(), 10);
 }
+
+/// Exact searches from many threads at once share scans ([`AnnOptions::exact_batch_max`]) and
+/// answer exactly what each answers alone; a bad query vector among them fails alone.
+#[test]
+fn concurrent_exact_searches_share_scans_and_answer_as_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
+    let ids = seed(dir.path(), &opts.spec.id());
+    let opts =
+        EngineOptions { ann: AnnOptions { min_vectors: 0, ..AnnOptions::default() }, ..opts };
+    let engine = Engine::open(&opts).unwrap();
+    let spec = engine.spec_id().to_owned();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let queries: Vec<(Vec<f32>, usize, Option<ShapeId>)> = (0..240)
+        .map(|i| {
+            let v: Vec<f32> = (0..128).map(|_| rng.random_range(0.0..1.0)).collect();
+            let k = [1usize, 5, 10, 37][i % 4];
+            (v, k, (i % 3 == 0).then(|| ids[i]))
+        })
+        .collect();
+    // Alone: one search at a time, each its own scan.
+    let alone: Vec<_> =
+        queries.iter().map(|(v, k, ex)| engine.search(&spec, v, *k, *ex).unwrap()).collect();
+    std::thread::scope(|s| {
+        for t in 0..8 {
+            let (engine, spec, queries, alone) = (&engine, &spec, &queries, &alone);
+            s.spawn(move || {
+                for (i, (v, k, ex)) in queries.iter().enumerate().skip(t).step_by(8) {
+                    let got = engine.search(spec, v, *k, *ex).unwrap();
+                    assert_eq!(&got, &alone[i], "query {i} (k {k})");
+                    if i % 10 == 0 {
+                        let bad = engine.search(spec, &v[..100], *k, *ex);
+                        assert!(bad.is_err(), "a 100-value query vector was answered");
+                    }
+                }
+            });
+        }
+    });
+}

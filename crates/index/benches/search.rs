@@ -2,8 +2,9 @@
 //!
 //! Limits to compare with (../shared/FACTS.md, this machine): one core reads about 14.5 GB/s,
 //! so one query over 100K vectors (51 MB) cannot beat ~1.8 ms and over 1M (512 MB) ~35 ms;
-//! faiss IndexFlatL2 takes 2.0-2.5 ms / 45 ms. `batch32` answers 32 queries per pass
-//! (reported per batch: divide by 32 for the time per query).
+//! faiss IndexFlatL2 takes 2.0-2.5 ms / 45 ms. `batch8` and `batch32` answer 8 and 32 queries
+//! per pass (the matrix-product kernel with an exact re-rank; reported per query). The first
+//! line printed says which instruction set the kernels ran with.
 //!
 //! Run: `cargo bench -p tdsearch-index --bench search` (add `-- 100000` to run only 100K).
 
@@ -28,7 +29,27 @@ fn build(n: usize, rng: &mut ChaCha8Rng) -> FlatIndex<u32> {
     idx
 }
 
+/// The widest x86 instruction set present (what pulp's and faer's dispatch choose).
+fn simd_path() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "x86-64-v4 (AVX-512)";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return "x86-64-v3 (AVX2 + FMA, no AVX-512)";
+        }
+        "x86-64 baseline (SSE2)"
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        "not x86-64"
+    }
+}
+
 fn bench(c: &mut Criterion) {
+    eprintln!("SIMD path: {}", simd_path());
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     for n in [100_000usize, 1_000_000] {
         let idx = build(n, &mut rng);
@@ -45,11 +66,14 @@ fn bench(c: &mut Criterion) {
                 black_box(idx.search(black_box(q), 10, None).expect("valid query"))
             })
         });
-        // 32 queries a call: the time per call is for all 32.
-        g.throughput(Throughput::Elements(32));
-        g.bench_function(BenchmarkId::new("batch32", n), |b| {
-            b.iter(|| black_box(idx.search_batch(black_box(&queries), 10, None).expect("valid")))
-        });
+        // 8 and 32 queries a call; throughput in queries, so criterion's thrpt is queries/s.
+        for nq in [8usize, 32] {
+            let qs = &queries[..nq * DIM];
+            g.throughput(Throughput::Elements(nq as u64));
+            g.bench_function(BenchmarkId::new(format!("batch{nq}"), n), |b| {
+                b.iter(|| black_box(idx.search_batch(black_box(qs), 10, None).expect("valid")))
+            });
+        }
         g.finish();
     }
 }

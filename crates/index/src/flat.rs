@@ -5,6 +5,7 @@ use std::collections::{BinaryHeap, HashMap};
 use std::hash::Hash;
 
 use crate::distance::l2_squared;
+use crate::gemm;
 
 /// Errors of the index.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -37,7 +38,7 @@ pub struct Neighbor<K> {
 
 /// A heap entry ordered by (squared distance, key): the max-heap's top is the current worst.
 #[derive(Clone, Copy)]
-struct Cand<K> {
+pub(crate) struct Cand<K> {
     d: f32,
     key: K,
 }
@@ -60,7 +61,7 @@ impl<K: Ord> Ord for Cand<K> {
 }
 
 /// Bounded top-k: keeps the k smallest (distance, key) pairs seen.
-struct TopK<K> {
+pub(crate) struct TopK<K> {
     k: usize,
     heap: BinaryHeap<Cand<K>>,
     /// Squared distance of the current worst kept entry (infinity until k are kept).
@@ -68,7 +69,7 @@ struct TopK<K> {
 }
 
 impl<K: Ord + Copy> TopK<K> {
-    fn new(k: usize) -> Self {
+    pub(crate) fn new(k: usize) -> Self {
         TopK {
             k,
             heap: BinaryHeap::with_capacity(k.saturating_add(1).min(4096)),
@@ -76,8 +77,23 @@ impl<K: Ord + Copy> TopK<K> {
         }
     }
 
+    /// Entries kept.
+    pub(crate) fn len(&self) -> usize {
+        self.heap.len()
+    }
+
+    /// The largest kept distance once `k` are kept (infinity before).
+    pub(crate) fn worst_kept(&self) -> f32 {
+        self.worst
+    }
+
+    /// The kept keys, in no order.
+    pub(crate) fn into_keys(self) -> Vec<K> {
+        self.heap.into_iter().map(|c| c.key).collect()
+    }
+
     #[inline(always)]
-    fn offer(&mut self, d: f32, key: K) {
+    pub(crate) fn offer(&mut self, d: f32, key: K) {
         // Common case first: farther than the worst kept one, nothing to do.
         if d > self.worst {
             return;
@@ -298,9 +314,11 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
     }
 
     /// [`FlatIndex::search`] for many queries at once (`queries` holds them row after row; one
-    /// `exclude` per query or none). Rows are scanned in cache-sized blocks and each block is
-    /// compared with every query, so memory is read once per batch instead of once per query.
-    /// Results are identical to calling `search` for each query.
+    /// `exclude` per query or none), reading the vectors once per batch instead of once per
+    /// query. From 4 queries on, distances are selected with one matrix product per block of
+    /// rows and re-ranked exactly (`crate::gemm`, which proves the result); below, each
+    /// cache-sized block of rows is compared with every query. Results are identical to
+    /// calling `search` for each query.
     pub fn search_batch(
         &self,
         queries: &[f32],
@@ -333,6 +351,21 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
                     .unwrap_or(usize::MAX)
             })
             .collect();
+        if nq >= gemm::MIN_QUERIES && self.keys.len() > k {
+            let answers = gemm::search(self.dim, &self.data, &self.keys, queries, k, &skips);
+            return Ok(answers
+                .into_iter()
+                .zip(queries.chunks_exact(self.dim))
+                .enumerate()
+                .map(|(i, (a, q))| {
+                    a.unwrap_or_else(|| {
+                        // The bound could not prove the candidates complete: scan for it.
+                        let exclude = excludes.and_then(|ex| ex[i]);
+                        self.search(q, k, exclude).expect("query checked above")
+                    })
+                })
+                .collect());
+        }
         let mut tops: Vec<TopK<K>> = (0..nq).map(|_| TopK::new(k)).collect();
         let block = BATCH_BLOCK_ROWS * self.dim;
         pulp::Arch::new().dispatch(|| {

@@ -24,6 +24,7 @@
 
 mod distance;
 mod flat;
+mod gemm;
 mod hnsw;
 mod vector_index;
 

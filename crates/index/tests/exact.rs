@@ -79,6 +79,16 @@ proptest! {
         let batch = idx.search_batch(&qs, k, Some(&[exclude, None])).unwrap();
         prop_assert_eq!(pairs(&batch[0]), brute(&model, q, k, exclude));
         prop_assert_eq!(pairs(&batch[1]), brute(&model, &rq, k, None));
+        // Five queries: the matrix-product kernel (grid values: ties everywhere).
+        let five: Vec<Vec<f32>> = (0..5)
+            .map(|s| q.iter().enumerate().map(|(i, x)| if (i + s) % 3 == 0 { -x } else { *x }).collect())
+            .collect();
+        let flat: Vec<f32> = five.iter().flatten().copied().collect();
+        let ex = [exclude, None, exclude, None, exclude];
+        let batch = idx.search_batch(&flat, k, Some(&ex)).unwrap();
+        for (i, qi) in five.iter().enumerate() {
+            prop_assert_eq!(pairs(&batch[i]), brute(&model, qi, k, ex[i]));
+        }
     }
 }
 
@@ -100,6 +110,69 @@ fn batch_crosses_block_boundaries() {
     for (i, q) in qs.chunks_exact(dim).enumerate() {
         assert_eq!(pairs(&batch[i]), brute(&model, q, 10, None));
         assert_eq!(pairs(&idx.search(q, 10, None).unwrap()), brute(&model, q, 10, None));
+    }
+}
+
+/// Many queries at once take the matrix-product kernel (4 or more queries); it must answer
+/// exactly what the brute-force scan does, including across its 1,024-row blocks.
+#[test]
+fn gemm_batch_equals_brute_force_on_random_vectors() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let dim = 128;
+    let mut idx = FlatIndex::new(dim);
+    let mut model = Vec::new();
+    for key in 0..2500u16 {
+        let v: Vec<f32> = (0..dim).map(|_| rng.random::<f32>() - 0.5).collect();
+        idx.insert(key, &v).unwrap();
+        model.push((key, v));
+    }
+    // Queries near stored vectors (the similar-shape case) and far from all of them.
+    let mut qs = Vec::new();
+    for i in 0..9usize {
+        let base = &model[i * 250].1;
+        let scale = if i % 3 == 0 { 10.0 } else { 0.01 };
+        qs.extend(base.iter().map(|x| x + scale * (rng.random::<f32>() - 0.5)));
+    }
+    let excludes: Vec<Option<u16>> = (0..9u16).map(|i| (i % 2 == 0).then_some(i * 250)).collect();
+    for k in [1usize, 10, 50] {
+        let batch = idx.search_batch(&qs, k, Some(&excludes)).unwrap();
+        for (i, q) in qs.chunks_exact(dim).enumerate() {
+            assert_eq!(pairs(&batch[i]), brute(&model, q, k, excludes[i]), "query {i}, k {k}");
+        }
+    }
+}
+
+/// Where the expansion |q|^2 + |x|^2 - 2 q.x cancels (vectors far from the origin, close to
+/// each other) or ties abound (repeated vectors), the kernel's bound sends the query to the
+/// row-by-row scan: still the brute-force answer.
+#[test]
+fn gemm_batch_is_exact_where_the_expansion_cancels_or_ties() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+    let dim = 16;
+    let mut idx = FlatIndex::new(dim);
+    let mut model = Vec::new();
+    for key in 0..600u16 {
+        let v: Vec<f32> = if key < 300 {
+            (0..dim).map(|_| 1000.0 + 1e-3 * rng.random::<f32>()).collect()
+        } else {
+            vec![f32::from(key % 3); dim]
+        };
+        idx.insert(key, &v).unwrap();
+        model.push((key, v));
+    }
+    let mut qs: Vec<f32> = Vec::new();
+    qs.extend((0..dim).map(|_| 1000.0 + 1e-3 * rng.random::<f32>()));
+    qs.extend(vec![1.0; dim]);
+    qs.extend(vec![1.5; dim]);
+    qs.extend(model[7].1.iter().copied());
+    qs.extend(vec![0.0; dim]);
+    for k in [1usize, 5, 40] {
+        let batch = idx.search_batch(&qs, k, None).unwrap();
+        for (i, q) in qs.chunks_exact(dim).enumerate() {
+            assert_eq!(pairs(&batch[i]), brute(&model, q, k, None), "query {i}, k {k}");
+        }
     }
 }
 

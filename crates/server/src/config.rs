@@ -89,6 +89,9 @@ pub struct IndexConfig {
     /// A label filter admitting less than this fraction of the shapes is answered by the exact
     /// scan of those shapes.
     pub exact_filter_fraction: f64,
+    /// Concurrent unfiltered exact searches of one descriptor that share one pass over the
+    /// vectors, at most (1: every search scans alone).
+    pub exact_batch_max: usize,
 }
 
 /// `[queue]`.
@@ -325,6 +328,9 @@ impl Config {
         if !(0.0..=1.0).contains(&ix.exact_filter_fraction) {
             return bad("index.exact_filter_fraction must be between 0 and 1");
         }
+        if !(1..=1024).contains(&ix.exact_batch_max) {
+            return bad("index.exact_batch_max must be between 1 and 1024");
+        }
         Ok(())
     }
 
@@ -387,6 +393,7 @@ impl Config {
                 },
                 build_threads: self.index.build_threads,
                 exact_filter_fraction: self.index.exact_filter_fraction,
+                exact_batch_max: self.index.exact_batch_max,
             },
             queue: match self.nats_options() {
                 Some(n) => tdsearch_engine::QueueBackend::Nats(n),
