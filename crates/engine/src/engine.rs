@@ -749,8 +749,13 @@ impl Engine {
         let k_max = good.iter().map(|q| q.k).max().unwrap_or(0);
         let flat: Vec<f32> = good.iter().flat_map(|q| q.vector.iter().copied()).collect();
         let excludes: Vec<Option<ShapeId>> = good.iter().map(|q| q.exclude).collect();
-        let mut answers = match ix.exact.search_batch(&flat, k_max, Some(&excludes)) {
-            Ok(a) => a.into_iter(),
+        let mut answers = match ix.exact.search_batch_stats(&flat, k_max, Some(&excludes)) {
+            Ok((a, stats)) => {
+                metrics::histogram!("tdsearch_exact_batch_queries").record(good.len() as f64);
+                metrics::counter!("tdsearch_exact_batch_rescans_total")
+                    .increment(stats.rescanned as u64);
+                a.into_iter()
+            }
             Err(_) => return batch.iter().map(one).collect(),
         };
         batch

@@ -325,6 +325,17 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         k: usize,
         excludes: Option<&[Option<K>]>,
     ) -> Result<Vec<Vec<Neighbor<K>>>, IndexError> {
+        self.search_batch_stats(queries, k, excludes).map(|(answers, _)| answers)
+    }
+
+    /// [`FlatIndex::search_batch`], also saying how it went ([`BatchStats`]: for a service's
+    /// metrics, and for benchmarks that must say which path ran).
+    pub fn search_batch_stats(
+        &self,
+        queries: &[f32],
+        k: usize,
+        excludes: Option<&[Option<K>]>,
+    ) -> Result<(Vec<Vec<Neighbor<K>>>, BatchStats), IndexError> {
         if queries.len() % self.dim != 0 {
             return Err(IndexError::DimensionMismatch {
                 expected: self.dim,
@@ -341,7 +352,7 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
             check(self.dim, q)?;
         }
         if k == 0 {
-            return Ok(vec![Vec::new(); nq]);
+            return Ok((vec![Vec::new(); nq], BatchStats::default()));
         }
         let skips: Vec<usize> = (0..nq)
             .map(|i| {
@@ -353,18 +364,21 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
             .collect();
         if nq >= gemm::MIN_QUERIES && self.keys.len() > k {
             let answers = gemm::search(self.dim, &self.data, &self.keys, queries, k, &skips);
-            return Ok(answers
+            let mut stats = BatchStats { product: true, rescanned: 0 };
+            let answers = answers
                 .into_iter()
                 .zip(queries.chunks_exact(self.dim))
                 .enumerate()
                 .map(|(i, (a, q))| {
                     a.unwrap_or_else(|| {
                         // The bound could not prove the candidates complete: scan for it.
+                        stats.rescanned += 1;
                         let exclude = excludes.and_then(|ex| ex[i]);
                         self.search(q, k, exclude).expect("query checked above")
                     })
                 })
-                .collect());
+                .collect();
+            return Ok((answers, stats));
         }
         let mut tops: Vec<TopK<K>> = (0..nq).map(|_| TopK::new(k)).collect();
         let block = BATCH_BLOCK_ROWS * self.dim;
@@ -382,6 +396,17 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
                 }
             }
         });
-        Ok(tops.into_iter().map(TopK::into_sorted).collect())
+        Ok((tops.into_iter().map(TopK::into_sorted).collect(), BatchStats::default()))
     }
+}
+
+/// How a [`FlatIndex::search_batch_stats`] went.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BatchStats {
+    /// The matrix-product kernel selected the candidates (4 or more queries), rather than the
+    /// row-by-row blocks.
+    pub product: bool,
+    /// Queries of the product kernel whose candidates the rounding bound could not prove
+    /// complete, answered by a scan of their own (ties, or vectors far from the origin).
+    pub rescanned: usize,
 }

@@ -39,6 +39,14 @@ pub(crate) fn handle() -> PrometheusHandle {
 fn describe() {
     metrics::describe_gauge!("tdsearch_queue_depth", "Pending descriptor jobs");
     metrics::describe_gauge!("tdsearch_index_vectors", "Vectors in the configured index");
+    metrics::describe_histogram!(
+        "tdsearch_exact_batch_queries",
+        "Searches that shared one exact scan (batches of 2 or more)"
+    );
+    metrics::describe_counter!(
+        "tdsearch_exact_batch_rescans_total",
+        "Searches of a shared exact scan that the rounding bound sent to a scan of their own"
+    );
     metrics::describe_counter!("tdsearch_jobs_completed_total", "Descriptor jobs completed");
     metrics::describe_counter!("tdsearch_jobs_failed_total", "Descriptor jobs failed");
     metrics::describe_histogram!(
