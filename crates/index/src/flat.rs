@@ -335,7 +335,7 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         queries: &[f32],
         k: usize,
         excludes: Option<&[Option<K>]>,
-    ) -> Result<(Vec<Vec<Neighbor<K>>>, BatchStats), IndexError> {
+    ) -> Result<(Answers<K>, BatchStats), IndexError> {
         if queries.len() % self.dim != 0 {
             return Err(IndexError::DimensionMismatch {
                 expected: self.dim,
@@ -399,6 +399,9 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         Ok((tops.into_iter().map(TopK::into_sorted).collect(), BatchStats::default()))
     }
 }
+
+/// One answer per query of a batch, in order.
+pub type Answers<K> = Vec<Vec<Neighbor<K>>>;
 
 /// How a [`FlatIndex::search_batch_stats`] went.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

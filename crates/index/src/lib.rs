@@ -30,7 +30,7 @@ mod vector_index;
 
 pub use crate::{
     distance::l2_squared,
-    flat::{BatchStats, FlatIndex, IndexError, Neighbor},
+    flat::{Answers, BatchStats, FlatIndex, IndexError, Neighbor},
     hnsw::{HnswIndex, HnswParams},
     vector_index::{AnyIndex, VectorIndex},
 };
