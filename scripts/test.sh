@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 scripts/ci/check_deps.sh
 # Builds target/ci/tdsearch too (crates/cli has integration tests), with the same features as
 # the tests, so the binary the end-to-end and browser tests run is not a second build.
-cargo test --profile ci --locked --workspace
+cargo test --profile ci --locked --workspace --no-fail-fast
 # Tests named shared_data_* read ../shared/data (not in this repository: academic-use data).
 # They are #[ignore]d with that reason, so a plain `cargo test` lists them as ignored; here
 # they run whenever the data is present (CI has it), and fail if a file they need is missing.

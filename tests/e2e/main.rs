@@ -527,6 +527,13 @@ fn every_error_status_from_real_requests() {
     let r = c.put(server.url("/v1/shapes")).send().unwrap();
     assert_eq!(r.status(), 405);
     assert_error(&r.json().unwrap(), "method_not_allowed");
+    // The page's routes too (found by the HTTP fuzz target: an empty 405 body).
+    for path in ["/", "/assets/app.js"] {
+        let r = c.delete(server.url(path)).send().unwrap();
+        assert_eq!(r.status(), 405, "{path}");
+        assert!(r.headers().contains_key("allow"), "{path}: 405 says what is allowed");
+        assert_error(&r.json().unwrap(), "method_not_allowed");
+    }
 
     // 422: bad parameters.
     for path in [
@@ -742,6 +749,80 @@ fn cors_and_request_ids() {
         .headers()
         .get("access-control-allow-methods")
         .is_some_and(|m| m.to_str().unwrap().contains("POST")));
+    server.stop();
+}
+
+/// `ingest --server` and `similar --server` against a running service, which keeps running:
+/// files are uploaded over HTTP with their names, labels and `source` metadata, `--wait` waits
+/// for the descriptors, a broken file makes exit 3, a missing write key or no service exit 1
+/// with the reason, and `similar --server` answers what `/similar` does.
+#[test]
+fn cli_ingest_and_similar_against_a_running_server() {
+    let bin = tdsearch_binary()
+        .unwrap_or_else(|why| panic!("cli_ingest_and_similar_against_a_running_server: {why}"));
+    let meshes = tempfile::tempdir().unwrap();
+    for (i, (label, mesh)) in mesh_family(6).iter().enumerate() {
+        let d = meshes.path().join(label);
+        std::fs::create_dir_all(&d).unwrap();
+        let (ext, bytes) =
+            if i % 2 == 0 { ("off", to_off(mesh)) } else { ("ply", to_ply_binary(mesh)) };
+        std::fs::write(d.join(format!("m{i}.{ext}")), bytes).unwrap();
+    }
+    std::fs::write(meshes.path().join("broken.off"), b"OFF\n3 1 0\n0 0 0\n").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = test_config(dir.path());
+    cfg.server.write_keys = vec!["cli-write-key-1".into()];
+    let server = TestServer::start(cfg);
+    let run = |args: &[&str], key: Option<&str>| {
+        let mut cmd = std::process::Command::new(&bin);
+        cmd.args(args).env("RUST_LOG", "warn").env_remove("TDSEARCH_API_KEY");
+        if let Some(k) = key {
+            cmd.env("TDSEARCH_API_KEY", k);
+        }
+        let out = cmd.output().expect("run tdsearch");
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        (out.status.code(), stdout, stderr)
+    };
+    let dir_arg = meshes.path().to_str().unwrap();
+    // Without the key: the first upload is refused (401), which ends the command (exit 1).
+    let (code, out, err) = run(&["ingest", dir_arg, "--server", &server.base], None);
+    assert_eq!(code, Some(1), "{out}\n{err}");
+    assert!(err.contains("401"), "the service's refusal is shown: {err}");
+    // Nothing answers there: exit 1.
+    let (code, _, err) = run(&["ingest", dir_arg, "--server", "http://127.0.0.1:9"], None);
+    assert_eq!(code, Some(1), "{err}");
+    // With the key: 6 stored, the broken file rejected, descriptors waited for.
+    let (code, out, err) = run(
+        &["ingest", dir_arg, "--server", &server.base, "--label-from-dir", "--wait"],
+        Some("cli-write-key-1"),
+    );
+    assert_eq!(code, Some(3), "one broken file: {out}\n{err}");
+    assert!(out.contains("stored 6 new shapes (0 duplicates, 1 rejected)"), "{out}");
+    assert!(out.contains("computed 6 descriptors (0 failed)"), "{out}");
+    assert!(err.contains("broken.off"), "{err}");
+    let c = client();
+    let (_, list) = get_json(&c, &server.url("/v1/shapes?limit=100"));
+    let items = list["items"].as_array().unwrap();
+    assert_eq!(items.len(), 6, "{list}");
+    assert!(items.iter().all(|i| i["status"] == "ready"), "{list}");
+    let m0 = items.iter().find(|i| i["name"] == "m0").expect("m0 by its file name");
+    assert_eq!(m0["label"], mesh_family(6)[0].0.as_str(), "labelled by its directory");
+    assert!(m0["metadata"]["source"].as_str().unwrap().ends_with("m0.off"), "{m0}");
+    // Again: all duplicates.
+    let (_, out, _) = run(&["ingest", dir_arg, "--server", &server.base], Some("cli-write-key-1"));
+    assert!(out.contains("stored 0 new shapes (6 duplicates, 1 rejected)"), "{out}");
+    // similar --server --json is the service's /similar.
+    let id = m0["id"].as_str().unwrap();
+    let (code, out, err) =
+        run(&["similar", id, "-k", "3", "--server", &server.base, "--json"], None);
+    assert_eq!(code, Some(0), "{err}");
+    let cli: Value = serde_json::from_str(&out).unwrap();
+    let (_, http) = get_json(&c, &server.url(&format!("/v1/shapes/{id}/similar?k=3")));
+    assert_eq!(cli["hits"], http["hits"]);
+    let (code, out, _) = run(&["similar", id, "--server", &server.base], None);
+    assert_eq!(code, Some(0));
+    assert!(out.contains("neighbours of") && out.lines().count() == 2 + 5, "{out}");
     server.stop();
 }
 

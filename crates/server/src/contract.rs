@@ -50,6 +50,23 @@ impl Contract {
         self.operations.get(route).is_some_and(|m| m.contains_key(method))
     }
 
+    /// The `Allow` header of a 405 when the document describes `route` (with the base path)
+    /// but not `method` on it; `None` when the method is served or the route is not the
+    /// document's.
+    pub(crate) fn allow_if_unserved(&self, method: &str, route: &str) -> Option<String> {
+        let r = route.strip_prefix(self.base_path.as_str()).unwrap_or(route);
+        let methods = self.operations.get(r)?;
+        if self.has_operation(method, route) {
+            return None;
+        }
+        let mut allow: Vec<&str> = methods.keys().copied().collect();
+        if methods.contains_key("GET") {
+            allow.push("HEAD");
+        }
+        allow.sort_unstable();
+        Some(allow.join(", "))
+    }
+
     /// Whether the document declares `status` for `method` on the matched `route` (with the
     /// base path). Routes the document does not describe are not its business (`true`); a
     /// method it does not describe on a described route must get 405 Method Not Allowed.
@@ -66,6 +83,31 @@ impl Contract {
     }
 }
 
+/// Middleware: a method the matched route does not serve answers 405 with `Allow` at once,
+/// before a layer judges the request's headers or body (the HTTP fuzz target found `DELETE
+/// /v1/openapi.json` with a `Content-Encoding` answered 415 by the decompression layer).
+pub(crate) async fn reject_unserved_methods(
+    axum::extract::State(contract): axum::extract::State<std::sync::Arc<Contract>>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    use axum::response::IntoResponse as _;
+    let allow = req
+        .extensions()
+        .get::<axum::extract::MatchedPath>()
+        .and_then(|p| contract.allow_if_unserved(req.method().as_str(), p.as_str()));
+    match allow.and_then(|a| axum::http::HeaderValue::from_str(&a).ok()) {
+        Some(allow) => {
+            let status = axum::http::StatusCode::METHOD_NOT_ALLOWED;
+            let mut r = crate::error::ApiError::from_status(status).into_response();
+            *r.status_mut() = status;
+            r.headers_mut().insert(axum::http::header::ALLOW, allow);
+            r
+        }
+        None => next.run(req).await,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -78,6 +120,13 @@ mod tests {
         assert!(c.declares("HEAD", "/api/v1/shapes/{id}", 200));
         assert!(!c.declares("POST", "/api/v1/shapes", 299));
         assert!(!c.declares("PATCH", "/api/v1/shapes", 200));
+        assert_eq!(c.allow_if_unserved("GET", "/api/v1/openapi.json"), None);
+        assert_eq!(c.allow_if_unserved("HEAD", "/api/v1/openapi.json"), None);
+        assert_eq!(
+            c.allow_if_unserved("DELETE", "/api/v1/openapi.json").as_deref(),
+            Some("GET, HEAD")
+        );
+        assert_eq!(c.allow_if_unserved("DELETE", "/api/not/ours"), None);
         assert!(c.declares("PUT", "/api/v1/shapes", 405), "an undescribed method: 405");
         assert!(c.declares("GET", "/", 200), "the web page is not in the document");
         assert!(c.has_operation("PATCH", "/api/v1/shapes/{id}"));

@@ -218,7 +218,8 @@ pub(crate) struct UploadQuery {
 #[derive(Debug, ToSchema)]
 #[allow(dead_code)] // read by utoipa's derive, never built
 pub(crate) struct UploadForm {
-    /// The mesh file (exactly one part; its file name's extension hints the format).
+    /// The mesh file (its file name's extension hints the format). Several `file` parts are a
+    /// batch: one shape each, answered with 207 and one outcome per file.
     #[schema(value_type = String, format = Binary)]
     pub file: Vec<u8>,
     /// Display name (default: the file name without its extension).

@@ -138,6 +138,7 @@ async fn openapi_lists_every_route_and_method() {
     listed.sort();
     let expected = [
         "delete /v1/shapes/{id}",
+        "delete /v1/snapshots/{name}",
         "get /healthz",
         "get /metrics",
         "get /readyz",
@@ -147,9 +148,17 @@ async fn openapi_lists_every_route_and_method() {
         "get /v1/shapes",
         "get /v1/shapes/{id}",
         "get /v1/shapes/{id}/field",
+        "get /v1/shapes/{id}/mesh",
         "get /v1/shapes/{id}/similar",
+        "get /v1/snapshots",
+        "get /v1/snapshots/{name}",
+        "patch /v1/shapes/{id}",
+        "post /v1/jobs/{id}/cancel",
         "post /v1/search",
+        "post /v1/search/batch",
         "post /v1/shapes",
+        "post /v1/shapes/{id}/retry",
+        "post /v1/snapshots",
     ];
     assert_eq!(listed, expected);
     for route in expected {

@@ -1,5 +1,6 @@
 //! `tdsearch ingest`: bulk-load meshes through the same store and queue as the service, then
-//! compute their descriptors on this machine's cores with a progress bar.
+//! compute their descriptors on this machine's cores with a progress bar; or, with
+//! `--server URL`, upload them to a running service over its HTTP API (its workers compute).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -18,8 +19,18 @@ pub(crate) struct Args {
     #[arg(required = true, value_name = "DIR_OR_FILES")]
     paths: Vec<PathBuf>,
     /// Data directory (overrides `store.data_dir`). The service must not be running on it.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "server")]
     data: Option<PathBuf>,
+    /// Upload to the running service at this URL (`http://host:port`) instead of opening a
+    /// data directory: nothing needs stopping; the service's workers compute.
+    #[arg(long, value_name = "URL")]
+    server: Option<String>,
+    /// API key for `--server` (a write key); default: the `TDSEARCH_API_KEY` variable.
+    #[arg(long, value_name = "KEY", env = "TDSEARCH_API_KEY", hide_env_values = true)]
+    api_key: Option<String>,
+    /// With `--server`: wait until every new shape is ready or failed (exit 3 if any failed).
+    #[arg(long, requires = "server")]
+    wait: bool,
     /// Configuration file (as for `tdsearch serve`).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -30,10 +41,10 @@ pub(crate) struct Args {
     #[arg(long, value_name = "LABEL")]
     label: Option<String>,
     /// Only store and queue; leave the descriptors to the service's workers.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "server")]
     no_compute: bool,
     /// Threads computing descriptors (default: `workers.count`, 0 = all cores).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", conflicts_with = "server")]
     threads: Option<usize>,
 }
 
@@ -80,15 +91,93 @@ fn bar(len: u64, what: &str) -> ProgressBar {
     pb
 }
 
+/// The label a file gets: `--label`, else its directory's name with `--label-from-dir`.
+fn label_of(args: &Args, path: &Path) -> Option<String> {
+    args.label.clone().or_else(|| {
+        args.label_from_dir
+            .then(|| path.parent().and_then(|d| d.file_name()))
+            .flatten()
+            .map(|d| d.to_string_lossy().into_owned())
+    })
+}
+
+fn source_metadata(path: &Path) -> serde_json::Map<String, serde_json::Value> {
+    let mut metadata = serde_json::Map::new();
+    metadata.insert("source".into(), serde_json::Value::String(path.display().to_string()));
+    metadata
+}
+
+/// `ingest --server`: one upload per file (name, label and `source` metadata as for a data
+/// directory), then with `--wait` until every new shape is ready or failed.
+fn run_remote(args: &Args, url: &str, files: &[PathBuf]) -> anyhow::Result<()> {
+    use super::remote::{Remote, Uploaded};
+    let remote = Remote::connect(url, args.api_key.clone())?;
+    let start = Instant::now();
+    let (mut new, mut duplicates, mut rejected) = (Vec::new(), 0usize, 0usize);
+    let pb = bar(files.len() as u64, "uploading");
+    for path in files {
+        pb.set_message(
+            path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+        );
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+        let label = label_of(args, path);
+        let meta = source_metadata(path);
+        match remote.upload(path, &bytes, name.as_deref(), label.as_deref(), &meta)? {
+            Uploaded::New(id) => new.push(id),
+            Uploaded::Duplicate => duplicates += 1,
+            Uploaded::Refused(why) => {
+                pb.suspend(|| eprintln!("skipped {}: {why}", path.display()));
+                rejected += 1;
+            }
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    println!(
+        "stored {} new shapes ({duplicates} duplicates, {rejected} rejected) on {url} in {:.1} s",
+        new.len(),
+        start.elapsed().as_secs_f64()
+    );
+    let mut failed = 0;
+    if args.wait {
+        let pb = bar(new.len() as u64, "computing");
+        let (ready, f) =
+            remote.wait_all(&new, std::time::Duration::from_secs(3600), |id, why| {
+                if let Some(why) = why {
+                    pb.suspend(|| eprintln!("failed {id}: {why}"));
+                }
+                pb.inc(1);
+            })?;
+        pb.finish_and_clear();
+        failed = f;
+        println!(
+            "computed {ready} descriptors ({failed} failed); total {:.1} s",
+            start.elapsed().as_secs_f64()
+        );
+    }
+    if rejected == 0 && failed == 0 {
+        return Ok(());
+    }
+    Err(super::Incomplete(format!(
+        "{rejected} of {} files rejected, {failed} descriptors failed (exit code 3)",
+        files.len()
+    ))
+    .into())
+}
+
 // By value: `main` dispatches every subcommand as `run(Args)`.
 #[allow(clippy::needless_pass_by_value)]
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     init_tracing("warn");
-    let config = load_config(args.config.as_deref(), args.data.as_deref())?;
     let files = collect(&args.paths)?;
     if files.is_empty() {
         anyhow::bail!("no mesh files (.ply, .off, .obj, .stl) found");
     }
+    if let Some(url) = &args.server {
+        return run_remote(&args, url, &files);
+    }
+    let config = load_config(args.config.as_deref(), args.data.as_deref())?;
     // No queries here: no approximate index to build.
     let mut opts = config.engine_options()?;
     opts.ann.min_vectors = 0;
@@ -105,15 +194,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
                 std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
             let hint = path.extension().and_then(|e| e.to_str()).and_then(Format::from_extension);
             let prepared = prepare_mesh(&bytes, hint, engine.limits())?;
-            let label = args.label.clone().or_else(|| {
-                args.label_from_dir
-                    .then(|| path.parent().and_then(|d| d.file_name()))
-                    .flatten()
-                    .map(|d| d.to_string_lossy().into_owned())
-            });
+            let label = label_of(&args, path);
             let name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
-            let mut metadata = serde_json::Map::new();
-            metadata.insert("source".into(), serde_json::Value::String(path.display().to_string()));
+            let metadata = source_metadata(path);
             Ok(engine.ingest(&prepared, UploadMeta { name, label, metadata })?)
         })();
         match result {

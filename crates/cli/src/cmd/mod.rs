@@ -9,6 +9,7 @@ pub(crate) mod ingest;
 pub(crate) mod noise;
 pub(crate) mod openapi;
 pub(crate) mod reindex;
+pub(crate) mod remote;
 pub(crate) mod restore;
 pub(crate) mod seed;
 pub(crate) mod serve;

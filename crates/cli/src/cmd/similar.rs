@@ -1,4 +1,5 @@
-//! `tdsearch similar`: the k nearest stored shapes of a stored shape, from the data directory.
+//! `tdsearch similar`: the k nearest stored shapes of a stored shape, from the data directory
+//! or, with `--server URL`, from a running service.
 
 use std::path::PathBuf;
 
@@ -15,8 +16,16 @@ pub(crate) struct Args {
     #[arg(short, long, default_value_t = 10)]
     k: usize,
     /// Data directory (overrides `store.data_dir`). The service must not be running on it.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "server")]
     data: Option<PathBuf>,
+    /// Ask the running service at this URL (`http://host:port`) instead of opening a data
+    /// directory.
+    #[arg(long, value_name = "URL")]
+    server: Option<String>,
+    /// API key for `--server` (needed when the service keys its reads); default: the
+    /// `TDSEARCH_API_KEY` variable.
+    #[arg(long, value_name = "KEY", env = "TDSEARCH_API_KEY", hide_env_values = true)]
+    api_key: Option<String>,
     /// Configuration file (as for `tdsearch serve`).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -27,11 +36,29 @@ pub(crate) struct Args {
 
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     init_tracing("warn");
-    let config = load_config(args.config.as_deref(), args.data.as_deref())?;
     if args.k == 0 {
         anyhow::bail!("-k must be at least 1");
     }
-    let id = args.id.parse().map_err(|_| anyhow::anyhow!("`{}` is not a shape id", args.id))?;
+    let id: tdsearch_store::ShapeId =
+        args.id.parse().map_err(|_| anyhow::anyhow!("`{}` is not a shape id", args.id))?;
+    if let Some(url) = &args.server {
+        let remote = super::remote::Remote::connect(url, args.api_key.clone())?;
+        let v = remote.get(&format!("/v1/shapes/{id}/similar?k={}", args.k))?;
+        let out: tdsearch_server::SimilarResponse =
+            serde_json::from_value(v).map_err(|e| anyhow::anyhow!("reading the answer: {e}"))?;
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&out)?);
+        } else {
+            let hits: Vec<Row<'_>> = out
+                .hits
+                .iter()
+                .map(|h| (h.id.as_str(), h.distance, h.label.as_deref(), h.name.as_deref()))
+                .collect();
+            print_table(&args.id, &out.descriptor_id, &hits);
+        }
+        return Ok(());
+    }
+    let config = load_config(args.config.as_deref(), args.data.as_deref())?;
     // One query: the exact scan answers it (building a graph would cost more than the scan).
     let mut opts = config.engine_options()?;
     opts.ann.min_vectors = 0;
@@ -49,17 +76,30 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!("neighbours of {} ({descriptor_id}):", args.id);
+    let ids: Vec<String> = hits.iter().map(|h| h.id.to_string()).collect();
+    let rows: Vec<Row<'_>> = hits
+        .iter()
+        .zip(&ids)
+        .map(|(h, id)| (id.as_str(), h.distance, h.label.as_deref(), h.name.as_deref()))
+        .collect();
+    print_table(&args.id, &descriptor_id, &rows);
+    Ok(())
+}
+
+/// One printed neighbour: id, distance, label, name.
+type Row<'a> = (&'a str, f32, Option<&'a str>, Option<&'a str>);
+
+fn print_table(query: &str, descriptor_id: &str, hits: &[Row<'_>]) {
+    println!("neighbours of {query} ({descriptor_id}):");
     println!("{:>4}  {:<32}  {:>12}  {:<16}  name", "rank", "id", "distance", "label");
-    for (i, h) in hits.iter().enumerate() {
+    for (i, (id, distance, label, name)) in hits.iter().enumerate() {
         println!(
             "{:>4}  {:<32}  {:>12.6}  {:<16}  {}",
             i + 1,
-            h.id,
-            h.distance,
-            h.label.as_deref().unwrap_or("-"),
-            h.name.as_deref().unwrap_or("-")
+            id,
+            distance,
+            label.unwrap_or("-"),
+            name.unwrap_or("-")
         );
     }
-    Ok(())
 }

@@ -69,8 +69,12 @@ pub fn router(state: AppState) -> Router {
         .layer(
             ServiceBuilder::new()
                 .layer(axum::middleware::from_fn_with_state(
-                    contract,
+                    std::sync::Arc::clone(&contract),
                     crate::metrics::track_requests,
+                ))
+                .layer(axum::middleware::from_fn_with_state(
+                    contract,
+                    crate::contract::reject_unserved_methods,
                 ))
                 .layer(CompressionLayer::new())
                 .layer(axum::middleware::from_fn(crate::error::normalize_error_responses))
@@ -91,7 +95,10 @@ pub fn router(state: AppState) -> Router {
         )
         .with_state(state);
     let app = if cfg.base_path.is_empty() { api } else { Router::new().nest(&cfg.base_path, api) };
-    app.merge(crate::web::router(&cfg.base_path))
+    // The page's routes answer errors (a 405 for a wrong method) in the same JSON shape.
+    let web = crate::web::router(&cfg.base_path)
+        .layer(axum::middleware::from_fn(crate::error::normalize_error_responses));
+    app.merge(web)
         .fallback(|| async { ApiError::NotFound("no such route".into()) })
         .layer(
         ServiceBuilder::new()

@@ -87,11 +87,15 @@ fn add_common_responses(doc: &mut utoipa::openapi::OpenApi) {
             responses.entry("408".into()).or_insert_with(|| {
                 error("The request (or its body) took longer than the server allows").into()
             });
-            if op.request_body.is_some() {
-                responses
-                    .entry("413".into())
-                    .or_insert_with(|| error("The body is larger than the server allows").into());
-            }
+            // The body layers judge every request of a served method, whether or not its
+            // operation reads a body: a declared `Content-Length` over the limit, or a
+            // `Content-Encoding` other than gzip, is answered before the handler.
+            responses.entry("413".into()).or_insert_with(|| {
+                error("The body (or its declared length) is larger than the server allows").into()
+            });
+            responses.entry("415".into()).or_insert_with(|| {
+                error("The body's Content-Encoding is not one the server decodes (gzip)").into()
+            });
         }
     }
 }
