@@ -527,6 +527,13 @@ fn every_error_status_from_real_requests() {
     let r = c.put(server.url("/v1/shapes")).send().unwrap();
     assert_eq!(r.status(), 405);
     assert_error(&r.json().unwrap(), "method_not_allowed");
+    // A method the route does not serve is 405 before any body layer judges the request (the
+    // HTTP fuzz target found 415 here, from the decompression layer).
+    let r =
+        c.delete(server.url("/v1/openapi.json")).header("content-encoding", "br").send().unwrap();
+    assert_eq!(r.status(), 405);
+    assert_eq!(r.headers().get("allow").and_then(|v| v.to_str().ok()), Some("GET, HEAD"));
+    assert_error(&r.json().unwrap(), "method_not_allowed");
     // The page's routes too (found by the HTTP fuzz target: an empty 405 body).
     for path in ["/", "/assets/app.js"] {
         let r = c.delete(server.url(path)).send().unwrap();
