@@ -150,3 +150,113 @@ fn a_snapshot_restored_answers_as_the_service_did() {
     assert_contract_held(&c, &server.base, Some(ADMIN));
     server.stop();
 }
+
+/// Drops what an import cannot keep: job ids (the new directory has its own jobs).
+fn without_jobs(mut v: Value) -> Value {
+    match &mut v {
+        Value::Object(m) => {
+            m.remove("job_id");
+            for x in m.values_mut() {
+                *x = without_jobs(x.take());
+            }
+        }
+        Value::Array(a) => {
+            for x in a.iter_mut() {
+                *x = without_jobs(x.take());
+            }
+        }
+        _ => {}
+    }
+    v
+}
+
+/// `tdsearch export` then `tdsearch import` into a new directory: a service on it answers
+/// every shape, neighbour list and mesh as the first did (job ids aside); importing again
+/// changes nothing; a line whose mesh was altered is refused (exit 3) and named.
+#[test]
+fn export_then_import_answers_as_the_service_did() {
+    let bin =
+        tdsearch_binary().expect("the tdsearch binary (cargo build --profile ci -p tdsearch)");
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let keyed = |d: &std::path::Path| {
+        let mut cfg = test_config(d);
+        cfg.server.api_keys = vec![ADMIN.into()];
+        cfg
+    };
+    let server = TestServer::start(keyed(dir.path()));
+    for (i, (label, mesh)) in mesh_family(5).iter().enumerate() {
+        let r = c
+            .post(server.url(&format!("/v1/shapes?wait=60&label={label}&name=m{i}")))
+            .bearer_auth(ADMIN)
+            .header("content-type", "model/x-off")
+            .body(to_off(mesh))
+            .send()
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 201);
+    }
+    let before = answers(&c, &server.base);
+    server.stop();
+
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(&bin).args(args).output().unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        (out.status.code(), stdout, stderr)
+    };
+    let file = dir.path().join("shapes.jsonl");
+    let (code, _, err) =
+        run(&["export", "--data", dir.path().to_str().unwrap(), "--out", file.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("exported 5 shapes"), "{err}");
+    let text = std::fs::read_to_string(&file).unwrap();
+    assert_eq!(text.lines().count(), 5);
+    let first: Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    assert_eq!(first["status"], "ready", "{first}");
+    assert!(first["descriptors"][0]["values"].as_array().is_some_and(|v| !v.is_empty()));
+
+    let target = tempfile::tempdir().unwrap();
+    let t = target.path().to_str().unwrap();
+    let (code, out, err) = run(&["import", file.to_str().unwrap(), "--data", t]);
+    assert_eq!(code, Some(0), "{out}\n{err}");
+    assert!(out.contains("imported 5 shapes (0 already there, 0 refused)"), "{out}");
+    let (code, out, _) = run(&["import", file.to_str().unwrap(), "--data", t]);
+    assert_eq!(code, Some(0));
+    assert!(out.contains("imported 0 shapes (5 already there, 0 refused)"), "{out}");
+    // An altered mesh: refused by its hash, the line named, exit 3.
+    let mut line: Value = serde_json::from_str(text.lines().nth(1).unwrap()).unwrap();
+    line["id"] = json!("0123456789abcdef0123456789abcdef");
+    line["mesh"] = json!(base64_of(b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"));
+    let bad = dir.path().join("bad.jsonl");
+    std::fs::write(&bad, format!("{line}\nnot json\n")).unwrap();
+    let (code, out, err) = run(&["import", bad.to_str().unwrap(), "--data", t]);
+    assert_eq!(code, Some(3), "{out}\n{err}");
+    assert!(err.contains("line 1") && err.contains("hash") && err.contains("line 2"), "{err}");
+
+    let server = TestServer::start(keyed(target.path()));
+    let after = answers(&c, &server.base);
+    // The jobs list (last) is the new directory's own.
+    let n = before.len() - 1;
+    assert_eq!(
+        without_jobs(Value::Array(after[..n].to_vec())),
+        without_jobs(Value::Array(before[..n].to_vec()))
+    );
+    server.stop();
+}
+
+fn base64_of(bytes: &[u8]) -> String {
+    const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::new();
+    for chunk in bytes.chunks(3) {
+        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
+        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
+        for i in 0..4 {
+            if i <= chunk.len() {
+                out.push(A[((n >> (18 - 6 * i)) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}

@@ -43,6 +43,10 @@ enum Command {
     Reindex(cmd::reindex::Args),
     /// A new data directory from a snapshot of a running service (`POST /v1/snapshots`).
     Restore(cmd::restore::Args),
+    /// Every shape (record, descriptors, mesh) as JSON lines.
+    Export(cmd::export::ExportArgs),
+    /// Shapes from `tdsearch export` JSON lines into a data directory.
+    Import(cmd::export::ImportArgs),
     /// Print the shell completion script (bash, zsh, fish, elvish, powershell).
     Completions(cmd::completions::Args),
     /// Print the OpenAPI 3.1 document of the HTTP API (what `GET /v1/openapi.json` serves).
@@ -68,6 +72,8 @@ fn main() -> ExitCode {
         Command::Similar(a) => cmd::similar::run(a),
         Command::Reindex(a) => cmd::reindex::run(a),
         Command::Restore(a) => cmd::restore::run(a),
+        Command::Export(a) => cmd::export::export(a),
+        Command::Import(a) => cmd::export::import(a),
         Command::Completions(a) => cmd::completions::run(a),
         Command::Openapi(a) => cmd::openapi::run(a),
         Command::Seed(a) => cmd::seed::run(a),

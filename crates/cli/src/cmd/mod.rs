@@ -5,6 +5,7 @@ pub(crate) mod compute_job;
 pub(crate) mod describe;
 pub(crate) mod eigen;
 pub(crate) mod eval;
+pub(crate) mod export;
 pub(crate) mod ingest;
 pub(crate) mod noise;
 pub(crate) mod openapi;
