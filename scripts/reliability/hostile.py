@@ -283,6 +283,10 @@ def multipart(fields, boundary="hostileBOUNDARY42"):
 # ------------------------------------------------------------------ the cases
 
 M4XX = {400}
+# Input that parses but has nothing to describe (no area, no points, no faces of 3 distinct
+# vertices): refused at upload with 422 `undescribable_mesh` since issue 11 (before: 400, or
+# 202 and a late `failed`).
+NOTHING = {400, 422}
 BIG = {400, 413}
 ACCEPT = {202}
 
@@ -315,7 +319,7 @@ def cases():
     up("OFF NaN coordinate", off([(float("nan"), 0, 0)] + tv[1:], tf), "off", M4XX)
     up("OFF inf coordinate", off([(float("inf"), 0, 0)] + tv[1:], tf), "off", M4XX)
     up("OFF 1e308 coordinates (area overflows)",
-       off([(x * 1e308, y * 1e308, z * 1e308) for x, y, z in tv], tf), "off", {400, 202},
+       off([(x * 1e308, y * 1e308, z * 1e308) for x, y, z in tv], tf), "off", NOTHING | {202},
        note="finite input whose areas overflow: 400, or accepted and the job fails")
     up("OFF index out of range", off(tv, [(0, 1, 4)] + tf[1:]), "off", M4XX)
     up("OFF index 2^32", off(tv, [(0, 1, 4294967296)] + tf[1:]), "off", M4XX)
@@ -326,13 +330,13 @@ def cases():
     up("OFF face arity 0", off(tv, tf).replace(b"\n3 0 2 1", b"\n0"), "off", {400, 202},
        note="an empty face: rejected or dropped")
     up("OFF non-numeric token", off(tv, tf).replace(b"1 0 0", b"1 zero 0", 1), "off", M4XX)
-    up("OFF zero vertices zero faces", b"OFF\n0 0 0\n", "off", M4XX)
+    up("OFF zero vertices zero faces", b"OFF\n0 0 0\n", "off", NOTHING)
     up("OFF single triangle", off(tv[:3], [(0, 1, 2)]), "off", {400, 202},
        note="valid but tiny: rejected, or accepted and the job ends")
     deg = b"OFF\n3 1000000 0\n0 0 0\n1 0 0\n0 1 0\n" + b"3 0 0 0\n" * 1_000_000
-    up("OFF a million degenerate faces (8 MB)", deg, "off", {400, 202}, bound=20,
+    up("OFF a million degenerate faces (8 MB)", deg, "off", NOTHING | {202}, bound=20,
        note="every face degenerate: no faces left")
-    up("OFF all vertices coincident", off([(1, 1, 1)] * 4, tf), "off", {400, 202})
+    up("OFF all vertices coincident", off([(1, 1, 1)] * 4, tf), "off", NOTHING | {202})
     up("OFF non-manifold fan: 300 pages on one edge", off(*nonmanifold_fan(300)), "off",
        {400, 202})
     mv, mf = many_components(3000)
@@ -360,10 +364,10 @@ def cases():
     up("PLY ascii index out of range", ply_ascii(tv, [(0, 1, 7)] + tf[1:]), "ply", M4XX)
     up("PLY no vertex element",
        b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\n"
-       b"end_header\n3 0 1 2\n", "ply", M4XX)
+       b"end_header\n3 0 1 2\n", "ply", NOTHING)
     up("PLY no face element",
        b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-       b"property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n", "ply", M4XX)
+       b"property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n", "ply", NOTHING)
     up("PLY format binary_middle_endian", tiny.replace(b"ascii", b"binary_middle_endian"), "ply",
        M4XX)
     up("PLY unknown property type", tiny.replace(b"property float y", b"property quad y"), "ply",
@@ -383,7 +387,7 @@ def cases():
     up("OBJ index 2^31", obj(tv, [(1, 2, 2**31)]), "obj", M4XX)
     up("OBJ index 10^30 (overflow)", obj(tv, [(1, 2, 10**30)]), "obj", M4XX)
     up("OBJ faces but no vertices", b"f 1 2 3\nf 2 3 4\n", "obj", M4XX)
-    up("OBJ garbage lines only", b"hello world\nthis is not obj\n" * 100, "obj", M4XX)
+    up("OBJ garbage lines only", b"hello world\nthis is not obj\n" * 100, "obj", NOTHING)
     up("OBJ quads (valid)", obj([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1),
                                  (1, 0, 1), (1, 1, 1), (0, 1, 1)],
                                 [(1, 4, 3, 2), (5, 6, 7, 8), (1, 2, 6, 5), (2, 3, 7, 6),
@@ -446,7 +450,7 @@ def cases():
     deep = b'{"asset":{"version":"2.0","extras":' + b"[" * 100_000 + b"]" * 100_000 + b"}}"
     deep += b" " * (-len(deep) % 4)
     up("GLB JSON nested 100k deep in asset.extras",
-       b"glTF" + struct.pack("<III", 2, 20 + len(deep), len(deep)) + b"JSON" + deep, "glb", M4XX,
+       b"glTF" + struct.pack("<III", 2, 20 + len(deep), len(deep)) + b"JSON" + deep, "glb", NOTHING,
        note="serde_json recursion limit")
     up("GLB points only (a point cloud of the sphere's vertices)",
        mc.glb(*mc.gltf_doc(sv, None, mode=0)), "glb", {400, 202},
@@ -469,7 +473,7 @@ def cases():
        ACCEPT, note="content wins (read_mesh detects first)")
     up("declared format contradicts content: PLY body as ?format=stl", tiny, "stl", ACCEPT,
        note="content wins")
-    up("unrecognised content with ?format=off (hint used)", b"3 0 1 2\n" * 10, "off", M4XX)
+    up("unrecognised content with ?format=off (hint used)", b"3 0 1 2\n" * 10, "off", NOTHING)
     up("unknown ?format=xyz", tiny, "xyz", {415})
     up("unknown Content-Type, no ?format", tiny, None, {415},
        headers={"Content-Type": "application/x-unknown-mesh"})
