@@ -384,3 +384,101 @@ fn random_descriptor_ids_are_refused_at_once() {
     assert_eq!(v["hits"].as_array().map(Vec::len), Some(3), "{v}");
     server.stop();
 }
+
+/// `?meta.KEY=VALUE` on `/similar` and `POST /v1/search` (issue 15): only shapes whose metadata
+/// holds every pair come back, `k` of them when `k` match, with labels too; numbers and
+/// booleans match as JSON writes them; a PATCH of the metadata moves a shape in or out at once;
+/// too many pairs are 422.
+#[test]
+fn metadata_filters_run_inside_the_search() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let server = TestServer::start(test_config(dir.path()));
+    let family = mesh_family(8);
+    let mut ids = Vec::new();
+    for (i, (label, m)) in family.iter().enumerate() {
+        let meta = json!({"shop": if i % 2 == 0 { "north" } else { "south" }, "year": 2020 + (i % 3), "ok": i < 4});
+        let q = format!("?name=m{i}&label={label}&metadata={}", encode(&meta.to_string()));
+        let (s, v) = upload(&c, &server.base, &q, "model/off", to_off(m));
+        assert_eq!(s, 202, "{v}");
+        ids.push(v["shape_id"].as_str().unwrap().to_string());
+    }
+    for id in &ids {
+        assert_eq!(wait_done(&c, &server.base, id, WAIT)["status"], "ready");
+    }
+    let hits = |q: &str| -> Vec<String> {
+        let (s, v) = get_json(&c, &server.url(&format!("/v1/shapes/{}/similar?k=10&{q}", ids[0])));
+        assert_eq!(s, 200, "{q}: {v}");
+        ids_of(&v)
+    };
+    let north: Vec<String> =
+        (0..8).filter(|i| i % 2 == 0 && *i != 0).map(|i| ids[i].clone()).collect();
+    let mut got = hits("meta.shop=north");
+    got.sort();
+    let mut want = north.clone();
+    want.sort();
+    assert_eq!(got, want, "every other north shape, and only those");
+    // Two pairs (both must hold), a number, a boolean; with a label too.
+    let got = hits("meta.shop=south&meta.year=2021");
+    for id in &got {
+        let i = ids.iter().position(|x| x == id).unwrap();
+        assert!(i % 2 == 1 && 2020 + (i % 3) == 2021, "m{i} does not match");
+    }
+    assert_eq!(got.len(), (0..8).filter(|i| i % 2 == 1 && i % 3 == 1).count());
+    assert_eq!(hits("meta.ok=true").len(), 3, "m1..m3 (m0 is the query)");
+    assert!(hits("meta.ok=yes").is_empty(), "a boolean matches only as true/false");
+    let label = &family[1].0;
+    for id in hits(&format!("meta.ok=false&label={label}")) {
+        let i = ids.iter().position(|x| *x == id).unwrap();
+        assert!(i >= 4 && &family[i].0 == label, "m{i}");
+    }
+    // POST /v1/search with the same query string.
+    let (_, d) = get_json(&c, &server.url(&format!("/v1/shapes/{}", ids[0])));
+    let body = json!({"descriptor": d["descriptor"]["values"]});
+    let r = c.post(server.url("/v1/search?k=10&meta.shop=north")).json(&body).send().unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let v: Value = r.json().unwrap();
+    let mut got = ids_of(&v);
+    got.sort();
+    let mut want: Vec<String> = (0..8).filter(|i| i % 2 == 0).map(|i| ids[i].clone()).collect();
+    want.sort();
+    assert_eq!(got, want, "the query shape itself is stored, so it is among them: {v}");
+    // A PATCH moves a shape in at once.
+    let (s, v) = patch(
+        &c,
+        &server.url(&format!("/v1/shapes/{}", ids[1])),
+        "application/merge-patch+json",
+        r#"{"metadata": {"shop": "north"}}"#,
+    );
+    assert_eq!(s, 200, "{v}");
+    assert!(hits("meta.shop=north").contains(&ids[1]));
+    // Bounds.
+    let many: Vec<String> = (0..17).map(|i| format!("meta.k{i}=v")).collect();
+    let (s, v) =
+        get_json(&c, &server.url(&format!("/v1/shapes/{}/similar?{}", ids[0], many.join("&"))));
+    assert_eq!(s, 422, "{v}");
+    let (s, _) = get_json(&c, &server.url(&format!("/v1/shapes/{}/similar?meta.=x", ids[0])));
+    assert_eq!(s, 422);
+    assert_contract_held(&c, &server.base, None);
+    server.stop();
+}
+
+fn ids_of(v: &Value) -> Vec<String> {
+    v["hits"]
+        .as_array()
+        .expect("hits")
+        .iter()
+        .map(|h| h["id"].as_str().unwrap().to_string())
+        .collect()
+}
+
+fn encode(s: &str) -> String {
+    s.bytes()
+        .map(|b| match b {
+            b'a'..=b'z' | b'A'..=b'Z' | b'0'..=b'9' | b'-' | b'_' | b'.' | b'~' => {
+                (b as char).to_string()
+            }
+            _ => format!("%{b:02X}"),
+        })
+        .collect()
+}

@@ -155,6 +155,18 @@ pub struct Hit {
 struct HitMeta {
     name: Option<String>,
     label: Option<String>,
+    /// The shape's metadata when it has any (what `HitFilter::metadata` compares).
+    metadata: Option<Box<tdsearch_store::Metadata>>,
+}
+
+impl HitMeta {
+    fn of(rec: &ShapeRecord) -> Self {
+        HitMeta {
+            name: rec.name.clone(),
+            label: rec.label.clone(),
+            metadata: (!rec.metadata.is_empty()).then(|| Box::new(rec.metadata.clone())),
+        }
+    }
 }
 
 /// Which shapes a search may return ([`Engine::search_where`], [`Engine::similar_where`]).
@@ -164,6 +176,9 @@ pub struct HitFilter {
     pub labels: Vec<String>,
     /// Answer from the exact scan even when an approximate index exists.
     pub exact: bool,
+    /// Only shapes whose metadata has every one of these keys at the given value (a string
+    /// equal to it, or a number, boolean or `null` written so); empty: any shape.
+    pub metadata: Vec<(String, String)>,
 }
 
 /// The answer of [`Engine::search_where`]: the hits and which index found them.
@@ -176,11 +191,39 @@ pub struct Answer {
 }
 
 impl HitFilter {
+    /// Neither labels nor metadata: every shape passes.
+    fn admits_all(&self) -> bool {
+        self.labels.is_empty() && self.metadata.is_empty()
+    }
+
     fn admits(&self, meta: Option<&HitMeta>) -> bool {
-        self.labels.is_empty()
+        let label_ok = self.labels.is_empty()
             || meta
                 .and_then(|m| m.label.as_deref())
-                .is_some_and(|l| self.labels.iter().any(|x| x == l))
+                .is_some_and(|l| self.labels.iter().any(|x| x == l));
+        label_ok
+            && (self.metadata.is_empty()
+                || meta.and_then(|m| m.metadata.as_deref()).is_some_and(|md| {
+                    self.metadata.iter().all(|(k, v)| md.get(k).is_some_and(|x| value_is(x, v)))
+                }))
+    }
+}
+
+/// Whether a metadata value equals a query parameter's text: a string exactly, a number,
+/// boolean or null as JSON writes it (`2020`, `1.5`, `true`, `null`); arrays and objects never.
+fn value_is(x: &serde_json::Value, v: &str) -> bool {
+    match x {
+        serde_json::Value::String(s) => s == v,
+        serde_json::Value::Number(n) => n.to_string() == v,
+        serde_json::Value::Bool(b) => {
+            if *b {
+                v == "true"
+            } else {
+                v == "false"
+            }
+        }
+        serde_json::Value::Null => v == "null",
+        _ => false,
     }
 }
 
@@ -273,7 +316,7 @@ fn load_hit_meta(store: &Store) -> Result<HashMap<ShapeId, HitMeta>, EngineError
         after = page.last().map(|r| r.id);
         let done = page.len() < PAGE;
         for r in page {
-            meta.insert(r.id, HitMeta { name: r.name, label: r.label });
+            meta.insert(r.id, HitMeta::of(&r));
         }
         if done {
             return Ok(meta);
@@ -540,7 +583,7 @@ impl Engine {
         let shape_id = record.id;
         // The meta goes in before the job exists, so a worker that finishes it at once
         // finds the shape's name and label; taken out again if the job is not queued.
-        let meta = HitMeta { name: record.name.clone(), label: record.label.clone() };
+        let meta = HitMeta::of(&record);
         self.write_indexes().set_meta(shape_id, meta);
         let submitted = queue.submit(record);
         if !matches!(submitted, Ok(Submitted::Enqueued { .. })) {
@@ -715,7 +758,7 @@ impl Engine {
             return Ok(Answer { hits: Vec::new(), path: SearchPath::Exact });
         };
         let batch_max = self.inner.ann.exact_batch_max;
-        if batch_max > 1 && filter.labels.is_empty() && (filter.exact || ix.ann.is_none()) {
+        if batch_max > 1 && filter.admits_all() && (filter.exact || ix.ann.is_none()) {
             drop(g);
             let q = Query { vector: query.to_vec(), k, exclude };
             let neighbors = self.inner.coalescer.search(descriptor_id, q, batch_max, |batch| {
@@ -794,7 +837,7 @@ impl Engine {
                 .map(|_| Answer { hits: Vec::new(), path: SearchPath::Exact })
                 .collect());
         };
-        if filter.labels.is_empty() && (filter.exact || ix.ann.is_none()) && queries.len() > 1 {
+        if filter.admits_all() && (filter.exact || ix.ann.is_none()) && queries.len() > 1 {
             let flat: Vec<f32> = queries.iter().flat_map(|(v, _)| v.iter().copied()).collect();
             let excludes: Vec<Option<ShapeId>> = queries.iter().map(|(_, e)| *e).collect();
             let all = ix
@@ -884,7 +927,7 @@ impl Engine {
         let mut g = self.write_indexes();
         // A delete that ran meanwhile removed the meta: an edit must not bring it back.
         if g.meta.contains_key(&id) {
-            g.set_meta(id, HitMeta { name: rec.name.clone(), label: rec.label.clone() });
+            g.set_meta(id, HitMeta::of(&rec));
         }
         Ok(rec)
     }
@@ -1074,10 +1117,12 @@ fn search_tier(
         // The exact answer among the admitted shapes alone (a full scan with a predicate
         // per row, or a graph search skipping 95% of its nodes, costs far more).
         let candidates = sets.into_iter().flat_map(|s| s.iter().copied());
+        // The metadata part of the filter, if any, on the admitted shapes.
+        let candidates = candidates.filter(|id| filter.metadata.is_empty() || admits(*id));
         ix.exact.search_among(query, k, exclude, candidates).map(|n| (n, SearchPath::Exact))
     } else {
         let pred: Option<&dyn Fn(ShapeId) -> bool> =
-            if filter.labels.is_empty() { None } else { Some(&admits) };
+            if filter.admits_all() { None } else { Some(&admits) };
         ix.search(query, k, exclude, pred, filter.exact)
     };
     let (neighbors, path) = result.map_err(|e| match e {

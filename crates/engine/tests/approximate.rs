@@ -123,12 +123,12 @@ fn graph_answers_with_recall_and_never_returns_deleted_shapes() {
 
     // A broad filter (half the shapes) runs in the graph; a narrow one (1%) in the exact scan;
     // both return k admitted hits.
-    let odd = HitFilter { labels: vec!["odd".into()], exact: false };
+    let odd = HitFilter { labels: vec!["odd".into()], ..HitFilter::default() };
     let (_, a) = engine.similar_where(ids[3], 10, &odd).unwrap();
     assert_eq!(a.path, SearchPath::Approximate);
     assert_eq!(a.hits.len(), 10);
     assert!(a.hits.iter().all(|h| h.label.as_deref() == Some("odd")));
-    let rare = HitFilter { labels: vec!["rare".into()], exact: false };
+    let rare = HitFilter { labels: vec!["rare".into()], ..HitFilter::default() };
     let (_, r) = engine.similar_where(ids[3], 10, &rare).unwrap();
     assert_eq!(r.path, SearchPath::Exact);
     assert_eq!(r.hits.len(), 10);

@@ -274,8 +274,9 @@ pub(crate) struct KQuery {
 #[allow(dead_code)] // read by utoipa's derive, never built
 pub(crate) struct LabelParam {
     /// Only shapes with this label; repeat for any of several (`?label=a&label=b`, at most
-    /// 64). The filter runs inside the scan, so the answer has `k` hits whenever `k` shapes
-    /// match.
+    /// 64). Metadata filters go beside it as `meta.KEY=VALUE` (each must hold: the key's value
+    /// is that string, or that number, boolean or `null`; at most 16). The filter runs inside
+    /// the scan, so the answer has `k` hits whenever `k` shapes match.
     #[param(style = Form, explode = true)]
     pub label: Option<Vec<String>>,
 }

@@ -288,13 +288,38 @@ const MAX_FILTER_LABELS: usize = 64;
 /// [`HitFilter`]; the other parameters are the typed query's. Too many labels, or a label
 /// longer than a stored one can be, is a 422.
 pub(crate) fn label_filter(raw_query: Option<&str>) -> Result<HitFilter, ApiError> {
-    let labels = form_urlencoded::parse(raw_query.unwrap_or("").as_bytes())
+    let pairs = || form_urlencoded::parse(raw_query.unwrap_or("").as_bytes());
+    let labels = pairs()
         .filter(|(key, _)| key == "label")
         .take(MAX_FILTER_LABELS + 1)
         .map(|(_, value)| value.into_owned())
         .collect();
-    Ok(HitFilter { labels: check_labels(labels)?, exact: false })
+    let metadata: Vec<(String, String)> = pairs()
+        .filter_map(|(key, value)| {
+            key.strip_prefix("meta.").map(|k| (k.to_string(), value.into_owned()))
+        })
+        .take(MAX_FILTER_METADATA + 1)
+        .collect();
+    if metadata.len() > MAX_FILTER_METADATA {
+        return Err(ApiError::InvalidParameter(format!(
+            "at most {MAX_FILTER_METADATA} `meta.KEY` parameters"
+        )));
+    }
+    for (k, v) in &metadata {
+        if k.is_empty() || k.len() > MAX_NAME_LEN || v.len() > MAX_FILTER_VALUE_BYTES {
+            return Err(ApiError::InvalidParameter(format!(
+                "`meta.KEY=VALUE`: KEY must be 1 to {MAX_NAME_LEN} bytes and VALUE at most \
+                 {MAX_FILTER_VALUE_BYTES}"
+            )));
+        }
+    }
+    Ok(HitFilter { labels: check_labels(labels)?, exact: false, metadata })
 }
+
+/// Most `meta.KEY=VALUE` filter parameters of one request.
+const MAX_FILTER_METADATA: usize = 16;
+/// Longest `meta.KEY=VALUE` value, bytes.
+const MAX_FILTER_VALUE_BYTES: usize = 1024;
 
 /// A label filter's labels: at most [`MAX_FILTER_LABELS`], none longer than a stored label
 /// can be (422).

@@ -122,7 +122,8 @@ pub(crate) async fn search_batch(
             "`queries` must hold 1 to {MAX_BATCH_QUERIES} queries"
         )));
     }
-    let filter = HitFilter { labels: check_labels(body.labels)?, exact: body.exact };
+    let filter =
+        HitFilter { labels: check_labels(body.labels)?, exact: body.exact, ..HitFilter::default() };
     let engine = state.engine().clone();
     let vector_id = body.descriptor_id.unwrap_or_else(|| engine.spec_id().to_string());
     let permit = state.cpu_permit().await?;
