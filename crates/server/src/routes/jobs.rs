@@ -101,9 +101,7 @@ pub(crate) async fn get_job(
     State(state): State<AppState>,
     ApiPath(id): ApiPath<String>,
 ) -> Result<Json<JobView>, ApiError> {
-    let job_id: JobId = id.parse().map_err(|_| {
-        ApiError::NotFound(format!("no job `{}`", id.chars().take(64).collect::<String>()))
-    })?;
+    let job_id = job_id_of(&id)?;
     let engine = state.engine().clone();
     blocking(move || {
         let job = engine
@@ -132,9 +130,7 @@ pub(crate) async fn cancel_job(
     State(state): State<AppState>,
     ApiPath(id): ApiPath<String>,
 ) -> Result<Json<JobView>, ApiError> {
-    let job_id: JobId = id.parse().map_err(|_| {
-        ApiError::NotFound(format!("no job `{}`", id.chars().take(64).collect::<String>()))
-    })?;
+    let job_id = job_id_of(&id)?;
     let engine = state.engine().clone();
     let job = {
         let e = engine.clone();
@@ -142,4 +138,11 @@ pub(crate) async fn cancel_job(
     };
     engine.store().flush_async().await.map_err(ApiError::internal)?;
     Ok(Json(view_of(&engine, job)))
+}
+
+/// A job id from the path; anything else is no job (404).
+fn job_id_of(id: &str) -> Result<JobId, ApiError> {
+    id.parse().map_err(|_| {
+        ApiError::NotFound(format!("no job `{}`", id.chars().take(64).collect::<String>()))
+    })
 }

@@ -68,16 +68,18 @@ impl Modify for SecuritySchemes {
 /// the merged document: 408 (`server.request_timeout_secs`, the timeout layer), and for the
 /// operations with a request body 413 (`server.max_body_bytes`) and 408 for a body that
 /// does not arrive within `server.upload_deadline_secs`.
+/// An error answer with the JSON error body.
+fn error(description: &str) -> utoipa::openapi::Response {
+    ResponseBuilder::new()
+        .description(description)
+        .content(
+            "application/json",
+            ContentBuilder::new().schema(Some(Ref::from_schema_name("ErrorBody"))).build(),
+        )
+        .build()
+}
+
 fn add_common_responses(doc: &mut utoipa::openapi::OpenApi) {
-    let error = |description: &str| {
-        ResponseBuilder::new()
-            .description(description)
-            .content(
-                "application/json",
-                ContentBuilder::new().schema(Some(Ref::from_schema_name("ErrorBody"))).build(),
-            )
-            .build()
-    };
     for item in doc.paths.paths.values_mut() {
         for op in [&mut item.get, &mut item.post, &mut item.put, &mut item.patch, &mut item.delete]
             .into_iter()
@@ -106,15 +108,6 @@ fn add_common_responses(doc: &mut utoipa::openapi::OpenApi) {
 /// with `server.read_access = "open"`, none is needed); a rate-limited one may answer 429.
 fn add_access(doc: &mut utoipa::openapi::OpenApi) {
     use utoipa::openapi::security::SecurityRequirement;
-    let error = |description: &str| {
-        ResponseBuilder::new()
-            .description(description)
-            .content(
-                "application/json",
-                ContentBuilder::new().schema(Some(Ref::from_schema_name("ErrorBody"))).build(),
-            )
-            .build()
-    };
     for (path, item) in &mut doc.paths.paths {
         for (method, op) in [
             (axum::http::Method::GET, &mut item.get),
