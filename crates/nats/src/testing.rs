@@ -38,37 +38,77 @@ pub fn server_binary() -> PathBuf {
 }
 
 impl NatsServer {
-    /// Starts a server and waits until it accepts connections.
+    /// Starts a server and waits until it answers as itself.
+    ///
+    /// Readiness is the server's `INFO` line naming this start's unique `server_name`, not a
+    /// bare TCP connect: a connect can succeed against another test's server that took the
+    /// same free port first (ours then exits on "address in use"), or against itself (a
+    /// loopback connect to a port in the ephemeral range can be given that port as its source
+    /// port). Either made a test connect to nothing a moment later (CI saw "Connection refused").
+    /// A server that exits before it is ready is started again on another port.
     ///
     /// # Panics
-    /// When the binary is missing or the server does not come up within 20 s.
+    /// When the binary is missing or no server comes up within 20 s (five ports tried).
     pub fn start() -> NatsServer {
-        let dir = tempfile::tempdir().expect("a temporary directory for JetStream");
-        let port = TcpListener::bind((Ipv4Addr::LOCALHOST, 0))
-            .and_then(|l| l.local_addr())
-            .expect("a free port")
-            .port();
-        let child = Command::new(server_binary())
-            .args(["-js", "-a", "127.0.0.1", "-p", &port.to_string(), "-sd"])
-            .arg(dir.path())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("nats-server starts");
-        let server = NatsServer { child, port, _dir: dir };
-        let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, port));
+        static STARTS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
         let deadline = Instant::now() + Duration::from_secs(20);
-        while TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_err() {
-            assert!(Instant::now() < deadline, "nats-server did not listen on {addr} within 20 s");
-            std::thread::sleep(Duration::from_millis(50));
+        let mut last = String::new();
+        for _ in 0..5 {
+            let n = STARTS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let name = format!("tdsearch-test-{}-{n}", std::process::id());
+            let dir = tempfile::tempdir().expect("a temporary directory for JetStream");
+            let port = TcpListener::bind((Ipv4Addr::LOCALHOST, 0))
+                .and_then(|l| l.local_addr())
+                .expect("a free port")
+                .port();
+            let child = Command::new(server_binary())
+                .args(["-js", "-a", "127.0.0.1", "-p", &port.to_string(), "-n", &name, "-sd"])
+                .arg(dir.path())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("nats-server starts");
+            let mut server = NatsServer { child, port, _dir: dir };
+            let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, port));
+            while Instant::now() < deadline {
+                if let Ok(Some(status)) = server.child.try_wait() {
+                    last = format!("nats-server on {addr} exited: {status}");
+                    break;
+                }
+                if answers_as(addr, &name) {
+                    return server;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            assert!(Instant::now() < deadline, "nats-server did not come up within 20 s ({last})");
         }
-        server
+        panic!("nats-server did not come up on five ports: {last}")
     }
 
     /// `nats://127.0.0.1:PORT`.
     pub fn url(&self) -> String {
         format!("nats://127.0.0.1:{}", self.port)
     }
+}
+
+/// Whether the server at `addr` sends an `INFO` line naming `name` (the first thing a NATS
+/// server writes to a new connection).
+fn answers_as(addr: SocketAddr, name: &str) -> bool {
+    use std::io::Read;
+    let Ok(mut conn) = TcpStream::connect_timeout(&addr, Duration::from_millis(200)) else {
+        return false;
+    };
+    let _ = conn.set_read_timeout(Some(Duration::from_millis(500)));
+    let mut info = Vec::new();
+    let mut buf = [0u8; 4096];
+    while !info.contains(&b'\n') && info.len() < 64 * 1024 {
+        match conn.read(&mut buf) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => info.extend_from_slice(&buf[..n]),
+        }
+    }
+    let info = String::from_utf8_lossy(&info);
+    info.starts_with("INFO ") && info.contains(&format!("\"server_name\":\"{name}\""))
 }
 
 impl Drop for NatsServer {
