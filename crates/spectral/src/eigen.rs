@@ -65,8 +65,9 @@ pub struct EigenConfig {
     /// Seed of the ChaCha start block (the output is a deterministic function of the input
     /// and this seed).
     pub seed: u64,
-    /// Initial block size of the Krylov solver; `None` chooses `ceil(sqrt(k))` clamped to
-    /// `[8, 16]` (small blocks converge in fewer solves). The block grows when a converged
+    /// Initial block size of the Krylov solver; `None` chooses `ceil(0.7 sqrt(k))` clamped
+    /// to `[4, 16]` (small blocks converge in fewer solves, and each solve costs a pass of
+    /// orthogonalisation over the basis: 4 at k = 32, 6 at k = 64, 10 at k = 200). The block grows when a converged
     /// cluster of equal eigenvalues fills it (a sphere has `2l + 1` copies of `l(l+1)`,
     /// about `2 sqrt(k)` at the k-th eigenvalue), up to `max_block_size`.
     pub block_size: Option<usize>,
@@ -438,9 +439,14 @@ pub fn laplace_beltrami_spectrum(
     Ok(s)
 }
 
+/// The default block size, `ceil(0.7 sqrt(k))` in `[4, 16]`. Measured (AMD EPYC, AVX2,
+/// one thread, tol 1e-6, best of 3; crates/spectral/README.md): against the earlier
+/// `ceil(sqrt(k))` in `[8, 16]` it solves 40 % fewer columns at k = 32 and takes 11-32 %
+/// less time on 5k-19k meshes, 8-21 % less at k = 64, and at k = 200 on michael11 690
+/// instead of 870 column solves.
 fn auto_block(k: usize) -> usize {
-    let r = (k as f64).sqrt().ceil() as usize;
-    r.clamp(8, 16)
+    let r = (0.7 * (k as f64).sqrt()).ceil() as usize;
+    r.clamp(4, 16)
 }
 
 fn validate(

@@ -285,10 +285,11 @@ fn a_failed_krylov_run_is_repeated_with_a_larger_block() {
     let st = sp.stats();
     assert_eq!(st.method, SolveMethod::ShiftInvertBlockKrylov);
     assert!(st.fallbacks.iter().any(|f| f.starts_with("Krylov run 1 failed")), "{st:?}");
-    assert!(st.block_size >= 16, "block {}", st.block_size);
     assert!(sp.max_rel_residual() <= 1e-8);
     let normal = laplace_beltrami_spectrum(&mesh, &EigenConfig::with_k(30)).unwrap();
     assert!(normal.stats().fallbacks.is_empty(), "{:?}", normal.stats().fallbacks);
+    let first = normal.stats().block_size;
+    assert!(st.block_size >= 2 * first, "block {} after a first run with {first}", st.block_size);
     for (x, y) in sp.eigenvalues().iter().zip(normal.eigenvalues()).skip(1) {
         assert!((x - y).abs() <= 1e-9 * y, "{x} vs {y}");
     }
