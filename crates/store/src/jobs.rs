@@ -147,15 +147,7 @@ impl Store {
         let job_id = self.new_job_id()?;
         shape.status = ShapeStatus::Queued;
         shape.job_id = Some(job_id);
-        let job = JobRecord {
-            id: job_id,
-            shape_id: shape.id,
-            descriptor_id: shape.descriptor_id.clone(),
-            state: JobState::Pending,
-            attempts: 0,
-            created_at_ms: now_ms(),
-            finished_at_ms: None,
-        };
+        let job = JobRecord::pending(job_id, shape.id, &shape.descriptor_id, now_ms());
         let shape_key = shape.id.to_key();
         let shape_bytes = codec::encode_shape(&shape);
         let job_key = job_id.to_key();
@@ -494,15 +486,7 @@ impl Store {
                             shapes.insert(&k, codec::encode_shape(&s))?;
                             return Ok((false, delta));
                         }
-                        let job = JobRecord {
-                            id: new_job,
-                            shape_id,
-                            descriptor_id: descriptor_id.to_owned(),
-                            state: JobState::Pending,
-                            attempts: 0,
-                            created_at_ms: now,
-                            finished_at_ms: None,
-                        };
+                        let job = JobRecord::pending(new_job, shape_id, descriptor_id, now);
                         s.status = ShapeStatus::Queued;
                         s.job_id = Some(new_job);
                         shapes.insert(&k, codec::encode_shape(&s))?;
@@ -618,15 +602,7 @@ impl Store {
                 if !matches!(s.status, ShapeStatus::Failed { .. }) {
                     return Ok(Some(Retried::NotFailed(s.status)));
                 }
-                let job = JobRecord {
-                    id: new_job,
-                    shape_id,
-                    descriptor_id: s.descriptor_id.clone(),
-                    state: JobState::Pending,
-                    attempts: 0,
-                    created_at_ms: now,
-                    finished_at_ms: None,
-                };
+                let job = JobRecord::pending(new_job, shape_id, &s.descriptor_id, now);
                 s.status = ShapeStatus::Queued;
                 s.job_id = Some(new_job);
                 shapes.insert(&k, codec::encode_shape(&s))?;

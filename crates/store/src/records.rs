@@ -81,6 +81,21 @@ pub struct JobRecord {
     pub finished_at_ms: Option<u64>,
 }
 
+impl JobRecord {
+    /// A new job, not yet claimed: `Pending`, no attempts, created at `created_at_ms`.
+    pub fn pending(id: JobId, shape_id: ShapeId, descriptor_id: &str, created_at_ms: u64) -> Self {
+        JobRecord {
+            id,
+            shape_id,
+            descriptor_id: descriptor_id.to_owned(),
+            state: JobState::Pending,
+            attempts: 0,
+            created_at_ms,
+            finished_at_ms: None,
+        }
+    }
+}
+
 /// The persisted state of a job. In-flight jobs are `Pending` with an entry in the `inflight`
 /// tree; [`Store::recover_jobs`](crate::Store::recover_jobs) moves them back at start-up.
 #[derive(Debug, Clone, PartialEq, Eq)]
