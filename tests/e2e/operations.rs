@@ -482,3 +482,92 @@ fn encode(s: &str) -> String {
         })
         .collect()
 }
+
+/// `POST /v1/reindex` after the configured descriptor changed: shapes stored under the old
+/// one are queued for the new one and described by the running service's workers; then
+/// every shape is ready under the new id and `/similar` searches it. Admin only (401 without
+/// a key, 403 with a write key). A second call queues nothing. `tdsearch reindex --server`
+/// (admin key, `--wait`) does the same from the command line.
+#[test]
+fn reindex_a_running_service_after_the_descriptor_changed() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let meshes = mesh_family(4);
+    // Phase 1: stored and described under d2.
+    let mut cfg = test_config(dir.path());
+    cfg.descriptor.spec = "d2".into();
+    let server = TestServer::start(cfg);
+    let mut shape_ids = Vec::new();
+    for (i, (label, mesh)) in meshes.iter().enumerate() {
+        let q = format!("?name=m{i}&label={label}");
+        let (s, v) = upload(&c, &server.base, &q, "model/x-off", to_off(mesh));
+        assert_eq!(s, 202, "{v}");
+        shape_ids.push(v["shape_id"].as_str().unwrap().to_string());
+    }
+    for id in &shape_ids {
+        let v = wait_done(&c, &server.base, id, WAIT);
+        assert!(v["descriptor_id"].as_str().unwrap().starts_with("d2/"), "{v}");
+    }
+    server.stop();
+
+    // Phase 2: the service now configured with another descriptor, keys set.
+    let mut cfg = test_config(dir.path());
+    cfg.descriptor.spec = "shapedna".into();
+    cfg.server.api_keys = vec!["admin-key-reindex-1".into()];
+    cfg.server.write_keys = vec!["write-key-reindex-1".into()];
+    let server = TestServer::start(cfg);
+    let (_, before) = get_json(&c, &server.url(&format!("/v1/shapes/{}", shape_ids[0])));
+    assert!(before["descriptor_id"].as_str().unwrap().starts_with("d2/"), "{before}");
+    let (s, v) = post(&c, &server.url("/v1/reindex"));
+    assert_eq!(s, 401, "{v}");
+    assert_error(&v, "unauthorized");
+    let r = c.post(server.url("/v1/reindex")).header("x-api-key", "write-key-reindex-1");
+    let r = r.send().unwrap();
+    assert_eq!(r.status().as_u16(), 403, "a write key is not enough");
+    let admin = |path: &str| {
+        let r = c.post(server.url(path)).header("x-api-key", "admin-key-reindex-1");
+        let r = r.send().unwrap();
+        (r.status().as_u16(), r.json::<Value>().unwrap())
+    };
+    let (s, v) = admin("/v1/reindex");
+    assert_eq!(s, 202, "{v}");
+    assert_eq!(v["queued"], 4, "{v}");
+    assert_eq!(v["shapes"], 4, "{v}");
+    let new_id = v["descriptor_id"].as_str().unwrap().to_string();
+    assert!(new_id.starts_with("shapedna/"), "{v}");
+    for id in &shape_ids {
+        let v = wait_done(&c, &server.base, id, WAIT);
+        assert_eq!(v["status"], "ready", "{v}");
+        assert_eq!(v["descriptor_id"], new_id.as_str(), "{v}");
+    }
+    let (s, sim) = get_json(&c, &server.url(&format!("/v1/shapes/{}/similar?k=3", shape_ids[0])));
+    assert_eq!(s, 200, "{sim}");
+    assert_eq!(sim["descriptor_id"], new_id.as_str(), "{sim}");
+    assert_eq!(sim["hits"].as_array().unwrap().len(), 3, "every other shape is in the new index");
+    let (s, v) = admin("/v1/reindex");
+    assert_eq!((s, v["queued"].as_u64()), (202, Some(0)), "nothing left to queue: {v}");
+
+    // The command line against the same running service.
+    let bin = tdsearch_binary().unwrap_or_else(|why| {
+        panic!("reindex_a_running_service_after_the_descriptor_changed: {why}")
+    });
+    let run = |key: Option<&str>| {
+        let mut cmd = std::process::Command::new(&bin);
+        cmd.args(["reindex", "--server", &server.base, "--wait"]).env_remove("TDSEARCH_API_KEY");
+        if let Some(k) = key {
+            cmd.env("TDSEARCH_API_KEY", k);
+        }
+        let out = cmd.output().expect("run tdsearch");
+        let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+        (out.status.code(), text(&out.stdout), text(&out.stderr))
+    };
+    let (code, out, err) = run(Some("write-key-reindex-1"));
+    assert_eq!(code, Some(1), "{out}\n{err}");
+    assert!(err.contains("403"), "the refusal is shown: {err}");
+    let (code, out, err) = run(Some("admin-key-reindex-1"));
+    assert_eq!(code, Some(0), "{out}\n{err}");
+    assert!(out.contains("queued 0 of 4 shapes for descriptor shapedna/"), "{out}");
+    assert!(out.contains("the service's queue is empty"), "{out}");
+    assert_contract_held(&c, &server.base, Some("admin-key-reindex-1"));
+    server.stop();
+}

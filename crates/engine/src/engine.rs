@@ -995,6 +995,24 @@ impl Engine {
         }
     }
 
+    /// Makes every stored shape be described under the configured descriptor
+    /// ([`JobQueue::requeue_all`]): a shape with a descriptor under it already becomes ready
+    /// under it, the others get a job; descriptors under other ids are kept. Returns the
+    /// number of jobs queued. While a shape waits for its new descriptor it is `queued` (its
+    /// `/similar` answers not-ready); searches see each shape as its job completes. The
+    /// caller flushes.
+    pub fn reindex(&self) -> Result<usize, EngineError> {
+        let queued = self
+            .inner
+            .queue
+            .requeue_all(&self.inner.spec_id)
+            .map_err(|e| EngineError::queue("queueing every shape again", e))?;
+        if queued > 0 {
+            self.inner.wake.notify();
+        }
+        Ok(queued)
+    }
+
     /// Deletes a shape from the store and every index; false when it did not exist.
     pub fn delete(&self, id: ShapeId) -> Result<bool, EngineError> {
         let existed =

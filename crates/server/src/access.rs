@@ -74,7 +74,7 @@ pub(crate) fn rule_of(method: &Method, path: &str) -> Rule {
     match path {
         "/healthz" | "/readyz" | "/v1/openapi.json" => return open,
         "/metrics" => return Rule { scope: Some(Scope::Admin), rate: None },
-        p if p.starts_with("/v1/snapshots") => {
+        p if p.starts_with("/v1/snapshots") || p == "/v1/reindex" => {
             return Rule { scope: Some(Scope::Admin), rate: None }
         }
         _ => {}
@@ -302,6 +302,7 @@ mod tests {
         assert_eq!(r(Method::DELETE, "/v1/shapes/{id}").scope, Some(Scope::Write));
         assert_eq!(r(Method::GET, "/v1/snapshots/{name}").scope, Some(Scope::Admin));
         assert_eq!(r(Method::POST, "/v1/snapshots").scope, Some(Scope::Admin));
+        assert_eq!(r(Method::POST, "/v1/reindex").scope, Some(Scope::Admin));
     }
 
     #[test]

@@ -30,6 +30,7 @@ pub use crate::dto::{
     Readiness, ShapeList, ShapeView, SimilarResponse, UploadResponse,
 };
 pub use crate::error::{ApiError, ErrorBody, ErrorDetail};
+pub use crate::routes::jobs::Reindexed;
 pub use crate::routes::openapi::{document as openapi_document, ApiDoc};
 pub use crate::routes::router;
 pub use crate::routes::snapshots::{SnapshotList, SnapshotState, SnapshotView};

@@ -154,6 +154,7 @@ async fn openapi_lists_every_route_and_method() {
         "get /v1/snapshots/{name}",
         "patch /v1/shapes/{id}",
         "post /v1/jobs/{id}/cancel",
+        "post /v1/reindex",
         "post /v1/search",
         "post /v1/search/batch",
         "post /v1/shapes",

@@ -1,4 +1,4 @@
-//! `--server URL`: `ingest` and `similar` against a running service through its HTTP API, so
+//! `--server URL`: `ingest`, `similar` and `reindex` against a running service through its HTTP API, so
 //! neither needs the service stopped (sled opens a data directory in one process only).
 //!
 //! Plain `http://` (put TLS in a proxy in front, as for the service itself). A refusal of one
@@ -177,6 +177,27 @@ impl Remote {
             anyhow::bail!("GET {path}: {}", message(status, &body));
         }
         serde_json::from_str(&body).with_context(|| format!("reading the answer of GET {path}"))
+    }
+
+    /// `POST path` without a body; an answer other than `expect` is an error with the
+    /// service's message (401/403 say the key was refused).
+    pub(crate) fn post(&self, path: &str, expect: u16) -> anyhow::Result<Value> {
+        let url = format!("{}{path}", self.base);
+        let (status, body) = self.send(|| self.http.post(&url))?;
+        match status {
+            s if s == expect => serde_json::from_str(&body)
+                .with_context(|| format!("reading the answer of POST {path}")),
+            401 | 403 => anyhow::bail!("the service refused the key: {}", message(status, &body)),
+            _ => anyhow::bail!("POST {path}: {}", message(status, &body)),
+        }
+    }
+
+    /// The job queue's depth, from `/readyz` (whose body says it at 200 and 503 alike).
+    pub(crate) fn queue_depth(&self) -> anyhow::Result<u64> {
+        let url = format!("{}/readyz", self.base);
+        let r = self.with_key(self.http.get(&url)).send().context("GET /readyz")?;
+        let v: Value = r.json().context("reading the answer of GET /readyz")?;
+        v["queue_depth"].as_u64().context("no queue_depth in /readyz")
     }
 
     /// Waits until every shape of `ids` is `ready` or `failed`; returns (ready, failed),

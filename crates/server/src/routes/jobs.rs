@@ -1,4 +1,4 @@
-//! `GET /v1/jobs`, `GET /v1/jobs/{id}` and `POST /v1/jobs/{id}/cancel`.
+//! `GET /v1/jobs`, `GET /v1/jobs/{id}`, `POST /v1/jobs/{id}/cancel` and `POST /v1/reindex`.
 
 use axum::extract::State;
 use axum::Json;
@@ -17,6 +17,43 @@ pub(crate) fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(get_job))
         .routes(routes!(list_jobs))
         .routes(routes!(cancel_job))
+        .routes(routes!(reindex))
+}
+
+/// What `POST /v1/reindex` did.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+pub struct Reindexed {
+    /// The descriptor every shape is now (to be) described with: the service's configured one.
+    pub descriptor_id: String,
+    /// Jobs queued (shapes without a descriptor under it); 0 when every shape has one.
+    pub queued: usize,
+    /// Shapes stored.
+    pub shapes: usize,
+}
+
+/// Describe every stored shape with the service's configured descriptor, without stopping
+/// it (what `tdsearch reindex` does to a stopped service's data directory): after the
+/// configured `descriptor.spec` changed, shapes uploaded before keep their old descriptor
+/// until this runs. A shape that has a descriptor under the configured id becomes ready under
+/// it; every other gets a job (`202`, with how many; the queue's depth, `/readyz`, shows the
+/// progress, and `/readyz` is 503 while the depth is at `workers.max_queue_depth`). A shape
+/// waiting for its new descriptor is `queued` and its `/similar` answers `409`; searches see
+/// each one as its job completes. Descriptors under other ids are kept. Admin only.
+#[utoipa::path(
+    post, path = "/v1/reindex", tag = "operations",
+    responses((status = 202, description = "Every shape without a descriptor under the configured id is queued", body = Reindexed),
+        (status = 507, description = "Too little free disk space", body = ErrorBody))
+)]
+pub(crate) async fn reindex(
+    State(state): State<AppState>,
+) -> Result<(axum::http::StatusCode, Json<Reindexed>), ApiError> {
+    let engine = state.engine().clone();
+    let e = engine.clone();
+    let queued = blocking(move || Ok(e.reindex()?)).await?;
+    engine.store().flush_async().await.map_err(ApiError::internal)?;
+    let shapes = engine.store().shape_count().map_err(ApiError::internal)?;
+    let descriptor_id = engine.spec_id().to_owned();
+    Ok((axum::http::StatusCode::ACCEPTED, Json(Reindexed { descriptor_id, queued, shapes })))
 }
 
 /// Most jobs one `GET /v1/jobs?status=` looks at: a rare status costs bounded work per page;
