@@ -571,3 +571,99 @@ fn reindex_a_running_service_after_the_descriptor_changed() {
     assert_contract_held(&c, &server.base, Some("admin-key-reindex-1"));
     server.stop();
 }
+
+/// Client-chosen external ids over real HTTP: an upload with `?external_id=` (or a multipart
+/// `external_id` field) is found by `GET /v1/shapes?external_id=`; the same upload again is
+/// the stored shape (200: a retry is safe); other geometry under a taken id is 409; stored
+/// geometry under another id is the stored shape with `external_id` in `ignored`; bad ids and
+/// an id for a batch are 422; deleting the shape frees the id; export keeps it.
+#[test]
+fn external_ids_make_uploads_idempotent() {
+    use reqwest::blocking::multipart::{Form, Part};
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let server = TestServer::start(test_config(dir.path()));
+    let family = mesh_family(3);
+    let off = |i: usize| to_off(&family[i].1);
+    let by_ext = |x: &str| {
+        let (s, v) = get_json(&c, &server.url(&format!("/v1/shapes?external_id={x}")));
+        assert_eq!(s, 200, "{v}");
+        ids(&v)
+    };
+    let (s, a) = upload(&c, &server.base, "?external_id=sku-1&name=a", "model/x-off", off(0));
+    assert_eq!(s, 202, "{a}");
+    let a_id = a["shape_id"].as_str().unwrap().to_string();
+    assert_eq!(by_ext("sku-1"), vec![a_id.clone()]);
+    let (_, shape) = get_json(&c, &server.url(&format!("/v1/shapes/{a_id}")));
+    assert_eq!(shape["external_id"], "sku-1", "{shape}");
+    assert!(by_ext("sku-2").is_empty());
+    // A retried upload: the stored shape, nothing ignored.
+    let (s, again) = upload(&c, &server.base, "?external_id=sku-1&name=a", "model/x-off", off(0));
+    assert_eq!(s, 200, "{again}");
+    assert_eq!(again["shape_id"], a_id.as_str());
+    assert!(again["ignored"].as_array().is_none_or(Vec::is_empty), "nothing ignored: {again}");
+    // Other geometry under a taken id.
+    let (s, v) = upload(&c, &server.base, "?external_id=sku-1", "model/x-off", off(1));
+    assert_eq!(s, 409, "{v}");
+    assert_error(&v, "conflict");
+    assert!(v["error"]["message"].as_str().unwrap().contains(&a_id), "names the holder: {v}");
+    // Stored geometry under another id: the stored shape; the id is not applied.
+    let (s, v) = upload(&c, &server.base, "?external_id=sku-2", "model/x-off", off(0));
+    assert_eq!(s, 200, "{v}");
+    assert_eq!(v["shape_id"], a_id.as_str());
+    assert_eq!(v["ignored"], serde_json::json!(["external_id"]), "{v}");
+    assert!(by_ext("sku-2").is_empty());
+    // Bad ids and an id for several files.
+    for bad in ["", "a%0Ab", &"x".repeat(257)] {
+        let q = format!("?external_id={bad}");
+        let (s, v) = upload(&c, &server.base, &q, "model/x-off", off(1));
+        assert_eq!(s, 422, "{bad:?}: {v}");
+    }
+    let part = |i: usize| Part::bytes(off(i)).file_name(format!("m{i}.off"));
+    let form = Form::new().text("external_id", "sku-3").part("file", part(1)).part("file", part(2));
+    let r = c.post(server.url("/v1/shapes")).multipart(form).send().unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+    // A multipart field gives one file its id.
+    let form = Form::new().text("external_id", "sku-3").part("file", part(1));
+    let r = c.post(server.url("/v1/shapes")).multipart(form).send().unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let b: Value = r.json().unwrap();
+    assert_eq!(by_ext("sku-3"), vec![b["shape_id"].as_str().unwrap().to_string()]);
+    // Deleting frees the id for other geometry.
+    let r = c.delete(server.url(&format!("/v1/shapes/{a_id}"))).send().unwrap();
+    assert_eq!(r.status().as_u16(), 204);
+    assert!(by_ext("sku-1").is_empty());
+    let (s, v) = upload(&c, &server.base, "?external_id=sku-1", "model/x-off", off(2));
+    assert_eq!(s, 202, "{v}");
+    let new_a = v["shape_id"].as_str().unwrap().to_string();
+    assert_eq!(by_ext("sku-1"), vec![new_a.clone()]);
+    for id in [&new_a, b["shape_id"].as_str().unwrap()] {
+        assert_eq!(wait_done(&c, &server.base, id, WAIT)["status"], "ready");
+    }
+    assert_contract_held(&c, &server.base, None);
+    server.stop();
+
+    // `tdsearch export` carries the id and `import` restores it.
+    let bin = tdsearch_binary()
+        .unwrap_or_else(|why| panic!("external_ids_make_uploads_idempotent: {why}"));
+    let out = std::process::Command::new(&bin)
+        .args(["export", "--data", dir.path().to_str().unwrap()])
+        .output()
+        .expect("export");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = String::from_utf8(out.stdout).unwrap();
+    let line = lines.lines().find(|l| l.contains(&new_a)).expect("the shape's line");
+    assert_eq!(serde_json::from_str::<Value>(line).unwrap()["external_id"], "sku-1");
+    let file = dir.path().join("export.jsonl");
+    std::fs::write(&file, &lines).unwrap();
+    let into = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(&bin)
+        .args(["import", file.to_str().unwrap(), "--data", into.path().to_str().unwrap()])
+        .output()
+        .expect("import");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let server = TestServer::start(test_config(into.path()));
+    let (_, v) = get_json(&c, &server.url("/v1/shapes?external_id=sku-3"));
+    assert_eq!(ids(&v), vec![b["shape_id"].as_str().unwrap().to_string()], "{v}");
+    server.stop();
+}

@@ -99,6 +99,8 @@ pub struct UploadMeta {
     pub label: Option<String>,
     /// Free-form metadata.
     pub metadata: serde_json::Map<String, serde_json::Value>,
+    /// The client's own id for the shape (unique; see [`Engine::ingest`]).
+    pub external_id: Option<String>,
 }
 
 /// What [`Engine::ingest`] did.
@@ -549,8 +551,11 @@ impl Engine {
         self.read_indexes().loaded.get(descriptor_id).is_some_and(|t| t.ann.is_some())
     }
 
-    /// Stores a prepared mesh and queues its job, or finds the same geometry already stored.
-    /// The caller must flush the store before acknowledging.
+    /// Stores a prepared mesh and queues its job, or finds the same geometry already stored
+    /// (whatever external id either has: geometry is the identity, and the new name, label,
+    /// metadata and external id are then not applied). An external id that another shape
+    /// (with other geometry) has is [`EngineError::Conflict`]. The caller must flush the store
+    /// before acknowledging.
     pub fn ingest(
         &self,
         prepared: &PreparedMesh,
@@ -562,6 +567,18 @@ impl Engine {
         {
             return Ok(Ingested::Duplicate { shape_id: existing });
         }
+        if let Some(x) = meta.external_id.as_deref() {
+            // Refused before the mesh is stored (the store's transaction decides a race).
+            if let Some(other) =
+                store.shape_by_external_id(x).map_err(|e| EngineError::store("lookup", e))?
+            {
+                let taken = tdsearch_store::StoreError::ExternalIdTaken {
+                    external_id: x.to_owned(),
+                    shape: other,
+                };
+                return Err(EngineError::Conflict(taken.to_string()));
+            }
+        }
         let queue = &self.inner.queue;
         queue
             .put_mesh(&prepared.hash, &prepared.canonical)
@@ -571,6 +588,7 @@ impl Engine {
             name: meta.name,
             label: meta.label,
             metadata: meta.metadata,
+            external_id: meta.external_id,
             mesh_hash: prepared.hash,
             format: prepared.format.as_str().to_string(),
             n_vertices: prepared.n_vertices() as u64,

@@ -39,6 +39,7 @@ fn seed(dir: &std::path::Path, descriptor_id: &str) -> Vec<ShapeId> {
             name: Some(format!("s{i}")),
             label: Some(label.into()),
             metadata: Default::default(),
+            external_id: None,
             mesh_hash: hash,
             format: "off".into(),
             n_vertices: 3,

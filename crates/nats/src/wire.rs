@@ -95,6 +95,7 @@ impl JobMsg {
                 name: self.name.clone(),
                 label: self.label.clone(),
                 metadata: Default::default(),
+                external_id: None,
                 mesh_hash,
                 format: self.format.clone(),
                 n_vertices: self.n_vertices,

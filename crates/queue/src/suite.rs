@@ -39,6 +39,7 @@ pub fn shape(q: &dyn JobQueue, n: u64) -> ShapeRecord {
         name: Some(format!("shape {n}")),
         label: None,
         metadata: Default::default(),
+        external_id: None,
         mesh_hash: hash,
         format: "off".into(),
         n_vertices: 3,

@@ -79,6 +79,9 @@ pub struct ShapeView {
     /// Free-form metadata given at upload.
     #[schema(value_type = Object)]
     pub metadata: serde_json::Map<String, serde_json::Value>,
+    /// The client's own id given at upload (`?external_id=`), unique.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub external_id: Option<String>,
     /// Format of the uploaded file (`ply`, `off`, `obj`, `stl`).
     pub format: String,
     /// Vertices after clean-up.
@@ -211,6 +214,10 @@ pub(crate) struct UploadQuery {
     pub label: Option<String>,
     /// Metadata as a JSON object (raw-body uploads; multipart uses a `metadata` field).
     pub metadata: Option<String>,
+    /// The client's own id for the shape (at most 256 bytes, no control characters; unique):
+    /// `GET /v1/shapes?external_id=` finds it, and uploading the same geometry with it again
+    /// answers the stored shape (`200`); with other geometry, `409`.
+    pub external_id: Option<String>,
 }
 
 /// The `multipart/form-data` form of `POST /v1/shapes` (documentation only: the handler reads
@@ -228,6 +235,8 @@ pub(crate) struct UploadForm {
     pub label: Option<String>,
     /// Metadata as a JSON object.
     pub metadata: Option<String>,
+    /// The client's own id for the shape (one file only).
+    pub external_id: Option<String>,
     /// Mesh format (`ply`, `off`, `obj`, `stl`, `gltf`, `glb`) when nothing else says.
     pub format: Option<String>,
 }
@@ -251,6 +260,9 @@ pub(crate) struct ListQuery {
     pub limit: Option<usize>,
     /// Only shapes with this label.
     pub label: Option<String>,
+    /// Only the shape with this external id (the client's own id given at upload): a page of
+    /// one shape, or none.
+    pub external_id: Option<String>,
 }
 
 /// Query parameters of similarity queries.
@@ -496,6 +508,7 @@ pub(crate) fn view(
         name: rec.name,
         label: rec.label,
         metadata: rec.metadata,
+        external_id: rec.external_id,
         format: rec.format,
         n_vertices: rec.n_vertices,
         n_faces: rec.n_faces,

@@ -222,7 +222,7 @@ impl From<tdsearch_engine::EngineError> for ApiError {
 }
 
 /// The store conditions a client is told about (full disk 507, read-only 503, invalid input
-/// 422); `None` for the rest, which are internal errors.
+/// 422, an external id that names another shape 409); `None` for the rest, which are internal errors.
 fn store_condition(e: &tdsearch_store::StoreError) -> Option<ApiError> {
     if e.is_full_disk() {
         tracing::error!(error = %e, "disk full");
@@ -236,6 +236,9 @@ fn store_condition(e: &tdsearch_store::StoreError) -> Option<ApiError> {
     }
     match e {
         tdsearch_store::StoreError::Invalid(m) => Some(ApiError::InvalidParameter(m.clone())),
+        tdsearch_store::StoreError::ExternalIdTaken { .. } => {
+            Some(ApiError::Conflict(e.to_string()))
+        }
         _ => None,
     }
 }

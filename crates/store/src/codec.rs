@@ -33,6 +33,8 @@ pub(crate) mod tree {
     pub(crate) const PENDING: &str = "pending";
     /// `job id` -> shape id: jobs claimed by a worker of the running process.
     pub(crate) const INFLIGHT: &str = "inflight";
+    /// `external id (UTF-8)` -> shape id (16 B): the clients' own ids, unique.
+    pub(crate) const BY_EXTERNAL: &str = "by_external";
 }
 
 /// Key of the schema version in the `meta` tree (value: u32 BE).
@@ -46,6 +48,8 @@ pub(crate) const MAX_METADATA_BYTES: usize = 64 * 1024;
 pub(crate) const MAX_DESCRIPTOR_ID_BYTES: usize = 512;
 /// Longest format string.
 pub(crate) const MAX_FORMAT_BYTES: usize = 32;
+/// Longest external id.
+pub const MAX_EXTERNAL_ID_BYTES: usize = 256;
 
 pub(crate) fn descriptor_key(shape: ShapeId, descriptor_id: &str) -> Vec<u8> {
     let mut k = Vec::with_capacity(16 + descriptor_id.len());
@@ -76,6 +80,8 @@ struct ShapeV1 {
     label: Option<String>,
     #[serde(default)]
     metadata: Metadata,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    external_id: Option<String>,
     mesh_hash: String,
     format: String,
     n_vertices: u64,
@@ -127,6 +133,7 @@ pub(crate) fn encode_shape(s: &ShapeRecord) -> Vec<u8> {
         name: s.name.clone(),
         label: s.label.clone(),
         metadata: s.metadata.clone(),
+        external_id: s.external_id.clone(),
         mesh_hash: s.mesh_hash.to_string(),
         format: s.format.clone(),
         n_vertices: s.n_vertices,
@@ -154,6 +161,7 @@ pub(crate) fn decode_shape(id: ShapeId, bytes: &[u8]) -> Result<ShapeRecord, Sto
         name: v.name,
         label: v.label,
         metadata: v.metadata,
+        external_id: v.external_id,
         mesh_hash: v
             .mesh_hash
             .parse()

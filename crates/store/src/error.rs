@@ -89,6 +89,14 @@ pub enum StoreError {
     /// A mesh blob on disk no longer hashes to its name.
     #[error("mesh blob {0} is corrupt (its bytes no longer hash to its name)")]
     BlobCorrupt(ContentHash),
+    /// The external id names a stored shape with other geometry.
+    #[error("external id `{external_id}` is shape {shape}, which has other geometry: delete it first, or use another external id")]
+    ExternalIdTaken {
+        /// The external id asked for.
+        external_id: String,
+        /// The shape that has it.
+        shape: ShapeId,
+    },
     /// A shape with this id already exists (ids are random: only a caller reusing an id sees this).
     #[error("shape {0} already exists")]
     ShapeExists(ShapeId),

@@ -100,6 +100,7 @@ pub(crate) fn validate(shape: &ShapeRecord) -> Result<(), StoreError> {
         shape.name.as_deref().and_then(|n| too_long("name", n, codec::MAX_NAME_BYTES)),
         shape.label.as_deref().and_then(|n| too_long("label", n, codec::MAX_NAME_BYTES)),
         too_long("format", &shape.format, codec::MAX_FORMAT_BYTES),
+        shape.external_id.as_deref().and_then(invalid_external_id),
         too_long("descriptor id", &shape.descriptor_id, codec::MAX_DESCRIPTOR_ID_BYTES),
         (!shape.metadata.is_empty()
             && serde_json::to_vec(&shape.metadata)
@@ -117,6 +118,21 @@ pub(crate) fn validate(shape: &ShapeRecord) -> Result<(), StoreError> {
     }
 }
 
+/// Why `external_id` cannot be one, if it cannot: empty, longer than
+/// [`codec::MAX_EXTERNAL_ID_BYTES`], or with a control character.
+pub fn invalid_external_id(external_id: &str) -> Option<StoreError> {
+    let why = if external_id.is_empty() {
+        "is empty"
+    } else if external_id.len() > codec::MAX_EXTERNAL_ID_BYTES {
+        "is longer than 256 bytes"
+    } else if external_id.chars().any(char::is_control) {
+        "has a control character"
+    } else {
+        return None;
+    };
+    Some(StoreError::Invalid(format!("external id {why}")))
+}
+
 enum ClaimStep {
     Taken,
     Dropped,
@@ -132,7 +148,10 @@ impl Store {
     /// job record, pending entry). The mesh blob must already be stored
     /// ([`StoreError::BlobMissing`] otherwise). `shape.status` and `shape.job_id` are overwritten
     /// (`Queued`, the new job). Returns [`Submitted::Duplicate`] without writing anything when a
-    /// shape with the same mesh hash exists. Not flushed: the caller flushes before acknowledging.
+    /// shape with the same mesh hash exists (whatever its external id: geometry is the
+    /// identity); fails with [`StoreError::ExternalIdTaken`] when `shape.external_id` is another
+    /// shape's (which then has other geometry). Not flushed: the caller flushes before
+    /// acknowledging.
     pub fn submit(&self, mut shape: ShapeRecord) -> Result<Submitted, StoreError> {
         let _writing = self.writing();
         validate(&shape)?;
@@ -153,13 +172,26 @@ impl Store {
         let job_key = job_id.to_key();
         let job_bytes = codec::encode_job(&job);
         let label_key = shape.label.as_deref().map(|l| codec::label_key(l, shape.id));
-        let res = (&i.shapes, &i.by_hash, &i.by_label, &i.jobs, &i.pending)
-            .transaction(|(shapes, by_hash, by_label, jobs, pending)| {
+        let external = shape.external_id.as_deref();
+        let res = (&i.shapes, &i.by_hash, &i.by_label, &i.jobs, &i.pending, &i.by_external)
+            .transaction(|(shapes, by_hash, by_label, jobs, pending, by_ext)| {
                 if let Some(v) = by_hash.get(shape.mesh_hash.as_bytes())? {
                     return match codec::decode_shape_id(tree::BY_HASH, &v) {
                         Ok(id) => Ok(Submitted::Duplicate { shape_id: id }),
                         Err(e) => abort(e),
                     };
+                }
+                if let Some(x) = external {
+                    if let Some(v) = by_ext.get(x.as_bytes())? {
+                        return match codec::decode_shape_id(tree::BY_EXTERNAL, &v) {
+                            Ok(id) => abort(StoreError::ExternalIdTaken {
+                                external_id: x.to_owned(),
+                                shape: id,
+                            }),
+                            Err(e) => abort(e),
+                        };
+                    }
+                    by_ext.insert(x.as_bytes(), &shape_key)?;
                 }
                 if shapes.get(shape_key)?.is_some() {
                     return abort(StoreError::ShapeExists(shape.id));

@@ -38,6 +38,7 @@
 //!     name: Some("triangle".into()),
 //!     label: None,
 //!     metadata: Default::default(),
+//!     external_id: None,
 //!     mesh_hash: hash,
 //!     format: "off".into(),
 //!     n_vertices: 3,
@@ -64,8 +65,10 @@ mod store;
 mod upgrade;
 
 pub use crate::{
+    codec::MAX_EXTERNAL_ID_BYTES,
     error::{DbError, ParseIdError, StoreError},
     ids::{ContentHash, JobId, ShapeId},
+    jobs::invalid_external_id,
     records::{
         merge_metadata, Cancelled, Claimed, Finish, JobRecord, JobState, Metadata, Recovered,
         Retried, ShapeEdit, ShapeRecord, ShapeStatus, StoredDescriptor, Submitted,

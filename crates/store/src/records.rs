@@ -16,6 +16,9 @@ pub struct ShapeRecord {
     pub label: Option<String>,
     /// Free-form metadata (a JSON object).
     pub metadata: Metadata,
+    /// The client's own id for the shape, unique in the store (at most
+    /// 256 bytes, no control characters); fixed at upload.
+    pub external_id: Option<String>,
     /// Hash of the mesh file's bytes; names the mesh blob.
     pub mesh_hash: ContentHash,
     /// The mesh file's format ("ply", "off", "obj", "stl").

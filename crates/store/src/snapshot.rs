@@ -37,11 +37,12 @@ const ENTRY: u8 = 2;
 const BLOB: u8 = 3;
 const END: u8 = 0;
 /// The trees a snapshot holds (every tree of the schema).
-const TREES: [&str; 9] = [
+const TREES: [&str; 10] = [
     tree::META,
     tree::SHAPES,
     tree::BY_HASH,
     tree::BY_LABEL,
+    tree::BY_EXTERNAL,
     tree::DESCRIPTORS,
     tree::FIELDS,
     tree::JOBS,

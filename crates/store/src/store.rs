@@ -33,6 +33,7 @@ pub(crate) struct Inner {
     pub(crate) shapes: sled::Tree,
     pub(crate) by_hash: sled::Tree,
     pub(crate) by_label: sled::Tree,
+    pub(crate) by_external: sled::Tree,
     pub(crate) descriptors: sled::Tree,
     pub(crate) fields: sled::Tree,
     pub(crate) jobs: sled::Tree,
@@ -90,6 +91,7 @@ impl Store {
             shapes: t(tree::SHAPES)?,
             by_hash: t(tree::BY_HASH)?,
             by_label: t(tree::BY_LABEL)?,
+            by_external: t(tree::BY_EXTERNAL)?,
             descriptors: t(tree::DESCRIPTORS)?,
             fields: t(tree::FIELDS)?,
             jobs: t(tree::JOBS)?,
@@ -164,7 +166,15 @@ impl Store {
         }
     }
 
-    /// The shape whose mesh bytes have this hash.
+    /// The shape with this external id (the client's own id), if any.
+    pub fn shape_by_external_id(&self, external_id: &str) -> Result<Option<ShapeId>, StoreError> {
+        match self.inner.by_external.get(external_id.as_bytes())? {
+            Some(v) => Ok(Some(codec::decode_shape_id(tree::BY_EXTERNAL, &v)?)),
+            None => Ok(None),
+        }
+    }
+
+    /// The shape with this mesh hash, if any.
     pub fn shape_by_hash(&self, hash: &ContentHash) -> Result<Option<ShapeId>, StoreError> {
         match self.inner.by_hash.get(hash.as_bytes())? {
             Some(v) => Ok(Some(codec::decode_shape_id(tree::BY_HASH, &v)?)),
@@ -250,34 +260,42 @@ impl Store {
             &i.jobs,
             &i.pending,
             &i.inflight,
+            &i.by_external,
         )
-            .transaction(|(shapes, by_hash, by_label, descs, fields, jobs, pending, inflight)| {
-                let Some(v) = shapes.remove(&key)? else { return Ok(None) };
-                let rec = match codec::decode_shape(id, &v) {
-                    Ok(r) => r,
-                    Err(e) => return abort(e),
-                };
-                if by_hash.get(rec.mesh_hash.as_bytes())?.as_deref() == Some(&key[..]) {
-                    by_hash.remove(rec.mesh_hash.as_bytes())?;
-                }
-                if let Some(l) = &rec.label {
-                    by_label.remove(codec::label_key(l, id))?;
-                }
-                for k in &desc_keys {
-                    descs.remove(k)?;
-                    fields.remove(k)?;
-                }
-                let mut pending_delta = 0i64;
-                if let Some(job) = rec.job_id {
-                    let jk = job.to_key();
-                    if pending.remove(&jk)?.is_some() {
-                        pending_delta -= 1;
+            .transaction(
+                |(shapes, by_hash, by_label, descs, fields, jobs, pending, inflight, by_ext)| {
+                    let Some(v) = shapes.remove(&key)? else { return Ok(None) };
+                    let rec = match codec::decode_shape(id, &v) {
+                        Ok(r) => r,
+                        Err(e) => return abort(e),
+                    };
+                    if by_hash.get(rec.mesh_hash.as_bytes())?.as_deref() == Some(&key[..]) {
+                        by_hash.remove(rec.mesh_hash.as_bytes())?;
                     }
-                    inflight.remove(&jk)?;
-                    crate::jobs::fail_if_pending(jobs, job, "shape deleted", now)?;
-                }
-                Ok(Some((rec.mesh_hash, pending_delta)))
-            })
+                    if let Some(l) = &rec.label {
+                        by_label.remove(codec::label_key(l, id))?;
+                    }
+                    if let Some(x) = &rec.external_id {
+                        if by_ext.get(x.as_bytes())?.as_deref() == Some(&key[..]) {
+                            by_ext.remove(x.as_bytes())?;
+                        }
+                    }
+                    for k in &desc_keys {
+                        descs.remove(k)?;
+                        fields.remove(k)?;
+                    }
+                    let mut pending_delta = 0i64;
+                    if let Some(job) = rec.job_id {
+                        let jk = job.to_key();
+                        if pending.remove(&jk)?.is_some() {
+                            pending_delta -= 1;
+                        }
+                        inflight.remove(&jk)?;
+                        crate::jobs::fail_if_pending(jobs, job, "shape deleted", now)?;
+                    }
+                    Ok(Some((rec.mesh_hash, pending_delta)))
+                },
+            )
             .map_err(tx_err)?;
         let Some((hash, pending_delta)) = res else { return Ok(false) };
         i.shape_count.fetch_sub(1, Ordering::Relaxed);
@@ -446,6 +464,11 @@ impl Store {
                     bad.push(format!("shape {id}: by_label entry missing"));
                 }
             }
+            if let Some(x) = &s.external_id {
+                if self.shape_by_external_id(x)? != Some(id) {
+                    bad.push(format!("shape {id}: by_external entry missing or wrong"));
+                }
+            }
             if !i.blobs.exists(&s.mesh_hash)? {
                 bad.push(format!("shape {id}: mesh blob {} missing", s.mesh_hash));
             }
@@ -460,6 +483,14 @@ impl Store {
             let id = codec::decode_shape_id(tree::BY_HASH, &v)?;
             if !i.shapes.contains_key(id.to_key())? {
                 bad.push(format!("by_hash names missing shape {id}"));
+            }
+        }
+        for kv in i.by_external.iter() {
+            let (x, v) = kv?;
+            let id = codec::decode_shape_id(tree::BY_EXTERNAL, &v)?;
+            let has = self.shape(id)?.and_then(|s| s.external_id);
+            if has.as_deref().map(str::as_bytes) != Some(&x[..]) {
+                bad.push(format!("by_external names shape {id}, which does not have that id"));
             }
         }
         for k in i.by_label.iter().keys() {

@@ -77,6 +77,50 @@ fn duplicates_are_recognised_by_hash() {
     assert_consistent(&store);
 }
 
+/// External ids: unique; the same geometry under the same id is the stored shape (a retried
+/// upload); other geometry under a taken id is refused; a duplicate of stored geometry under
+/// another id is the stored shape (geometry is the identity); deleting frees the id; a
+/// snapshot keeps them; bad ids are refused.
+#[test]
+fn external_ids_are_unique_and_freed_by_delete() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let with = |n: u64, x: &str| {
+        let mut r = shape(&store, n, None);
+        r.external_id = Some(x.to_owned());
+        r
+    };
+    let Submitted::Enqueued { shape_id: a, .. } = store.submit(with(1, "sku-1")).unwrap() else {
+        panic!("new")
+    };
+    assert_eq!(store.shape_by_external_id("sku-1").unwrap(), Some(a));
+    assert_eq!(store.shape(a).unwrap().unwrap().external_id.as_deref(), Some("sku-1"));
+    assert_eq!(store.submit(with(1, "sku-1")).unwrap(), Submitted::Duplicate { shape_id: a });
+    assert_eq!(store.submit(with(1, "sku-9")).unwrap(), Submitted::Duplicate { shape_id: a });
+    assert_eq!(store.shape_by_external_id("sku-9").unwrap(), None, "a duplicate registers nothing");
+    match store.submit(with(2, "sku-1")) {
+        Err(StoreError::ExternalIdTaken { external_id, shape }) => {
+            assert_eq!((external_id.as_str(), shape), ("sku-1", a));
+        }
+        other => panic!("other geometry under a taken id: {other:?}"),
+    }
+    assert_eq!(store.shape_count().unwrap(), 1, "the refused one wrote nothing");
+    for bad in ["", "a\nb", &"x".repeat(257)] {
+        assert!(matches!(store.submit(with(3, bad)), Err(StoreError::Invalid(_))), "{bad:?}");
+    }
+    assert_consistent(&store);
+    let mut snap = Vec::new();
+    store.snapshot(&mut snap).unwrap();
+    let into = tempfile::tempdir().unwrap();
+    let (restored, _) = Store::restore(snap.as_slice(), &into.path().join("r")).unwrap();
+    assert_eq!(restored.shape_by_external_id("sku-1").unwrap(), Some(a), "a snapshot keeps it");
+    assert_consistent(&restored);
+    assert!(store.delete_shape(a).unwrap());
+    assert_eq!(store.shape_by_external_id("sku-1").unwrap(), None);
+    assert!(matches!(store.submit(with(2, "sku-1")).unwrap(), Submitted::Enqueued { .. }));
+    assert_consistent(&store);
+}
+
 #[test]
 fn submit_requires_the_blob_and_rejects_wrong_hashes() {
     let dir = tempfile::tempdir().unwrap();

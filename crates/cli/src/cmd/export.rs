@@ -53,6 +53,8 @@ struct Line {
     label: Option<String>,
     #[serde(default)]
     metadata: Metadata,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    external_id: Option<String>,
     created_at_ms: u64,
     status: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -130,6 +132,7 @@ fn line_of(store: &Store, rec: ShapeRecord, meshes: bool) -> anyhow::Result<Line
         name: rec.name,
         label: rec.label,
         metadata: rec.metadata,
+        external_id: rec.external_id,
         created_at_ms: rec.created_at_ms,
         status: status.to_string(),
         reason,
@@ -205,6 +208,7 @@ fn import_line(store: &Store, line: Line) -> anyhow::Result<Imported> {
         name: line.name,
         label: line.label,
         metadata: line.metadata,
+        external_id: line.external_id,
         mesh_hash: hash,
         format: line.format,
         n_vertices: line.n_vertices,

@@ -197,7 +197,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             let label = label_of(&args, path);
             let name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
             let metadata = source_metadata(path);
-            Ok(engine.ingest(&prepared, UploadMeta { name, label, metadata })?)
+            Ok(engine.ingest(&prepared, UploadMeta { name, label, metadata, external_id: None })?)
         })();
         match result {
             Ok(Ingested::Queued { .. }) => queued += 1,

@@ -164,6 +164,7 @@ fn add_one(
         name: Some(format!("seed{seed}-{index}")),
         label: Some(format!("class-{class}")),
         metadata,
+        external_id: None,
         mesh_hash: hash,
         format: "off".into(),
         n_vertices: 4,

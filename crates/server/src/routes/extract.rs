@@ -164,6 +164,7 @@ pub(crate) async fn read_mesh_parts(
             name: check_text("name", query.name.clone())?,
             label: check_text("label", query.label.clone())?,
             metadata: parse_metadata(query.metadata.as_deref())?,
+            external_id: check_external_id(query.external_id.clone())?,
         };
         return Ok(vec![UploadPart {
             file_name: None,
@@ -176,6 +177,7 @@ pub(crate) async fn read_mesh_parts(
     let mut files: Vec<(Bytes, Option<String>, Option<String>)> = Vec::new();
     let (mut name, mut label, mut metadata, mut format) =
         (query.name.clone(), query.label.clone(), query.metadata.clone(), query.format.clone());
+    let mut external_id = query.external_id.clone();
     loop {
         let field = match multipart.next_field().await {
             Ok(Some(f)) => f,
@@ -195,7 +197,7 @@ pub(crate) async fn read_mesh_parts(
                 let data = field.bytes().await.map_err(|e| multipart_error(&e))?;
                 files.push((data, file_name, ct));
             }
-            "name" | "label" | "metadata" | "format" => {
+            "name" | "label" | "metadata" | "format" | "external_id" => {
                 let text = field.text().await.map_err(|e| multipart_error(&e))?;
                 if text.len() > MAX_METADATA_BYTES {
                     return Err(ApiError::InvalidParameter(format!(
@@ -206,6 +208,7 @@ pub(crate) async fn read_mesh_parts(
                     "name" => &mut name,
                     "label" => &mut label,
                     "metadata" => &mut metadata,
+                    "external_id" => &mut external_id,
                     _ => &mut format,
                 };
                 *slot = Some(text);
@@ -224,9 +227,15 @@ pub(crate) async fn read_mesh_parts(
             "`name` names one file: with several files each is named after its file name".into(),
         ));
     }
+    if files.len() > 1 && external_id.is_some() {
+        return Err(ApiError::InvalidParameter(
+            "`external_id` names one shape: upload the files of a batch one by one to give each its own".into(),
+        ));
+    }
     let label = check_text("label", label)?;
     let metadata = parse_metadata(metadata.as_deref())?;
     let name = check_text("name", name)?;
+    let external_id = check_external_id(external_id)?;
     Ok(files
         .into_iter()
         .map(|(bytes, file_name, part_ct)| {
@@ -247,12 +256,24 @@ pub(crate) async fn read_mesh_parts(
                     name: name.clone().or(check_text("name", stem)?),
                     label: label.clone(),
                     metadata: metadata.clone(),
+                    external_id: external_id.clone(),
                 };
                 Ok(MeshUpload { bytes, hint, meta })
             })();
             UploadPart { file_name, upload }
         })
         .collect())
+}
+
+/// An external id as given (`None` when absent), or a 422 saying why it cannot be one.
+pub(crate) fn check_external_id(v: Option<String>) -> Result<Option<String>, ApiError> {
+    match v {
+        None => Ok(None),
+        Some(x) => match tdsearch_store::invalid_external_id(&x) {
+            Some(e) => Err(ApiError::InvalidParameter(format!("`external_id`: {e}"))),
+            None => Ok(Some(x)),
+        },
+    }
 }
 
 fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {

@@ -75,6 +75,7 @@ fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
         (status = 401, description = "API key missing", body = ErrorBody),
         (status = 403, description = "API key wrong", body = ErrorBody),
         (status = 413, description = "Too large", body = ErrorBody),
+        (status = 409, description = "The `external_id` is another shape's, which has other geometry", body = ErrorBody),
         (status = 415, description = "Unknown format", body = ErrorBody),
         (status = 422, description = "Bad parameter", body = ErrorBody),
         (status = 503, description = "Queue full (Retry-After), or shutting down", body = ErrorBody),
@@ -298,6 +299,9 @@ fn ignored_fields(given: &UploadMeta, stored: &ShapeRecord) -> Vec<String> {
     if !given.metadata.is_empty() && given.metadata != stored.metadata {
         out.push("metadata".to_string());
     }
+    if given.external_id.is_some() && given.external_id != stored.external_id {
+        out.push("external_id".to_string());
+    }
     out
 }
 
@@ -365,6 +369,21 @@ pub(crate) async fn list_shapes(
     };
     let engine = state.engine().clone();
     blocking(move || {
+        if let Some(x) = q.external_id.as_deref() {
+            // One shape or none; `label` and `after` still apply to it.
+            let label = q.label.as_deref().filter(|l| !l.is_empty());
+            let rec = match engine.store().shape_by_external_id(x).map_err(ApiError::internal)? {
+                Some(id) => engine.store().shape(id).map_err(ApiError::internal)?,
+                None => None,
+            };
+            let rec = rec.filter(|r| {
+                label.is_none_or(|l| r.label.as_deref() == Some(l))
+                    && after.is_none_or(|a| r.id > a)
+            });
+            let items =
+                rec.into_iter().map(|r| view(&engine, r, false)).collect::<Result<_, _>>()?;
+            return Ok(Json(ShapeList { items, next: None }));
+        }
         let label = q.label.as_deref().filter(|l| !l.is_empty());
         let recs = engine.store().list_shapes(after, limit, label).map_err(ApiError::internal)?;
         let next = (recs.len() == limit).then(|| recs.last().map(|r| r.id.to_string())).flatten();

@@ -18,6 +18,7 @@ pub fn shape(store: &Store, n: u64, label: Option<&str>) -> ShapeRecord {
         name: Some(format!("mesh {n}")),
         label: label.map(str::to_owned),
         metadata: serde_json::json!({ "n": n }).as_object().unwrap().clone(),
+        external_id: None,
         mesh_hash: hash,
         format: "off".into(),
         n_vertices: 3,
