@@ -81,8 +81,11 @@ def check_all_ready(srv, acked, out, label):
     return bad
 
 
-def scenario_full(binary, tmp, size_mb, out):
-    mnt = os.path.join(tmp, "full")
+def scenario_full(binary, tmp, size_mb, out, min_free_bytes):
+    """Run once with the service's free-space guard below the tmpfs size (uploads refused
+    before writing once free space drops under it), once with it off (0: sled's own
+    full-disk path)."""
+    mnt = os.path.join(tmp, f"full-{min_free_bytes}")
     os.makedirs(mnt)
     r = sh("mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", mnt)
     if r.returncode:
@@ -91,9 +94,11 @@ def scenario_full(binary, tmp, size_mb, out):
     violations = 0
     srv = None
     try:
-        cfg = os.path.join(tmp, "config.toml")
+        cfg = os.path.join(tmp, f"config-full-{min_free_bytes}.toml")
+        with open(cfg, "w") as f:
+            f.write(CONFIG + f"\n[store]\nmin_free_bytes = {min_free_bytes}\n")
         srv = H.Server(binary, os.path.join(mnt, "data"), config=cfg,
-                       log_path=os.path.join(tmp, "full.log"))
+                       log_path=os.path.join(tmp, f"full-{min_free_bytes}.log"))
         srv.start()
         rng = H.seeded_rng(7)
         acked = []
@@ -102,9 +107,13 @@ def scenario_full(binary, tmp, size_mb, out):
             if st in (200, 201, 202):
                 acked.append((f"pre{i}", H.shape_id_of(b)))
         used = sh("df", "-k", mnt).stdout.splitlines()[-1]
+        if len(acked) < 3:
+            violations += 1
+            out.append(f"- VIOLATION: only {len(acked)} of 3 uploads before filling succeeded: "
+                       "the scenario would test nothing")
         filler = fill(mnt)
-        out.append(f"full disk: tmpfs {size_mb} MiB; before filling: `{used}`; filler "
-                   f"{filler / 2**20:.1f} MiB")
+        out.append(f"full disk: tmpfs {size_mb} MiB, store.min_free_bytes = {min_free_bytes}; "
+                   f"before filling: `{used}`; filler {filler / 2**20:.1f} MiB")
         out.append("")
         out.append("| upload on a full disk | status | code | message | s |")
         out.append("|---|---|---|---|---|")
@@ -263,8 +272,9 @@ def main():
     out = []
     v = 0
     if args.only in (None, "full"):
-        v += scenario_full(binary, tmp, args.size_mb, out)
-        out.append("")
+        for guard in (8 << 20, 0):
+            v += scenario_full(binary, tmp, args.size_mb, out, guard)
+            out.append("")
     if args.only in (None, "ro"):
         v += scenario_ro(binary, tmp, args.size_mb, out)
     print("\n".join(out))

@@ -127,7 +127,12 @@ def main():
     ap.add_argument("--uploaders", type=int, default=4)
     ap.add_argument("--queue-depth", type=int, default=32)
     ap.add_argument("--workers", type=int, default=0, help="server worker threads (0 = cores)")
+    ap.add_argument("--no-wait-graph", dest="wait_graph", action="store_false",
+                    help="measure at once after /readyz (by default, with at least 20,000 "
+                         "shapes, the runs wait until the approximate index answers)")
     args = ap.parse_args()
+    if args.shapes < 20_000:  # below the default approximate_min_vectors: exact only
+        args.wait_graph = False
     binary = H.find_binary(args.bin)
     data = args.data or tempfile.mkdtemp(prefix="tds-load-")
     os.makedirs(data, exist_ok=True)
@@ -160,6 +165,19 @@ def run_all(args, srv, sampler, ids, data, seed_s, t_ready, rss_idle):
     st, _, body, dt = H.request(srv.port, "GET", f"/v1/shapes/{first}/similar?k=10")
     if st != 200:
         raise SystemExit(f"/similar answered {st}: {body!r:.300}")
+    # From `index.approximate_min_vectors` (default 20,000) shapes the service builds its graph
+    # in the background after /readyz: measuring before it answers would mix the exact scan
+    # (slowed by the build) with the graph. Wait until the answers say which path they take.
+    graph_s = None
+    if args.wait_graph:
+        t_graph = time.time()
+        while not (isinstance(body, dict) and body.get("search") == "approximate"):
+            if time.time() - t_graph > 600:
+                raise SystemExit("the approximate index was not answering after 600 s")
+            time.sleep(0.5)
+            st, _, body, _ = H.request(srv.port, "GET", f"/v1/shapes/{first}/similar?k=10")
+        graph_s = time.time() - t_graph
+        print(f"graph answering {graph_s:.1f} s after /readyz", file=sys.stderr)
     serial = []
     for line in open(ids).readlines()[:200]:
         st, _, _, dt = H.request(srv.port, "GET", f"/v1/shapes/{line.strip()}/similar?k=10")
