@@ -217,13 +217,7 @@ fn value_is(x: &serde_json::Value, v: &str) -> bool {
     match x {
         serde_json::Value::String(s) => s == v,
         serde_json::Value::Number(n) => n.to_string() == v,
-        serde_json::Value::Bool(b) => {
-            if *b {
-                v == "true"
-            } else {
-                v == "false"
-            }
-        }
+        serde_json::Value::Bool(b) => v == if *b { "true" } else { "false" },
         serde_json::Value::Null => v == "null",
         _ => false,
     }

@@ -369,9 +369,9 @@ pub(crate) async fn list_shapes(
     };
     let engine = state.engine().clone();
     blocking(move || {
+        let label = q.label.as_deref().filter(|l| !l.is_empty());
         if let Some(x) = q.external_id.as_deref() {
             // One shape or none; `label` and `after` still apply to it.
-            let label = q.label.as_deref().filter(|l| !l.is_empty());
             let rec = match engine.store().shape_by_external_id(x).map_err(ApiError::internal)? {
                 Some(id) => engine.store().shape(id).map_err(ApiError::internal)?,
                 None => None,
@@ -384,7 +384,6 @@ pub(crate) async fn list_shapes(
                 rec.into_iter().map(|r| view(&engine, r, false)).collect::<Result<_, _>>()?;
             return Ok(Json(ShapeList { items, next: None }));
         }
-        let label = q.label.as_deref().filter(|l| !l.is_empty());
         let recs = engine.store().list_shapes(after, limit, label).map_err(ApiError::internal)?;
         let next = (recs.len() == limit).then(|| recs.last().map(|r| r.id.to_string())).flatten();
         let items =
