@@ -480,6 +480,37 @@ test('the stored-shape list filters by label and deletes', async () => {
   await page.waitForFunction(() => document.querySelectorAll('#shape-rows tr').length === 1);
 });
 
+test('a collection chosen in the menu takes the uploads and lists only its own shapes', async () => {
+  const page = ctx.page;
+  const made = await api('v1/collections', {
+    method: 'POST', headers: { 'content-type': 'application/json' },
+    body: JSON.stringify({ name: 'parts', descriptor: 'd2' }),
+  });
+  assert.equal(made.status, 201, JSON.stringify(made.json));
+  await page.click('#refresh-list');
+  await page.waitForFunction(() => [...document.querySelectorAll('#collection-select option')].some((o) => o.value === 'parts'));
+  await page.selectOption('#collection-select', 'parts');
+  await waitText(page, '#list-status', 'No shapes stored yet.');
+  await page.setInputFiles('#file-input', meshFile('bolt.off', icosphere(2)));
+  await page.click('#submit-button');
+  await waitText(page, '#status', 'is ready', READY_TIMEOUT);
+  const id = await page.locator('#viewer').getAttribute('data-shape-id');
+  const rec = await api(`v1/shapes/${id}`);
+  assert.equal(rec.json.collection, 'parts');
+  assert.match(rec.json.descriptor_id, /^d2\//);
+  await waitText(page, '#nn-status', 'No other stored shape');
+  await page.click('#refresh-list');
+  await page.waitForFunction(() => document.querySelectorAll('#shape-rows tr').length === 1);
+  assert.equal(await page.locator('#shape-rows tr').getAttribute('data-id'), id);
+  await page.selectOption('#collection-select', 'default');
+  await page.waitForFunction((x) => document.querySelectorAll('#shape-rows tr').length >= 1
+    && !document.querySelector(`#shape-rows tr[data-id="${x}"]`), id);
+  assert.equal((await api('v1/collections/parts', { method: 'DELETE' })).status, 204);
+  assert.equal((await api(`v1/shapes/${id}`)).status, 404);
+  await page.click('#refresh-list');
+  await page.waitForFunction(() => ![...document.querySelectorAll('#collection-select option')].some((o) => o.value === 'parts'));
+});
+
 test('readable on a narrow screen', async () => {
   const page = await newPage({ width: 390, height: 844 });
   await page.goto(`${ctx.pageUrl}#shape=${ctx.ids.sphere}`);

@@ -667,3 +667,157 @@ fn external_ids_make_uploads_idempotent() {
     assert_eq!(ids(&v), vec![b["shape_id"].as_str().unwrap().to_string()], "{v}");
     server.stop();
 }
+
+/// Collections (issue 16): each with its descriptor, its own duplicates, external ids,
+/// listing and neighbours; the unscoped routes are the `default` collection; deleting a
+/// collection deletes its shapes and nothing else.
+#[test]
+fn collections_hold_their_own_shapes_descriptor_and_neighbours() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let server = TestServer::start(test_config(dir.path()));
+    let post_json = |path: &str, body: Value| {
+        let r = c.post(server.url(path)).json(&body).send().unwrap();
+        let status = r.status().as_u16();
+        let location = r.headers().get("location").map(|v| v.to_str().unwrap().to_owned());
+        (status, r.json::<Value>().unwrap_or(Value::Null), location)
+    };
+    let (s, parts, location) =
+        post_json("/v1/collections", serde_json::json!({"name": "parts", "descriptor": "d2"}));
+    assert_eq!(s, 201, "{parts}");
+    assert!(location.unwrap().ends_with("/v1/collections/parts"));
+    let parts_d = parts["descriptor_id"].as_str().unwrap().to_owned();
+    assert!(parts_d.starts_with("d2/"), "{parts}");
+    for (body, status) in [
+        (serde_json::json!({"name": "parts"}), 409),
+        (serde_json::json!({"name": "default"}), 409),
+        (serde_json::json!({"name": "Bad Name"}), 422),
+        (serde_json::json!({"name": "x", "descriptor": "nope"}), 422),
+        (serde_json::json!({"name": "x", "other": 1}), 422),
+    ] {
+        let (s, v, _) = post_json("/v1/collections", body.clone());
+        assert_eq!(s, status, "{body}: {v}");
+    }
+    let (_, list) = get_json(&c, &server.url("/v1/collections"));
+    let names: Vec<&str> =
+        list["items"].as_array().unwrap().iter().map(|c| c["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["default", "parts"], "{list}");
+    let default_d = list["items"][0]["descriptor_id"].as_str().unwrap().to_owned();
+    assert_ne!(default_d, parts_d);
+    assert_eq!(get_json(&c, &server.url("/v1/collections/nope")).0, 404);
+
+    let family = mesh_family(3);
+    let off = |i: usize| to_off(&family[i].1);
+    let put = |coll: Option<&str>, i: usize, query: &str| {
+        let path = match coll {
+            Some(c) => format!("/v1/collections/{c}/shapes{query}"),
+            None => format!("/v1/shapes{query}"),
+        };
+        let r = c
+            .post(server.url(&path))
+            .header("content-type", "model/x-off")
+            .body(off(i))
+            .send()
+            .unwrap();
+        let status = r.status().as_u16();
+        (status, r.json::<Value>().unwrap_or(Value::Null))
+    };
+    assert_eq!(put(Some("nope"), 0, "").0, 404, "an unknown collection takes nothing");
+    let id = |v: &Value| v["shape_id"].as_str().unwrap().to_owned();
+    let (s, d0) = put(None, 0, "?external_id=sku-1");
+    assert_eq!(s, 202, "{d0}");
+    let (_, d1) = put(None, 1, "");
+    // The same geometry and external id in another collection: another shape.
+    let (s, p0) = put(Some("parts"), 0, "?external_id=sku-1&name=p0");
+    assert_eq!(s, 202, "not a duplicate of the default collection's: {p0}");
+    let (_, p2) = put(Some("parts"), 2, "?name=p2");
+    let (s, again) = put(Some("parts"), 0, "");
+    assert_eq!((s, id(&again)), (200, id(&p0)), "a duplicate within the collection: {again}");
+    for v in [&d0, &d1, &p0, &p2] {
+        assert_eq!(wait_done(&c, &server.base, &id(v), WAIT)["status"], "ready");
+    }
+    let (_, shape) = get_json(&c, &server.url(&format!("/v1/shapes/{}", id(&p0))));
+    assert_eq!(
+        (shape["collection"].as_str(), shape["descriptor_id"].as_str()),
+        (Some("parts"), Some(parts_d.as_str()))
+    );
+    let listed = |path: &str| {
+        let (s, v) = get_json(&c, &server.url(path));
+        assert_eq!(s, 200, "{v}");
+        let mut ids = ids(&v);
+        ids.sort();
+        ids
+    };
+    let sorted = |mut v: Vec<String>| {
+        v.sort();
+        v
+    };
+    assert_eq!(listed("/v1/collections/parts/shapes"), sorted(vec![id(&p0), id(&p2)]));
+    assert_eq!(listed("/v1/shapes"), sorted(vec![id(&d0), id(&d1)]));
+    assert_eq!(listed("/v1/collections/default/shapes"), sorted(vec![id(&d0), id(&d1)]));
+    assert_eq!(listed("/v1/collections/parts/shapes?external_id=sku-1"), vec![id(&p0)]);
+    assert_eq!(listed("/v1/shapes?external_id=sku-1"), vec![id(&d0)]);
+
+    // Neighbours stay within the collection, under its descriptor.
+    let similar = |shape: &str| {
+        let (s, v) = get_json(&c, &server.url(&format!("/v1/shapes/{shape}/similar?k=10")));
+        assert_eq!(s, 200, "{v}");
+        let hits: Vec<String> = v["hits"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|h| h["id"].as_str().unwrap().into())
+            .collect();
+        (v["descriptor_id"].as_str().unwrap().to_owned(), hits)
+    };
+    assert_eq!(similar(&id(&p0)), (parts_d.clone(), vec![id(&p2)]));
+    assert_eq!(similar(&id(&d0)), (default_d.clone(), vec![id(&d1)]));
+    let values = shape["descriptor"]["values"].clone();
+    let (s, v, _) =
+        post_json("/v1/collections/parts/search?k=5", serde_json::json!({"descriptor": values}));
+    assert_eq!(s, 200, "{v}");
+    assert_eq!(v["hits"][0]["id"], id(&p0).as_str(), "{v}");
+    assert_eq!(v["hits"].as_array().unwrap().len(), 2, "the parts only: {v}");
+    let (s, v, _) = post_json(
+        "/v1/collections/parts/search",
+        serde_json::json!({"descriptor": values, "descriptor_id": default_d}),
+    );
+    assert_eq!(s, 422, "another collection's descriptor: {v}");
+    // A mesh body is described with the collection's descriptor.
+    let r = c
+        .post(server.url("/v1/collections/parts/search?k=1"))
+        .header("content-type", "model/x-off")
+        .body(off(2))
+        .send()
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let v: Value = r.json().unwrap();
+    assert_eq!(
+        (v["descriptor_id"].as_str(), v["hits"][0]["id"].as_str()),
+        (Some(parts_d.as_str()), Some(id(&p2).as_str()))
+    );
+    let (s, v, _) = post_json(
+        "/v1/collections/parts/search/batch",
+        serde_json::json!({"queries": [{"shape_id": id(&p0)}, {"shape_id": id(&d0)}]}),
+    );
+    assert_eq!(s, 200, "{v}");
+    assert_eq!(v["results"][0]["result"]["hits"][0]["id"], id(&p2).as_str(), "{v}");
+    assert_eq!(v["results"][1]["status"], 422, "a shape of another collection: {v}");
+    let (_, info) = get_json(&c, &server.url("/v1/collections/parts"));
+    assert_eq!(info["shapes"], 2, "{info}");
+    assert_contract_held(&c, &server.base, None);
+
+    // Deleting: not the default; the collection's shapes go, the default's stay (with the
+    // mesh file they share).
+    let del = |path: &str| c.delete(server.url(path)).send().unwrap().status().as_u16();
+    assert_eq!(del("/v1/collections/default"), 409);
+    assert_eq!(del("/v1/collections/parts"), 204);
+    assert_eq!(del("/v1/collections/parts"), 404);
+    assert_eq!(get_json(&c, &server.url(&format!("/v1/shapes/{}", id(&p0)))).0, 404);
+    let r = c.get(server.url(&format!("/v1/shapes/{}/mesh", id(&d0)))).send().unwrap();
+    assert_eq!(r.status().as_u16(), 200, "the default collection's mesh is kept");
+    assert_eq!(similar(&id(&d0)).1, vec![id(&d1)]);
+    let (_, list) = get_json(&c, &server.url("/v1/collections"));
+    assert_eq!(list["items"].as_array().unwrap().len(), 1, "{list}");
+    server.stop();
+}

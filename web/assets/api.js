@@ -29,6 +29,26 @@ export function setApiKey(key) {
   } catch { /* storage disabled: the key lives for this call only */ }
 }
 
+// The collection uploads, searches and the list go to (`default`: the unscoped routes).
+let collection = 'default';
+
+/** The collection the page works in. */
+export function currentCollection() { return collection; }
+
+/** Makes uploads, searches and the list use `name` (`default`: /v1/shapes, /v1/search). */
+export function setCollection(name) { collection = name || 'default'; }
+
+/** `v1/shapes` or `v1/search` within the current collection. */
+function scoped(path) {
+  if (collection === 'default') return path;
+  return `v1/collections/${encodeURIComponent(collection)}/${path.slice('v1/'.length)}`;
+}
+
+/** GET /v1/collections: [{name, descriptor_id, shapes, created_at_ms?}], `default` first. */
+export async function listCollections() {
+  return ((await call('GET', 'v1/collections')).json || {}).items || [];
+}
+
 function url(path, params) {
   const u = new URL(path, BASE);
   for (const [k, v] of Object.entries(params || {})) {
@@ -82,7 +102,7 @@ export async function uploadShape(file, { name, label } = {}) {
   if (name) form.append('name', name);
   if (label) form.append('label', label);
   form.append('file', file, file.name || 'mesh');
-  const r = await call('POST', 'v1/shapes', { body: form, write: true, params: { format: formatOf(file.name) } });
+  const r = await call('POST', scoped('v1/shapes'), { body: form, write: true, params: { format: formatOf(file.name) } });
   return { httpStatus: r.status, ...r.json };
 }
 
@@ -99,7 +119,7 @@ export async function uploadShapes(files, { label } = {}) {
   const form = new FormData();
   if (label) form.append('label', label);
   for (const file of files) form.append('file', file, file.name || 'mesh');
-  const r = await call('POST', 'v1/shapes', { body: form, write: true });
+  const r = await call('POST', scoped('v1/shapes'), { body: form, write: true });
   return { httpStatus: r.status, ...r.json };
 }
 
@@ -152,7 +172,7 @@ export async function getShape(id, signal) {
 
 /** GET /v1/shapes?after=&limit=&label= — one page of stored shapes. */
 export async function listShapes({ after, limit, label } = {}) {
-  const json = (await call('GET', 'v1/shapes', { params: { after, limit, label } })).json || {};
+  const json = (await call('GET', scoped('v1/shapes'), { params: { after, limit, label } })).json || {};
   const items = json.items || [];
   const next = json.next ?? null;
   return { items, next };
@@ -166,7 +186,7 @@ export async function similar(id, k) {
 
 /** POST /v1/search?k= with the mesh as the raw body: neighbours of a shape that is not stored. */
 export async function searchWithFile(file, k) {
-  const r = await call('POST', 'v1/search', {
+  const r = await call('POST', scoped('v1/search'), {
     body: file,
     params: { k, format: formatOf(file.name) },
     headers: { 'Content-Type': 'application/octet-stream' },

@@ -20,7 +20,7 @@ const ui = {
   nnStatus: $('nn-status'), gallery: $('gallery'),
   listForm: $('list-form'), labelFilter: $('label-filter'), pageSize: $('page-size'), rows: $('shape-rows'),
   listStatus: $('list-status'), first: $('first-page'), prev: $('prev-page'), next: $('next-page'),
-  pageNo: $('page-no'), refresh: $('refresh-list'), apiKey: $('api-key'),
+  pageNo: $('page-no'), refresh: $('refresh-list'), apiKey: $('api-key'), collection: $('collection-select'),
   editDialog: $('edit-dialog'), editForm: $('edit-form'), editWhich: $('edit-which'), editName: $('edit-name'),
   editLabel: $('edit-label'), editMetadata: $('edit-metadata'), editError: $('edit-error'), editSave: $('edit-save'),
 };
@@ -881,7 +881,7 @@ $('edit-cancel').addEventListener('click', closeEditor);
 ui.editDialog.addEventListener('close', () => { state.editing = null; });
 
 ui.listForm.addEventListener('submit', (e) => { e.preventDefault(); state.pages = [null]; state.page = 0; refreshList(); });
-ui.refresh.addEventListener('click', () => refreshList());
+ui.refresh.addEventListener('click', () => loadCollections().then(() => refreshList()));
 ui.pageSize.addEventListener('change', () => { state.pages = [null]; state.page = 0; refreshList(); });
 ui.first.addEventListener('click', () => { state.page = 0; refreshList(); });
 ui.prev.addEventListener('click', () => { state.page = Math.max(0, state.page - 1); refreshList(); });
@@ -890,6 +890,36 @@ ui.next.addEventListener('click', () => {
   state.pages[state.page + 1] = state.nextCursor;
   state.pages.length = state.page + 2;
   state.page += 1;
+  refreshList();
+});
+
+// ---------- collections ----------
+
+/** Fills the collection menu from GET /v1/collections, keeping the current choice. */
+async function loadCollections() {
+  let items;
+  try {
+    items = await api.listCollections();
+  } catch {
+    return; // an older service, or none reachable: the default collection only
+  }
+  const current = api.currentCollection();
+  ui.collection.replaceChildren(...items.map((c) => {
+    const o = document.createElement('option');
+    o.value = c.name;
+    o.textContent = `${c.name} (${plural(c.shapes, 'shape')})`;
+    o.title = c.descriptor_id;
+    return o;
+  }));
+  ui.collection.value = items.some((c) => c.name === current) ? current : 'default';
+  api.setCollection(ui.collection.value);
+}
+
+ui.collection.addEventListener('change', () => {
+  api.setCollection(ui.collection.value);
+  state.pages = [null];
+  state.page = 0;
+  setStatus(`Uploads, searches and the list now use the collection “${ui.collection.value}”.`);
   refreshList();
 });
 
@@ -910,7 +940,7 @@ histogramPlot(ui.hist, null, []);
 // Paint the legend ramp from the same colour map the renderer uses.
 document.querySelector('.legend .ramp').style.backgroundImage =
   `linear-gradient(to right, ${[0, 0.25, 0.5, 0.75, 1].map(colormapCss).join(', ')})`;
-refreshList();
+loadCollections().then(() => refreshList());
 const initial = hashId();
 if (initial) loadQuery(initial);
 document.documentElement.dataset.ready = 'true';

@@ -1,6 +1,6 @@
 //! [`Engine`]: the store, the job queue, the in-memory indexes and the descriptor pipeline.
 
-use std::collections::{BTreeSet, HashMap, HashSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
@@ -15,7 +15,8 @@ use tdsearch_queue::{
     Retried, SledQueue, Submitted,
 };
 use tdsearch_store::{
-    now_ms, ShapeEdit, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor,
+    now_ms, CollectionRecord, ShapeEdit, ShapeId, ShapeRecord, ShapeStatus, Store, StoreError,
+    StoredDescriptor, DEFAULT_COLLECTION,
 };
 
 use crate::coalesce::{Coalescer, Query};
@@ -99,8 +100,25 @@ pub struct UploadMeta {
     pub label: Option<String>,
     /// Free-form metadata.
     pub metadata: serde_json::Map<String, serde_json::Value>,
-    /// The client's own id for the shape (unique; see [`Engine::ingest`]).
+    /// The client's own id for the shape (unique in its collection; see [`Engine::ingest`]).
     pub external_id: Option<String>,
+    /// The collection to store it in; `None` is the default collection.
+    pub collection: Option<String>,
+}
+
+/// A collection as [`Engine::collections`] shows it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CollectionInfo {
+    /// Its name.
+    pub name: String,
+    /// The descriptor id its shapes are described with (the configured one for the default
+    /// collection; fixed at creation for any other).
+    pub descriptor_id: String,
+    /// Number of shapes in it.
+    pub shapes: usize,
+    /// Creation time, milliseconds since the Unix epoch (`None` for the default collection,
+    /// which always exists).
+    pub created_at_ms: Option<u64>,
 }
 
 /// What [`Engine::ingest`] did.
@@ -155,6 +173,8 @@ pub struct Hit {
 /// from the store and a label filter runs inside the scan.
 #[derive(Debug, Clone, Default)]
 struct HitMeta {
+    /// The shape's collection (one shared string per collection, see [`Indexes::set_meta`]).
+    collection: Arc<str>,
     name: Option<String>,
     label: Option<String>,
     /// The shape's metadata when it has any (what `HitFilter::metadata` compares).
@@ -164,6 +184,7 @@ struct HitMeta {
 impl HitMeta {
     fn of(rec: &ShapeRecord) -> Self {
         HitMeta {
+            collection: Arc::from(rec.collection.as_str()),
             name: rec.name.clone(),
             label: rec.label.clone(),
             metadata: (!rec.metadata.is_empty()).then(|| Box::new(rec.metadata.clone())),
@@ -223,11 +244,17 @@ fn value_is(x: &serde_json::Value, v: &str) -> bool {
     }
 }
 
-/// The in-memory indexes, one per descriptor id, and the ids that may be searched.
+/// The in-memory indexes, one per descriptor id and collection, and the ids that may be
+/// searched.
 #[derive(Debug, Default)]
 struct Indexes {
-    /// Loaded indexes.
-    loaded: HashMap<String, Tier>,
+    /// Loaded indexes: for each loaded descriptor id, one tier per collection with shapes
+    /// described under it (a search stays within its collection).
+    loaded: HashMap<String, HashMap<Arc<str>, Tier>>,
+    /// Every collection but the default (the store's records, kept in memory).
+    collections: BTreeMap<String, CollectionRecord>,
+    /// The number of shapes of each collection with any.
+    counts: HashMap<Arc<str>, usize>,
     /// Name and label of every stored shape (loaded at open, kept by ingest and delete).
     meta: HashMap<ShapeId, HitMeta>,
     /// The shapes of each label in `meta`: how much of the collection a label filter admits,
@@ -239,11 +266,21 @@ struct Indexes {
 }
 
 impl Indexes {
-    fn set_meta(&mut self, id: ShapeId, m: HitMeta) {
+    fn set_meta(&mut self, id: ShapeId, mut m: HitMeta) {
+        // One string per collection, shared by its shapes.
+        match self.counts.get_key_value(&*m.collection) {
+            Some((shared, _)) => m.collection = Arc::clone(shared),
+            None => {
+                self.counts.insert(Arc::clone(&m.collection), 0);
+            }
+        }
         let label = m.label.clone();
+        let collection = Arc::clone(&m.collection);
         if let Some(old) = self.meta.insert(id, m) {
             self.unlabel(id, old.label.as_deref());
+            self.uncount(&old.collection);
         }
+        *self.counts.entry(collection).or_default() += 1;
         if let Some(l) = label {
             self.by_label.entry(l).or_default().insert(id);
         }
@@ -252,6 +289,30 @@ impl Indexes {
     fn remove_meta(&mut self, id: &ShapeId) {
         if let Some(old) = self.meta.remove(id) {
             self.unlabel(*id, old.label.as_deref());
+            self.uncount(&old.collection);
+        }
+    }
+
+    fn uncount(&mut self, collection: &str) {
+        if let Some(n) = self.counts.get_mut(collection) {
+            *n = n.saturating_sub(1);
+            if *n == 0 {
+                self.counts.remove(collection);
+            }
+        }
+    }
+
+    /// The loaded tier of a collection under a descriptor id.
+    fn tier(&self, collection: &str, descriptor_id: &str) -> Option<&Tier> {
+        self.loaded.get(descriptor_id).and_then(|t| t.get(collection))
+    }
+
+    /// The descriptor id of a collection: `default_id` for the default one.
+    fn descriptor_of<'a>(&'a self, collection: &str, default_id: &'a str) -> Option<&'a str> {
+        if collection == DEFAULT_COLLECTION {
+            Some(default_id)
+        } else {
+            self.collections.get(collection).map(|c| c.descriptor_id.as_str())
         }
     }
 
@@ -307,7 +368,7 @@ fn load_hit_meta(store: &Store) -> Result<HashMap<ShapeId, HitMeta>, EngineError
     let mut after = None;
     loop {
         let page = store
-            .list_shapes(after, PAGE, None)
+            .list_shapes(None, after, PAGE, None)
             .map_err(|e| EngineError::store("loading shape names and labels", e))?;
         after = page.last().map(|r| r.id);
         let done = page.len() < PAGE;
@@ -358,10 +419,28 @@ impl Engine {
             );
         }
         let spec_id = opts.spec.id();
+        // A collection deleted half-way (the process died in `delete_collection`) is finished.
+        let orphans = store
+            .orphaned_shapes()
+            .map_err(|e| EngineError::store("finding orphaned shapes", e))?;
+        for id in &orphans {
+            store.delete_shape(*id).map_err(|e| EngineError::store("deleting an orphan", e))?;
+        }
+        if !orphans.is_empty() {
+            store.flush().map_err(|e| EngineError::store("flush", e))?;
+            tracing::info!(shapes = orphans.len(), "shapes of a deleted collection removed");
+        }
+        let collections: BTreeMap<String, CollectionRecord> = store
+            .collections()
+            .map_err(|e| EngineError::store("listing collections", e))?
+            .into_iter()
+            .map(|c| (c.name.clone(), c))
+            .collect();
         let mut known = store
             .stored_descriptor_ids()
             .map_err(|e| EngineError::store("listing descriptor ids", e))?;
         known.insert(spec_id.clone());
+        known.extend(collections.values().map(|c| c.descriptor_id.clone()));
         let start = Instant::now();
         let meta = load_hit_meta(&store)?;
         tracing::info!(
@@ -379,7 +458,7 @@ impl Engine {
                 compute_exe: opts.compute_exe.clone(),
                 ann: opts.ann,
                 indexes: RwLock::new({
-                    let mut ix = Indexes { known, ..Indexes::default() };
+                    let mut ix = Indexes { known, collections, ..Indexes::default() };
                     for (id, m) in meta {
                         ix.set_meta(id, m);
                     }
@@ -395,7 +474,12 @@ impl Engine {
             }),
         };
         let start = Instant::now();
-        let n = engine.ensure_index(&spec_id)?;
+        let mut n = engine.ensure_index(&spec_id)?;
+        let others: BTreeSet<String> =
+            engine.read_indexes().collections.values().map(|c| c.descriptor_id.clone()).collect();
+        for d in others {
+            n += engine.ensure_index(&d)?;
+        }
         engine.inner.index_loaded.store(true, Ordering::SeqCst);
         tracing::info!(vectors = n, descriptor = %spec_id, secs = start.elapsed().as_secs_f64(), "index loaded");
         Ok(engine)
@@ -441,9 +525,10 @@ impl Engine {
         self.read_indexes().known.contains(descriptor_id)
     }
 
-    /// Number of vectors in the index of `descriptor_id` (0 if not loaded).
+    /// Number of vectors in the indexes of `descriptor_id`, every collection's (0 if not
+    /// loaded).
     pub fn indexed(&self, descriptor_id: &str) -> usize {
-        self.read_indexes().loaded.get(descriptor_id).map_or(0, |ix| ix.len())
+        self.read_indexes().loaded.get(descriptor_id).map_or(0, |t| t.values().map(Tier::len).sum())
     }
 
     fn read_indexes(&self) -> std::sync::RwLockReadGuard<'_, Indexes> {
@@ -467,45 +552,62 @@ impl Engine {
             }
         }
         let mut g = self.write_indexes();
-        if let Some(ix) = g.loaded.get(descriptor_id) {
-            return Ok(ix.len());
+        if let Some(t) = g.loaded.get(descriptor_id) {
+            return Ok(t.values().map(Tier::len).sum());
         }
-        let mut ix = FlatIndex::new(tdsearch_descriptor::DIM);
+        // Every collection described under this id has a tier, empty or not.
+        let mut tiers: HashMap<Arc<str>, Tier> = g
+            .collections
+            .values()
+            .filter(|c| c.descriptor_id == descriptor_id)
+            .map(|c| c.name.as_str())
+            .chain((descriptor_id == self.inner.spec_id).then_some(DEFAULT_COLLECTION))
+            .map(|c| (Arc::from(c), empty_tier()))
+            .collect();
+        let meta = &g.meta;
         self.inner
             .store
             .for_each_descriptor(descriptor_id, |id, values| {
-                if let Err(e) = ix.insert(id, values) {
+                // A shape without meta was deleted meanwhile.
+                let Some(m) = meta.get(&id) else { return };
+                let tier = tiers.entry(Arc::clone(&m.collection)).or_insert_with(empty_tier);
+                if let Err(e) = tier.insert(id, values) {
                     tracing::warn!(shape = %id, error = %e, "stored descriptor skipped");
                 }
             })
             .map_err(|e| EngineError::store(format!("loading descriptors `{descriptor_id}`"), e))?;
-        let n = ix.len();
-        g.loaded.insert(descriptor_id.to_string(), Tier::new(ix));
+        let n = tiers.values().map(Tier::len).sum();
+        let collections: Vec<Arc<str>> = tiers.keys().cloned().collect();
+        g.loaded.insert(descriptor_id.to_string(), tiers);
         drop(g);
-        self.maybe_build_graph(descriptor_id);
+        for c in collections {
+            self.maybe_build_graph(&c, descriptor_id);
+        }
         Ok(n)
     }
 
-    /// Starts building the HNSW graph of `descriptor_id` in the background if its index has
-    /// grown to [`AnnOptions::min_vectors`] and has none (see [`crate::tier`]).
-    fn maybe_build_graph(&self, descriptor_id: &str) {
+    /// Starts building the HNSW graph of a collection's tier under `descriptor_id` in the
+    /// background if it has grown to [`AnnOptions::min_vectors`] and has none (see
+    /// [`crate::tier`]).
+    fn maybe_build_graph(&self, collection: &str, descriptor_id: &str) {
         let opts = self.inner.ann;
         {
             let mut g = self.write_indexes();
-            match g.loaded.get_mut(descriptor_id) {
+            match g.loaded.get_mut(descriptor_id).and_then(|t| t.get_mut(collection)) {
                 Some(t) if t.wants_graph(&opts) => t.building = Some(Vec::new()),
                 _ => return,
             }
         }
         let engine = self.clone();
         let id = descriptor_id.to_string();
+        let coll = collection.to_string();
         let spawned = std::thread::Builder::new().name("tdsearch-hnsw".into()).spawn(move || {
             let start = Instant::now();
             // The log started above, so the snapshot may already hold changes it also logs:
             // replaying an insert or a remove twice is harmless.
             let snapshot = {
                 let g = engine.read_indexes();
-                let Some(t) = g.loaded.get(&id) else { return };
+                let Some(t) = g.tier(&coll, &id) else { return };
                 t.exact.clone()
             };
             let built = HnswIndex::build(
@@ -516,11 +618,12 @@ impl Engine {
             );
             drop(snapshot);
             let mut g = engine.write_indexes();
-            let Some(t) = g.loaded.get_mut(&id) else { return };
+            let Some(t) = g.loaded.get_mut(&id).and_then(|t| t.get_mut(&*coll)) else { return };
             let outcome = built.and_then(|ann| t.install(ann));
             match outcome {
                 Ok(replayed) => tracing::info!(
                     descriptor = %id,
+                    collection = %coll,
                     vectors = t.len(),
                     replayed,
                     secs = start.elapsed().as_secs_f64(),
@@ -534,15 +637,22 @@ impl Engine {
         });
         if let Err(e) = spawned {
             tracing::error!(error = %e, "cannot start the approximate index build");
-            if let Some(t) = self.write_indexes().loaded.get_mut(descriptor_id) {
+            let mut g = self.write_indexes();
+            if let Some(t) = g.loaded.get_mut(descriptor_id).and_then(|t| t.get_mut(collection)) {
                 t.building = None;
             }
         }
     }
 
-    /// Whether `descriptor_id` has an approximate index answering queries now.
+    /// Whether the default collection's index of `descriptor_id` has an approximate index
+    /// answering queries now.
     pub fn has_approximate_index(&self, descriptor_id: &str) -> bool {
-        self.read_indexes().loaded.get(descriptor_id).is_some_and(|t| t.ann.is_some())
+        self.has_approximate_index_in(DEFAULT_COLLECTION, descriptor_id)
+    }
+
+    /// [`Engine::has_approximate_index`] of a collection.
+    pub fn has_approximate_index_in(&self, collection: &str, descriptor_id: &str) -> bool {
+        self.read_indexes().tier(collection, descriptor_id).is_some_and(|t| t.ann.is_some())
     }
 
     /// Stores a prepared mesh and queues its job, or finds the same geometry already stored
@@ -556,15 +666,19 @@ impl Engine {
         meta: UploadMeta,
     ) -> Result<Ingested, EngineError> {
         let store = &self.inner.store;
-        if let Some(existing) =
-            store.shape_by_hash(&prepared.hash).map_err(|e| EngineError::store("lookup", e))?
+        let collection = meta.collection.clone().unwrap_or_else(|| DEFAULT_COLLECTION.to_owned());
+        let descriptor_id = self.collection_descriptor(&collection)?;
+        if let Some(existing) = store
+            .shape_by_hash(&collection, &prepared.hash)
+            .map_err(|e| EngineError::store("lookup", e))?
         {
             return Ok(Ingested::Duplicate { shape_id: existing });
         }
         if let Some(x) = meta.external_id.as_deref() {
             // Refused before the mesh is stored (the store's transaction decides a race).
-            if let Some(other) =
-                store.shape_by_external_id(x).map_err(|e| EngineError::store("lookup", e))?
+            if let Some(other) = store
+                .shape_by_external_id(&collection, x)
+                .map_err(|e| EngineError::store("lookup", e))?
             {
                 let taken = tdsearch_store::StoreError::ExternalIdTaken {
                     external_id: x.to_owned(),
@@ -583,6 +697,7 @@ impl Engine {
             label: meta.label,
             metadata: meta.metadata,
             external_id: meta.external_id,
+            collection,
             mesh_hash: prepared.hash,
             format: prepared.format.as_str().to_string(),
             n_vertices: prepared.n_vertices() as u64,
@@ -590,7 +705,7 @@ impl Engine {
             created_at_ms: now_ms(),
             status: ShapeStatus::Queued,
             job_id: None,
-            descriptor_id: self.inner.spec_id.clone(),
+            descriptor_id,
         };
         let shape_id = record.id;
         // The meta goes in before the job exists, so a worker that finishes it at once
@@ -601,7 +716,13 @@ impl Engine {
         if !matches!(submitted, Ok(Submitted::Enqueued { .. })) {
             self.write_indexes().remove_meta(&shape_id);
         }
-        match submitted.map_err(|e| EngineError::queue("queueing the job", e))? {
+        let submitted = submitted.map_err(|e| match e {
+            tdsearch_queue::QueueError::Store(StoreError::UnknownCollection(c)) => {
+                EngineError::NotFound(format!("no collection `{c}`"))
+            }
+            e => EngineError::queue("queueing the job", e),
+        });
+        match submitted? {
             Submitted::Enqueued { job_id, .. } => {
                 self.inner.wake.notify();
                 Ok(Ingested::Queued { shape_id, job_id })
@@ -704,8 +825,35 @@ impl Engine {
     /// # Errors
     /// [`EngineError::Undescribable`] with the descriptor's reason.
     pub fn describe(&self, geometry: &Geometry) -> Result<Descriptor, EngineError> {
+        self.describe_with(&self.inner.spec, geometry)
+    }
+
+    /// The descriptor of `geometry` a collection's shapes have ([`Engine::describe`] for the
+    /// default collection).
+    ///
+    /// # Errors
+    /// [`EngineError::NotFound`] for an unknown collection, else as [`Engine::describe`].
+    pub fn describe_in(
+        &self,
+        collection: &str,
+        geometry: &Geometry,
+    ) -> Result<Descriptor, EngineError> {
+        let id = self.collection_descriptor(collection)?;
+        if id == self.inner.spec_id {
+            return self.describe(geometry);
+        }
+        let spec = DescriptorSpec::parse(&id)
+            .map_err(|e| EngineError::Config(format!("collection `{collection}`: {e}")))?;
+        self.describe_with(&spec, geometry)
+    }
+
+    fn describe_with(
+        &self,
+        spec: &DescriptorSpec,
+        geometry: &Geometry,
+    ) -> Result<Descriptor, EngineError> {
         let opts = ComputeOptions::default();
-        let mut v = compute_geometry(geometry, std::slice::from_ref(&self.inner.spec), &opts)
+        let mut v = compute_geometry(geometry, std::slice::from_ref(spec), &opts)
             .map_err(|e| EngineError::Undescribable(format!("cannot compute a descriptor: {e}")))?;
         Ok(v.remove(0))
     }
@@ -717,11 +865,12 @@ impl Engine {
     fn index_insert(&self, descriptor_id: &str, shape_id: ShapeId, values: &[f32]) {
         let mut g = self.write_indexes();
         g.known.insert(descriptor_id.to_owned());
-        if !g.meta.contains_key(&shape_id) {
+        let Some(collection) = g.meta.get(&shape_id).map(|m| Arc::clone(&m.collection)) else {
             return;
-        }
+        };
         let mut grow = false;
-        if let Some(ix) = g.loaded.get_mut(descriptor_id) {
+        if let Some(tiers) = g.loaded.get_mut(descriptor_id) {
+            let ix = tiers.entry(Arc::clone(&collection)).or_insert_with(empty_tier);
             if let Err(e) = ix.insert(shape_id, values) {
                 tracing::warn!(shape = %shape_id, error = %e, "descriptor not indexed");
             }
@@ -729,12 +878,12 @@ impl Engine {
         }
         drop(g);
         if grow {
-            self.maybe_build_graph(descriptor_id);
+            self.maybe_build_graph(&collection, descriptor_id);
         }
     }
 
-    /// The `k` nearest shapes in `descriptor_id`'s index of a query vector, nearest first, with
-    /// names and labels (shapes deleted meanwhile are skipped).
+    /// The `k` nearest shapes of the default collection in `descriptor_id`'s index of a query
+    /// vector, nearest first, with names and labels (shapes deleted meanwhile are skipped).
     ///
     /// # Errors
     /// [`EngineError::InvalidParameter`] for an unknown descriptor id or a bad query vector.
@@ -745,7 +894,8 @@ impl Engine {
         k: usize,
         exclude: Option<ShapeId>,
     ) -> Result<Vec<Hit>, EngineError> {
-        Ok(self.search_where(descriptor_id, query, k, exclude, &HitFilter::default())?.hits)
+        let all = HitFilter::default();
+        Ok(self.search_where(DEFAULT_COLLECTION, descriptor_id, query, k, exclude, &all)?.hits)
     }
 
     /// [`Engine::search`] among the shapes `filter` admits: the filter runs inside the search,
@@ -758,6 +908,7 @@ impl Engine {
     /// As [`Engine::search`].
     pub fn search_where(
         &self,
+        collection: &str,
         descriptor_id: &str,
         query: &[f32],
         k: usize,
@@ -766,15 +917,18 @@ impl Engine {
     ) -> Result<Answer, EngineError> {
         self.ensure_index(descriptor_id)?;
         let g = self.read_indexes();
-        let Some(ix) = g.loaded.get(descriptor_id) else {
+        let Some(ix) = g.tier(collection, descriptor_id) else {
             return Ok(Answer { hits: Vec::new(), path: SearchPath::Exact });
         };
         let batch_max = self.inner.ann.exact_batch_max;
         if batch_max > 1 && filter.admits_all() && (filter.exact || ix.ann.is_none()) {
             drop(g);
             let q = Query { vector: query.to_vec(), k, exclude };
-            let neighbors = self.inner.coalescer.search(descriptor_id, q, batch_max, |batch| {
-                self.scan_exact(descriptor_id, batch)
+            // One lane per tier: a collection name has no `/`-free descriptor id in it
+            // ambiguously (names are `[a-z0-9_-]`), so the pair is the key.
+            let lane = format!("{collection}/{descriptor_id}");
+            let neighbors = self.inner.coalescer.search(&lane, q, batch_max, |batch| {
+                self.scan_exact(collection, descriptor_id, batch)
             })?;
             let g = self.read_indexes();
             return Ok(Answer { hits: hits_of(&g, neighbors), path: SearchPath::Exact });
@@ -787,11 +941,12 @@ impl Engine {
     /// top-k is a prefix of a larger top-k: the order is total), a bad one alone to its error.
     fn scan_exact(
         &self,
+        collection: &str,
         descriptor_id: &str,
         batch: &[Query],
     ) -> Vec<Result<Vec<tdsearch_index::Neighbor<ShapeId>>, EngineError>> {
         let g = self.read_indexes();
-        let Some(ix) = g.loaded.get(descriptor_id) else {
+        let Some(ix) = g.tier(collection, descriptor_id) else {
             return batch.iter().map(|_| Ok(Vec::new())).collect();
         };
         let one = |q: &Query| ix.exact.search(&q.vector, q.k, q.exclude).map_err(|e| bad_query(&e));
@@ -836,6 +991,7 @@ impl Engine {
     /// As [`Engine::search`] (one bad query vector fails the batch).
     pub fn search_many(
         &self,
+        collection: &str,
         descriptor_id: &str,
         queries: &[(Vec<f32>, Option<ShapeId>)],
         k: usize,
@@ -843,7 +999,7 @@ impl Engine {
     ) -> Result<Vec<Answer>, EngineError> {
         self.ensure_index(descriptor_id)?;
         let g = self.read_indexes();
-        let Some(ix) = g.loaded.get(descriptor_id) else {
+        let Some(ix) = g.tier(collection, descriptor_id) else {
             return Ok(queries
                 .iter()
                 .map(|_| Answer { hits: Vec::new(), path: SearchPath::Exact })
@@ -918,7 +1074,8 @@ impl Engine {
         filter: &HitFilter,
     ) -> Result<(String, Answer), EngineError> {
         let (descriptor_id, query) = self.query_of(id)?;
-        let hits = self.search_where(&descriptor_id, &query, k, Some(id), filter)?;
+        let collection = self.collection_of(id)?;
+        let hits = self.search_where(&collection, &descriptor_id, &query, k, Some(id), filter)?;
         Ok((descriptor_id, hits))
     }
 
@@ -1030,11 +1187,142 @@ impl Engine {
         let existed =
             self.inner.store.delete_shape(id).map_err(|e| EngineError::store("delete", e))?;
         let mut g = self.write_indexes();
-        for ix in g.loaded.values_mut() {
-            ix.remove(id);
+        for tiers in g.loaded.values_mut() {
+            for ix in tiers.values_mut() {
+                ix.remove(id);
+            }
         }
         g.remove_meta(&id);
         Ok(existed)
+    }
+
+    /// The collection of a stored shape (from memory).
+    ///
+    /// # Errors
+    /// [`EngineError::NotFound`] for an unknown shape.
+    pub fn collection_of(&self, id: ShapeId) -> Result<String, EngineError> {
+        self.read_indexes()
+            .meta
+            .get(&id)
+            .map(|m| m.collection.to_string())
+            .ok_or_else(|| EngineError::NotFound(format!("no shape `{id}`")))
+    }
+
+    /// The descriptor id a collection's shapes are described with.
+    ///
+    /// # Errors
+    /// [`EngineError::NotFound`] for an unknown collection.
+    pub fn collection_descriptor(&self, collection: &str) -> Result<String, EngineError> {
+        self.read_indexes()
+            .descriptor_of(collection, &self.inner.spec_id)
+            .map(str::to_owned)
+            .ok_or_else(|| no_collection(collection))
+    }
+
+    /// Creates a collection whose shapes are described with `descriptor` (a descriptor name,
+    /// such as `d2`, or a full id), fixed for the collection's life. The caller flushes.
+    ///
+    /// # Errors
+    /// [`EngineError::InvalidParameter`] for a bad name or an unknown descriptor,
+    /// [`EngineError::Conflict`] when the name is taken (`default` always is).
+    pub fn create_collection(
+        &self,
+        name: &str,
+        descriptor: &str,
+    ) -> Result<CollectionInfo, EngineError> {
+        if let Some(why) = tdsearch_store::invalid_collection_name(name) {
+            return Err(EngineError::InvalidParameter(why));
+        }
+        let spec = DescriptorSpec::parse(descriptor).map_err(|e| {
+            let shown: String = descriptor.chars().take(80).collect();
+            EngineError::InvalidParameter(format!("unknown descriptor `{shown}`: {e}"))
+        })?;
+        let record = CollectionRecord {
+            name: name.to_owned(),
+            descriptor_id: spec.id(),
+            created_at_ms: now_ms(),
+        };
+        let mut g = self.write_indexes();
+        match self.inner.store.create_collection(&record) {
+            Ok(()) => {}
+            Err(StoreError::CollectionExists(_)) => {
+                return Err(EngineError::Conflict(format!("collection `{name}` exists already")))
+            }
+            Err(StoreError::Invalid(why)) => return Err(EngineError::InvalidParameter(why)),
+            Err(e) => return Err(EngineError::store("creating the collection", e)),
+        }
+        g.known.insert(record.descriptor_id.clone());
+        if let Some(tiers) = g.loaded.get_mut(&record.descriptor_id) {
+            tiers.entry(Arc::from(name)).or_insert_with(empty_tier);
+        }
+        g.collections.insert(name.to_owned(), record.clone());
+        Ok(CollectionInfo {
+            name: record.name,
+            descriptor_id: record.descriptor_id,
+            shapes: 0,
+            created_at_ms: Some(record.created_at_ms),
+        })
+    }
+
+    /// Every collection, the default first, then by name.
+    pub fn collections(&self) -> Vec<CollectionInfo> {
+        let g = self.read_indexes();
+        let count = |c: &str| g.counts.get(c).copied().unwrap_or(0);
+        let default = CollectionInfo {
+            name: DEFAULT_COLLECTION.to_owned(),
+            descriptor_id: self.inner.spec_id.clone(),
+            shapes: count(DEFAULT_COLLECTION),
+            created_at_ms: None,
+        };
+        std::iter::once(default)
+            .chain(g.collections.values().map(|c| CollectionInfo {
+                name: c.name.clone(),
+                descriptor_id: c.descriptor_id.clone(),
+                shapes: count(&c.name),
+                created_at_ms: Some(c.created_at_ms),
+            }))
+            .collect()
+    }
+
+    /// One collection.
+    ///
+    /// # Errors
+    /// [`EngineError::NotFound`] for an unknown one.
+    pub fn collection(&self, name: &str) -> Result<CollectionInfo, EngineError> {
+        self.collections().into_iter().find(|c| c.name == name).ok_or_else(|| no_collection(name))
+    }
+
+    /// Deletes a collection and every shape in it; returns how many shapes went. Uploads
+    /// into it are refused from the moment it starts. The caller flushes.
+    ///
+    /// # Errors
+    /// [`EngineError::NotFound`] for an unknown collection, [`EngineError::Conflict`] for the
+    /// default one (which always exists).
+    pub fn delete_collection(&self, name: &str) -> Result<usize, EngineError> {
+        if name == DEFAULT_COLLECTION {
+            return Err(EngineError::Conflict(
+                "the default collection always exists: delete its shapes instead".to_owned(),
+            ));
+        }
+        if self.write_indexes().collections.remove(name).is_none() {
+            return Err(no_collection(name));
+        }
+        let deleted = self
+            .inner
+            .store
+            .delete_collection(name)
+            .map_err(|e| EngineError::store("deleting the collection", e))?
+            .unwrap_or(0);
+        let mut g = self.write_indexes();
+        for tiers in g.loaded.values_mut() {
+            tiers.remove(name);
+        }
+        let gone: Vec<ShapeId> =
+            g.meta.iter().filter(|(_, m)| &*m.collection == name).map(|(id, _)| *id).collect();
+        for id in &gone {
+            g.remove_meta(id);
+        }
+        Ok(deleted)
     }
 
     /// Waits (on a worker thread) for work or the polling interval.
@@ -1181,6 +1469,15 @@ fn hits_of(g: &Indexes, neighbors: Vec<tdsearch_index::Neighbor<ShapeId>>) -> Ve
 
 fn bad_query(e: &IndexError) -> EngineError {
     EngineError::InvalidParameter(format!("bad query vector: {e}"))
+}
+
+fn empty_tier() -> Tier {
+    Tier::new(FlatIndex::new(tdsearch_descriptor::DIM))
+}
+
+fn no_collection(name: &str) -> EngineError {
+    let shown: String = name.chars().take(80).collect();
+    EngineError::NotFound(format!("no collection `{shown}`"))
 }
 
 fn unknown_descriptor(descriptor_id: &str) -> EngineError {

@@ -42,8 +42,8 @@ mod worker;
 
 pub use crate::{
     engine::{
-        compute_job, Answer, Engine, EngineOptions, Hit, HitFilter, Ingested, Processed,
-        QueueBackend, UploadMeta,
+        compute_job, Answer, CollectionInfo, Engine, EngineOptions, Hit, HitFilter, Ingested,
+        Processed, QueueBackend, UploadMeta,
     },
     error::EngineError,
     prepare::{prepare_mesh, read_canonical, PreparedMesh},

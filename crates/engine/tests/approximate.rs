@@ -40,6 +40,7 @@ fn seed(dir: &std::path::Path, descriptor_id: &str) -> Vec<ShapeId> {
             label: Some(label.into()),
             metadata: Default::default(),
             external_id: None,
+            collection: tdsearch_store::DEFAULT_COLLECTION.to_owned(),
             mesh_hash: hash,
             format: "off".into(),
             n_vertices: 3,

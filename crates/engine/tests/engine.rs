@@ -64,3 +64,81 @@ fn unknown_descriptor_ids_are_refused_without_a_scan() {
         Err(EngineError::InvalidParameter(_))
     ));
 }
+
+fn ingest_into(engine: &Engine, coll: &str, major: usize, minor: usize, name: &str) -> Ingested {
+    let off = tdsearch_mesh::write_off(&torus(major, minor));
+    let prepared = prepare_mesh(&off, None, engine.limits()).unwrap();
+    let meta = UploadMeta {
+        name: Some(name.into()),
+        collection: Some(coll.into()),
+        ..UploadMeta::default()
+    };
+    engine.ingest(&prepared, meta).unwrap()
+}
+
+#[test]
+fn collections_keep_their_descriptor_and_their_own_neighbours() {
+    let dir = tempfile::tempdir().unwrap();
+    let engine = open(dir.path());
+    // One collection with another descriptor, one with the default's: each searches itself.
+    let parts = engine.create_collection("parts", "d2/pairs=10000").unwrap();
+    assert!(parts.descriptor_id.starts_with("d2/v1/pairs=10000/"), "{}", parts.descriptor_id);
+    let twin = engine.create_collection("twin", engine.spec_id()).unwrap();
+    assert_eq!(twin.descriptor_id, engine.spec_id());
+    assert!(matches!(engine.create_collection("parts", "d2"), Err(EngineError::Conflict(_))));
+    assert!(matches!(engine.create_collection("default", "d2"), Err(EngineError::Conflict(_))));
+    assert!(matches!(
+        engine.create_collection("Bad Name", "d2"),
+        Err(EngineError::InvalidParameter(_))
+    ));
+    assert!(matches!(engine.create_collection("x", "nope"), Err(EngineError::InvalidParameter(_))));
+
+    let a = ingest(&engine, 24, 12, "a").shape_id();
+    let b = ingest(&engine, 32, 16, "b").shape_id();
+    let ta = ingest_into(&engine, "twin", 24, 12, "ta").shape_id();
+    let tb = ingest_into(&engine, "twin", 40, 8, "tb").shape_id();
+    let pa = ingest_into(&engine, "parts", 24, 12, "pa").shape_id();
+    let pb = ingest_into(&engine, "parts", 32, 16, "pb").shape_id();
+    assert_ne!(a, ta, "the same geometry in another collection is another shape");
+    assert!(matches!(
+        ingest_into(&engine, "twin", 24, 12, "again"),
+        Ingested::Duplicate { shape_id } if shape_id == ta
+    ));
+    let off = tdsearch_mesh::write_off(&torus(20, 10));
+    let prepared = prepare_mesh(&off, None, engine.limits()).unwrap();
+    let meta = UploadMeta { collection: Some("nope".into()), ..UploadMeta::default() };
+    assert!(matches!(engine.ingest(&prepared, meta), Err(EngineError::NotFound(_))));
+    engine.store().flush().unwrap();
+    assert_eq!(engine.drain(|_| {}).unwrap(), (6, 0));
+
+    let ids = |hits: Vec<tdsearch_engine::Hit>| hits.into_iter().map(|h| h.id).collect::<Vec<_>>();
+    let (d, hits) = engine.similar(a, 10).unwrap();
+    assert_eq!((d.as_str(), ids(hits)), (engine.spec_id(), vec![b]));
+    let (d, hits) = engine.similar(ta, 10).unwrap();
+    assert_eq!((d.as_str(), ids(hits)), (engine.spec_id(), vec![tb]));
+    let (d, hits) = engine.similar(pa, 10).unwrap();
+    assert_eq!((d, ids(hits)), (parts.descriptor_id.clone(), vec![pb]));
+    let counts: Vec<(String, usize)> =
+        engine.collections().into_iter().map(|c| (c.name, c.shapes)).collect();
+    assert_eq!(counts, [("default".into(), 2), ("parts".into(), 2), ("twin".into(), 2)]);
+    assert_eq!(engine.collection_of(pa).unwrap(), "parts");
+    // A reindex re-describes the default collection only.
+    assert_eq!(engine.reindex().unwrap(), 0);
+
+    // Collections and their indexes come back at the next open.
+    drop(engine);
+    let engine = open(dir.path());
+    let (_, hits) = engine.similar(pb, 10).unwrap();
+    assert_eq!(ids(hits), vec![pa]);
+    let (_, hits) = engine.similar(tb, 10).unwrap();
+    assert_eq!(ids(hits), vec![ta]);
+    assert!(matches!(engine.delete_collection("default"), Err(EngineError::Conflict(_))));
+    assert_eq!(engine.delete_collection("twin").unwrap(), 2);
+    assert!(matches!(engine.delete_collection("twin"), Err(EngineError::NotFound(_))));
+    assert!(matches!(engine.similar(ta, 1), Err(EngineError::NotFound(_))));
+    let (_, hits) = engine.similar(a, 10).unwrap();
+    assert_eq!(ids(hits), vec![b], "the default collection is untouched");
+    assert!(engine.store().check_consistency().unwrap().is_empty());
+    let names: Vec<String> = engine.collections().into_iter().map(|c| c.name).collect();
+    assert_eq!(names, ["default", "parts"]);
+}

@@ -96,6 +96,7 @@ impl JobMsg {
                 label: self.label.clone(),
                 metadata: Default::default(),
                 external_id: None,
+                collection: tdsearch_store::DEFAULT_COLLECTION.to_owned(),
                 mesh_hash,
                 format: self.format.clone(),
                 n_vertices: self.n_vertices,

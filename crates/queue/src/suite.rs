@@ -40,6 +40,7 @@ pub fn shape(q: &dyn JobQueue, n: u64) -> ShapeRecord {
         label: None,
         metadata: Default::default(),
         external_id: None,
+        collection: tdsearch_store::DEFAULT_COLLECTION.to_owned(),
         mesh_hash: hash,
         format: "off".into(),
         n_vertices: 3,

@@ -139,7 +139,7 @@ fn concurrent_workers_and_submitters_compute_each_job_once() {
         submitting.store(false, Ordering::SeqCst);
     });
     assert_eq!(computed.load(Ordering::SeqCst) as u64, n_shapes, "each job computed exactly once");
-    let all = store.list_shapes(None, 1000, None).unwrap();
+    let all = store.list_shapes(None, None, 1000, None).unwrap();
     assert_eq!(all.len() as u64, n_shapes);
     assert!(all.iter().all(|s| s.status == ShapeStatus::Ready));
     assert!(store.check_consistency().unwrap().is_empty());

@@ -77,8 +77,17 @@ pub(crate) fn rule_of(method: &Method, path: &str) -> Rule {
         p if p.starts_with("/v1/snapshots") || p == "/v1/reindex" => {
             return Rule { scope: Some(Scope::Admin), rate: None }
         }
+        // Making and deleting collections changes what the service is.
+        "/v1/collections" | "/v1/collections/{collection}" if *method != Method::GET => {
+            return Rule { scope: Some(Scope::Admin), rate: None }
+        }
         _ => {}
     }
+    // A scoped route is its unscoped twin's (`/v1/collections/{collection}/shapes` is
+    // `/v1/shapes`'s).
+    let path = path.strip_prefix("/v1/collections/{collection}").map_or(path, |rest| {
+        crate::routes::collections::SCOPED.into_iter().find(|p| &p[3..] == rest).unwrap_or(path)
+    });
     let read = *method == Method::GET || *method == Method::HEAD;
     match (read, path) {
         (true, _) => Rule { scope: Some(Scope::Read), rate: None },
@@ -303,6 +312,20 @@ mod tests {
         assert_eq!(r(Method::GET, "/v1/snapshots/{name}").scope, Some(Scope::Admin));
         assert_eq!(r(Method::POST, "/v1/snapshots").scope, Some(Scope::Admin));
         assert_eq!(r(Method::POST, "/v1/reindex").scope, Some(Scope::Admin));
+        assert_eq!(r(Method::GET, "/v1/collections").scope, Some(Scope::Read));
+        assert_eq!(r(Method::POST, "/v1/collections").scope, Some(Scope::Admin));
+        assert_eq!(r(Method::DELETE, "/v1/collections/{collection}").scope, Some(Scope::Admin));
+        assert_eq!(r(Method::GET, "/v1/collections/{collection}").scope, Some(Scope::Read));
+        // The scoped routes are their unscoped twins'.
+        assert_eq!(
+            r(Method::POST, "/v1/collections/{collection}/shapes"),
+            r(Method::POST, "/v1/shapes")
+        );
+        assert_eq!(
+            r(Method::POST, "/v1/collections/{collection}/search/batch"),
+            r(Method::POST, "/v1/search/batch")
+        );
+        assert_eq!(r(Method::GET, "/v1/collections/{collection}/shapes").scope, Some(Scope::Read));
     }
 
     #[test]

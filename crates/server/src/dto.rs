@@ -79,9 +79,11 @@ pub struct ShapeView {
     /// Free-form metadata given at upload.
     #[schema(value_type = Object)]
     pub metadata: serde_json::Map<String, serde_json::Value>,
-    /// The client's own id given at upload (`?external_id=`), unique.
+    /// The client's own id given at upload (`?external_id=`), unique in its collection.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub external_id: Option<String>,
+    /// The collection it lives in (`default` for the shapes of `/v1/shapes`).
+    pub collection: String,
     /// Format of the uploaded file (`ply`, `off`, `obj`, `stl`).
     pub format: String,
     /// Vertices after clean-up.
@@ -99,6 +101,52 @@ pub struct ShapeView {
     /// The descriptor, when `status` is `ready`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub descriptor: Option<DescriptorView>,
+}
+
+/// `POST /v1/collections`: a new collection.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewCollection {
+    /// 1 to 64 of `a-z`, `0-9`, `_`, `-`, starting with a letter or digit.
+    pub name: String,
+    /// The descriptor its shapes are described with, fixed for the collection: a name
+    /// (`hybrid`, `td-ms`, `td`, `td-paper`, `shapedna`, `d2`, `evd`) or a full descriptor
+    /// id. Default: the service's configured descriptor.
+    #[serde(default)]
+    pub descriptor: Option<String>,
+}
+
+/// A collection.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct CollectionView {
+    /// Its name.
+    pub name: String,
+    /// The descriptor id of its shapes.
+    pub descriptor_id: String,
+    /// How many shapes it has.
+    pub shapes: usize,
+    /// Creation time, milliseconds since the Unix epoch (absent for `default`, which always
+    /// exists).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub created_at_ms: Option<u64>,
+}
+
+impl From<tdsearch_engine::CollectionInfo> for CollectionView {
+    fn from(c: tdsearch_engine::CollectionInfo) -> Self {
+        CollectionView {
+            name: c.name,
+            descriptor_id: c.descriptor_id,
+            shapes: c.shapes,
+            created_at_ms: c.created_at_ms,
+        }
+    }
+}
+
+/// `GET /v1/collections`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct CollectionList {
+    /// `default` first, then by name.
+    pub items: Vec<CollectionView>,
 }
 
 /// A descriptor with its parameter identifier.
@@ -509,6 +557,7 @@ pub(crate) fn view(
         label: rec.label,
         metadata: rec.metadata,
         external_id: rec.external_id,
+        collection: rec.collection,
         format: rec.format,
         n_vertices: rec.n_vertices,
         n_faces: rec.n_faces,

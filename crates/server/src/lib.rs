@@ -26,8 +26,9 @@ pub use crate::config::{
 };
 pub use crate::dto::{
     BatchItem, BatchQuery, BatchSearchRequest, BatchSearchResponse, BatchSearchResult,
-    BatchUploadResponse, DescriptorQuery, DescriptorView, FieldView, Hit, JobList, JobView,
-    Readiness, ShapeList, ShapeView, SimilarResponse, UploadResponse,
+    BatchUploadResponse, CollectionList, CollectionView, DescriptorQuery, DescriptorView,
+    FieldView, Hit, JobList, JobView, NewCollection, Readiness, ShapeList, ShapeView,
+    SimilarResponse, UploadResponse,
 };
 pub use crate::error::{ApiError, ErrorBody, ErrorDetail};
 pub use crate::routes::jobs::Reindexed;

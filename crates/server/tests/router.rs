@@ -137,11 +137,15 @@ async fn openapi_lists_every_route_and_method() {
         .collect();
     listed.sort();
     let expected = [
+        "delete /v1/collections/{collection}",
         "delete /v1/shapes/{id}",
         "delete /v1/snapshots/{name}",
         "get /healthz",
         "get /metrics",
         "get /readyz",
+        "get /v1/collections",
+        "get /v1/collections/{collection}",
+        "get /v1/collections/{collection}/shapes",
         "get /v1/jobs",
         "get /v1/jobs/{id}",
         "get /v1/openapi.json",
@@ -153,6 +157,10 @@ async fn openapi_lists_every_route_and_method() {
         "get /v1/snapshots",
         "get /v1/snapshots/{name}",
         "patch /v1/shapes/{id}",
+        "post /v1/collections",
+        "post /v1/collections/{collection}/search",
+        "post /v1/collections/{collection}/search/batch",
+        "post /v1/collections/{collection}/shapes",
         "post /v1/jobs/{id}/cancel",
         "post /v1/reindex",
         "post /v1/search",

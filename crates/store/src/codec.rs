@@ -8,7 +8,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::StoreError;
 use crate::ids::{JobId, ShapeId};
-use crate::records::{JobRecord, JobState, Metadata, ShapeRecord, ShapeStatus};
+use crate::records::{
+    CollectionRecord, JobRecord, JobState, Metadata, ShapeRecord, ShapeStatus, DEFAULT_COLLECTION,
+};
 
 /// Version byte of every record written by schema v1.
 pub(crate) const RECORD_V1: u8 = 1;
@@ -33,8 +35,15 @@ pub(crate) mod tree {
     pub(crate) const PENDING: &str = "pending";
     /// `job id` -> shape id: jobs claimed by a worker of the running process.
     pub(crate) const INFLIGHT: &str = "inflight";
-    /// `external id (UTF-8)` -> shape id (16 B): the clients' own ids, unique.
+    /// `external id (UTF-8)` -> shape id (16 B): the clients' own ids, unique in a collection
+    /// (the key of a shape of another collection than the default is prefixed, see
+    /// [`super::external_key`]).
     pub(crate) const BY_EXTERNAL: &str = "by_external";
+    /// `collection name` -> collection record (every collection but the default).
+    pub(crate) const COLLECTIONS: &str = "collections";
+    /// `u8 name length ++ collection name ++ shape id` -> empty: the shapes of every
+    /// collection but the default.
+    pub(crate) const BY_COLLECTION: &str = "by_collection";
 }
 
 /// Key of the schema version in the `meta` tree (value: u32 BE).
@@ -55,6 +64,44 @@ pub(crate) fn descriptor_key(shape: ShapeId, descriptor_id: &str) -> Vec<u8> {
     let mut k = Vec::with_capacity(16 + descriptor_id.len());
     k.extend_from_slice(&shape.to_key());
     k.extend_from_slice(descriptor_id.as_bytes());
+    k
+}
+
+/// Key of a shape's mesh hash in `by_hash`: the bare hash (32 B) in the default collection (the
+/// layout before collections existed), the hash ++ the collection name in any other.
+pub(crate) fn hash_key(collection: &str, hash: &crate::ids::ContentHash) -> Vec<u8> {
+    let mut k = hash.as_bytes().to_vec();
+    if collection != crate::records::DEFAULT_COLLECTION {
+        k.extend_from_slice(collection.as_bytes());
+    }
+    k
+}
+
+/// Key of an external id in `by_external`: the id itself in the default collection, the
+/// collection name ++ `0x00` ++ the id in any other (an external id has no control
+/// characters, so no default-collection key has that form).
+pub(crate) fn external_key(collection: &str, external_id: &str) -> Vec<u8> {
+    let mut k = Vec::with_capacity(collection.len() + 1 + external_id.len());
+    if collection != crate::records::DEFAULT_COLLECTION {
+        k.extend_from_slice(collection.as_bytes());
+        k.push(0);
+    }
+    k.extend_from_slice(external_id.as_bytes());
+    k
+}
+
+/// Prefix of a collection's entries in `by_collection`.
+pub(crate) fn member_prefix(collection: &str) -> Vec<u8> {
+    let mut k = Vec::with_capacity(1 + collection.len() + 16);
+    // Names are at most MAX_COLLECTION_NAME_BYTES (64) before any key is built.
+    k.push(collection.len() as u8);
+    k.extend_from_slice(collection.as_bytes());
+    k
+}
+
+pub(crate) fn member_key(collection: &str, shape: ShapeId) -> Vec<u8> {
+    let mut k = member_prefix(collection);
+    k.extend_from_slice(&shape.to_key());
     k
 }
 
@@ -82,6 +129,9 @@ struct ShapeV1 {
     metadata: Metadata,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     external_id: Option<String>,
+    /// Absent in the default collection (and in every record written before collections).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    collection: Option<String>,
     mesh_hash: String,
     format: String,
     n_vertices: u64,
@@ -93,6 +143,29 @@ struct ShapeV1 {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     job_id: Option<String>,
     descriptor_id: String,
+}
+
+#[derive(Serialize, Deserialize)]
+struct CollectionV1 {
+    descriptor_id: String,
+    created_at_ms: u64,
+}
+
+pub(crate) fn encode_collection(c: &CollectionRecord) -> Vec<u8> {
+    versioned_json(&CollectionV1 {
+        descriptor_id: c.descriptor_id.clone(),
+        created_at_ms: c.created_at_ms,
+    })
+}
+
+pub(crate) fn decode_collection(name: &[u8], bytes: &[u8]) -> Result<CollectionRecord, StoreError> {
+    const T: &str = tree::COLLECTIONS;
+    let name = std::str::from_utf8(name)
+        .map_err(|_| StoreError::corrupt(T, "collection name not UTF-8"))?
+        .to_owned();
+    let v: CollectionV1 = serde_json::from_slice(strip_version(T, bytes)?)
+        .map_err(|e| StoreError::corrupt(T, format!("collection {name}: {e}")))?;
+    Ok(CollectionRecord { name, descriptor_id: v.descriptor_id, created_at_ms: v.created_at_ms })
 }
 
 #[derive(Serialize, Deserialize)]
@@ -134,6 +207,7 @@ pub(crate) fn encode_shape(s: &ShapeRecord) -> Vec<u8> {
         label: s.label.clone(),
         metadata: s.metadata.clone(),
         external_id: s.external_id.clone(),
+        collection: (s.collection != DEFAULT_COLLECTION).then(|| s.collection.clone()),
         mesh_hash: s.mesh_hash.to_string(),
         format: s.format.clone(),
         n_vertices: s.n_vertices,
@@ -162,6 +236,7 @@ pub(crate) fn decode_shape(id: ShapeId, bytes: &[u8]) -> Result<ShapeRecord, Sto
         label: v.label,
         metadata: v.metadata,
         external_id: v.external_id,
+        collection: v.collection.unwrap_or_else(|| DEFAULT_COLLECTION.to_owned()),
         mesh_hash: v
             .mesh_hash
             .parse()

@@ -113,6 +113,12 @@ pub enum StoreError {
         /// The shape of the job.
         actual: ShapeId,
     },
+    /// No collection has this name.
+    #[error("no collection `{0}`")]
+    UnknownCollection(String),
+    /// A collection with this name exists already.
+    #[error("collection `{0}` exists already")]
+    CollectionExists(String),
     /// A value is too large to store (a string or vector over the record limits).
     #[error("invalid record: {0}")]
     Invalid(String),

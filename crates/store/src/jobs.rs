@@ -9,7 +9,7 @@ use crate::error::StoreError;
 use crate::ids::{JobId, ShapeId};
 use crate::records::{
     Cancelled, Claimed, Finish, JobRecord, JobState, Recovered, Retried, ShapeEdit, ShapeRecord,
-    ShapeStatus, StoredDescriptor, Submitted,
+    ShapeStatus, StoredDescriptor, Submitted, DEFAULT_COLLECTION,
 };
 use crate::store::{abort, now_ms, tx_err, Store};
 
@@ -101,6 +101,7 @@ pub(crate) fn validate(shape: &ShapeRecord) -> Result<(), StoreError> {
         shape.label.as_deref().and_then(|n| too_long("label", n, codec::MAX_NAME_BYTES)),
         too_long("format", &shape.format, codec::MAX_FORMAT_BYTES),
         shape.external_id.as_deref().and_then(invalid_external_id),
+        crate::records::invalid_collection_name(&shape.collection).map(StoreError::Invalid),
         too_long("descriptor id", &shape.descriptor_id, codec::MAX_DESCRIPTOR_ID_BYTES),
         (!shape.metadata.is_empty()
             && serde_json::to_vec(&shape.metadata)
@@ -157,7 +158,7 @@ impl Store {
         validate(&shape)?;
         let i = &*self.inner;
         let _guard = i.blob_lock.read().unwrap_or_else(|p| p.into_inner());
-        if let Some(existing) = self.shape_by_hash(&shape.mesh_hash)? {
+        if let Some(existing) = self.shape_by_hash(&shape.collection, &shape.mesh_hash)? {
             return Ok(Submitted::Duplicate { shape_id: existing });
         }
         if !i.blobs.exists(&shape.mesh_hash)? {
@@ -173,16 +174,47 @@ impl Store {
         let job_bytes = codec::encode_job(&job);
         let label_key = shape.label.as_deref().map(|l| codec::label_key(l, shape.id));
         let external = shape.external_id.as_deref();
-        let res = (&i.shapes, &i.by_hash, &i.by_label, &i.jobs, &i.pending, &i.by_external)
-            .transaction(|(shapes, by_hash, by_label, jobs, pending, by_ext)| {
-                if let Some(v) = by_hash.get(shape.mesh_hash.as_bytes())? {
+        let collection = shape.collection.as_str();
+        let named = collection != DEFAULT_COLLECTION;
+        let hash_key = codec::hash_key(collection, &shape.mesh_hash);
+        let member_key = codec::member_key(collection, shape.id);
+        let trees = (
+            &i.shapes,
+            &i.by_hash,
+            &i.by_label,
+            &i.jobs,
+            &i.pending,
+            &i.by_external,
+            &i.collections,
+            &i.by_collection,
+        );
+        let res = trees
+            .transaction(|(shapes, by_hash, by_label, jobs, pending, by_ext, colls, members)| {
+                if named {
+                    // Checked in the transaction: a collection deleted meanwhile takes no shape.
+                    let Some(cv) = colls.get(collection.as_bytes())? else {
+                        return abort(StoreError::UnknownCollection(collection.to_owned()));
+                    };
+                    match codec::decode_collection(collection.as_bytes(), &cv) {
+                        Ok(c) if c.descriptor_id == shape.descriptor_id => {}
+                        Ok(c) => {
+                            return abort(StoreError::Invalid(format!(
+                                "collection `{collection}` is described with `{}`, not `{}`",
+                                c.descriptor_id, shape.descriptor_id
+                            )))
+                        }
+                        Err(e) => return abort(e),
+                    }
+                }
+                if let Some(v) = by_hash.get(hash_key.as_slice())? {
                     return match codec::decode_shape_id(tree::BY_HASH, &v) {
                         Ok(id) => Ok(Submitted::Duplicate { shape_id: id }),
                         Err(e) => abort(e),
                     };
                 }
                 if let Some(x) = external {
-                    if let Some(v) = by_ext.get(x.as_bytes())? {
+                    let xk = codec::external_key(collection, x);
+                    if let Some(v) = by_ext.get(xk.as_slice())? {
                         return match codec::decode_shape_id(tree::BY_EXTERNAL, &v) {
                             Ok(id) => abort(StoreError::ExternalIdTaken {
                                 external_id: x.to_owned(),
@@ -191,13 +223,16 @@ impl Store {
                             Err(e) => abort(e),
                         };
                     }
-                    by_ext.insert(x.as_bytes(), &shape_key)?;
+                    by_ext.insert(xk, &shape_key)?;
                 }
                 if shapes.get(shape_key)?.is_some() {
                     return abort(StoreError::ShapeExists(shape.id));
                 }
                 shapes.insert(&shape_key, shape_bytes.as_slice())?;
-                by_hash.insert(shape.mesh_hash.as_bytes(), &shape_key)?;
+                by_hash.insert(hash_key.as_slice(), &shape_key)?;
+                if named {
+                    members.insert(member_key.as_slice(), &[])?;
+                }
                 if let Some(lk) = &label_key {
                     by_label.insert(lk.as_slice(), &[])?;
                 }
@@ -466,8 +501,9 @@ impl Store {
         Ok(released)
     }
 
-    /// Makes every shape be described under `descriptor_id` (reindex after a parameter change).
-    /// For each shape: if a descriptor under that id is already stored, the shape becomes `Ready`
+    /// Makes every shape of the default collection be described under `descriptor_id` (reindex
+    /// after a parameter change; the other collections keep the descriptor they were created
+    /// with). For each shape: if a descriptor under that id is already stored, the shape becomes `Ready`
     /// under it; if the shape is already queued for it, nothing changes; otherwise a new job is
     /// queued, the shape becomes `Queued` under `descriptor_id`, and a previous queued job is
     /// failed as "superseded". Old descriptors are kept. Returns the number of jobs queued.
@@ -493,6 +529,9 @@ impl Store {
                             Ok(s) => s,
                             Err(e) => return abort(e),
                         };
+                        if s.collection != DEFAULT_COLLECTION {
+                            return Ok((false, 0));
+                        }
                         let have = descs.get(&dkey)?.is_some();
                         let same_id = s.descriptor_id == descriptor_id;
                         if same_id

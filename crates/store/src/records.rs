@@ -16,9 +16,12 @@ pub struct ShapeRecord {
     pub label: Option<String>,
     /// Free-form metadata (a JSON object).
     pub metadata: Metadata,
-    /// The client's own id for the shape, unique in the store (at most
+    /// The client's own id for the shape, unique in its collection (at most
     /// 256 bytes, no control characters); fixed at upload.
     pub external_id: Option<String>,
+    /// The collection the shape lives in ([`DEFAULT_COLLECTION`] unless it was uploaded into
+    /// another); fixed at upload. Geometry and external ids are unique within a collection.
+    pub collection: String,
     /// Hash of the mesh file's bytes; names the mesh blob.
     pub mesh_hash: ContentHash,
     /// The mesh file's format ("ply", "off", "obj", "stl").
@@ -35,6 +38,42 @@ pub struct ShapeRecord {
     pub job_id: Option<JobId>,
     /// The identifier of the descriptor parameters this shape is (to be) described with.
     pub descriptor_id: String,
+}
+
+/// The collection every store has, which needs no record: the shapes of the API's
+/// `/v1/shapes` paths, described with the service's configured descriptor.
+pub const DEFAULT_COLLECTION: &str = "default";
+
+/// Longest collection name.
+pub const MAX_COLLECTION_NAME_BYTES: usize = 64;
+
+/// Why `name` cannot name a collection, if it cannot: it must be 1 to 64 of `a-z`, `0-9`,
+/// `_` and `-`, starting with a letter or digit (so it is a path segment as it is, and a
+/// key prefix that no other name extends ambiguously).
+pub fn invalid_collection_name(name: &str) -> Option<String> {
+    if name.is_empty() || name.len() > MAX_COLLECTION_NAME_BYTES {
+        return Some(format!("a collection name has 1 to {MAX_COLLECTION_NAME_BYTES} characters"));
+    }
+    let ok = |c: char| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-';
+    if !name.chars().all(ok) || !name.starts_with(|c: char| c.is_ascii_alphanumeric()) {
+        return Some(
+            "a collection name is made of a-z, 0-9, `_` and `-`, and starts with a letter or digit"
+                .to_owned(),
+        );
+    }
+    None
+}
+
+/// A collection other than [`DEFAULT_COLLECTION`]: a set of shapes described with one
+/// descriptor, fixed when it was created. Similar-shape queries stay within a collection.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CollectionRecord {
+    /// Its name ([`invalid_collection_name`] is `None` for it).
+    pub name: String,
+    /// The descriptor identifier every shape of it is described with.
+    pub descriptor_id: String,
+    /// Creation time, milliseconds since the Unix epoch.
+    pub created_at_ms: u64,
 }
 
 /// Where a shape's descriptor computation stands. "Running" is never persisted: a claimed job's

@@ -37,12 +37,14 @@ const ENTRY: u8 = 2;
 const BLOB: u8 = 3;
 const END: u8 = 0;
 /// The trees a snapshot holds (every tree of the schema).
-const TREES: [&str; 10] = [
+const TREES: [&str; 12] = [
     tree::META,
     tree::SHAPES,
     tree::BY_HASH,
     tree::BY_LABEL,
     tree::BY_EXTERNAL,
+    tree::COLLECTIONS,
+    tree::BY_COLLECTION,
     tree::DESCRIPTORS,
     tree::FIELDS,
     tree::JOBS,

@@ -13,7 +13,10 @@ use crate::blobs::Blobs;
 use crate::codec::{self, tree};
 use crate::error::StoreError;
 use crate::ids::{ContentHash, JobId, ShapeId};
-use crate::records::{JobState, ShapeRecord, ShapeStatus, StoredDescriptor};
+use crate::records::{
+    invalid_collection_name, CollectionRecord, JobState, ShapeRecord, ShapeStatus,
+    StoredDescriptor, DEFAULT_COLLECTION,
+};
 use crate::upgrade;
 
 /// The durable store: a sled database in `DIR/db` and mesh blobs in `DIR/meshes`.
@@ -34,6 +37,8 @@ pub(crate) struct Inner {
     pub(crate) by_hash: sled::Tree,
     pub(crate) by_label: sled::Tree,
     pub(crate) by_external: sled::Tree,
+    pub(crate) collections: sled::Tree,
+    pub(crate) by_collection: sled::Tree,
     pub(crate) descriptors: sled::Tree,
     pub(crate) fields: sled::Tree,
     pub(crate) jobs: sled::Tree,
@@ -92,6 +97,8 @@ impl Store {
             by_hash: t(tree::BY_HASH)?,
             by_label: t(tree::BY_LABEL)?,
             by_external: t(tree::BY_EXTERNAL)?,
+            collections: t(tree::COLLECTIONS)?,
+            by_collection: t(tree::BY_COLLECTION)?,
             descriptors: t(tree::DESCRIPTORS)?,
             fields: t(tree::FIELDS)?,
             jobs: t(tree::JOBS)?,
@@ -166,27 +173,131 @@ impl Store {
         }
     }
 
-    /// The shape with this external id (the client's own id), if any.
-    pub fn shape_by_external_id(&self, external_id: &str) -> Result<Option<ShapeId>, StoreError> {
-        match self.inner.by_external.get(external_id.as_bytes())? {
+    /// The shape of `collection` with this external id (the client's own id), if any.
+    pub fn shape_by_external_id(
+        &self,
+        collection: &str,
+        external_id: &str,
+    ) -> Result<Option<ShapeId>, StoreError> {
+        match self.inner.by_external.get(codec::external_key(collection, external_id))? {
             Some(v) => Ok(Some(codec::decode_shape_id(tree::BY_EXTERNAL, &v)?)),
             None => Ok(None),
         }
     }
 
-    /// The shape with this mesh hash, if any.
-    pub fn shape_by_hash(&self, hash: &ContentHash) -> Result<Option<ShapeId>, StoreError> {
-        match self.inner.by_hash.get(hash.as_bytes())? {
+    /// The shape of `collection` with this mesh hash, if any.
+    pub fn shape_by_hash(
+        &self,
+        collection: &str,
+        hash: &ContentHash,
+    ) -> Result<Option<ShapeId>, StoreError> {
+        match self.inner.by_hash.get(codec::hash_key(collection, hash))? {
             Some(v) => Ok(Some(codec::decode_shape_id(tree::BY_HASH, &v)?)),
             None => Ok(None),
         }
     }
 
-    /// Up to `limit` shapes in id order, starting after `after` (a cursor: pass the last id of the
-    /// previous page), only those with this label if `label` is given. O(limit) reads either way:
-    /// the label filter uses the `by_label` index.
+    /// Creates a collection (any name but [`DEFAULT_COLLECTION`], which always exists). Fails
+    /// with [`StoreError::CollectionExists`] when the name is taken, [`StoreError::Invalid`]
+    /// for a bad name or descriptor id. Not flushed.
+    pub fn create_collection(&self, c: &CollectionRecord) -> Result<(), StoreError> {
+        let _writing = self.writing();
+        if let Some(why) = invalid_collection_name(&c.name) {
+            return Err(StoreError::Invalid(why));
+        }
+        if c.name == DEFAULT_COLLECTION {
+            return Err(StoreError::CollectionExists(c.name.clone()));
+        }
+        if c.descriptor_id.is_empty() || c.descriptor_id.len() > codec::MAX_DESCRIPTOR_ID_BYTES {
+            return Err(StoreError::Invalid("bad descriptor id".to_owned()));
+        }
+        let bytes = codec::encode_collection(c);
+        let swapped = self.inner.collections.compare_and_swap(
+            c.name.as_bytes(),
+            None as Option<&[u8]>,
+            Some(bytes),
+        )?;
+        swapped.map_err(|_| StoreError::CollectionExists(c.name.clone()))
+    }
+
+    /// Every collection but the default, in name order.
+    pub fn collections(&self) -> Result<Vec<CollectionRecord>, StoreError> {
+        let mut out = Vec::new();
+        for kv in self.inner.collections.iter() {
+            let (k, v) = kv?;
+            out.push(codec::decode_collection(&k, &v)?);
+        }
+        Ok(out)
+    }
+
+    /// The collection with this name (`None` for the default, which has no record, and for
+    /// an unknown name).
+    pub fn collection(&self, name: &str) -> Result<Option<CollectionRecord>, StoreError> {
+        match self.inner.collections.get(name.as_bytes())? {
+            Some(v) => Ok(Some(codec::decode_collection(name.as_bytes(), &v)?)),
+            None => Ok(None),
+        }
+    }
+
+    /// Deletes a collection and every shape in it (as [`Store::delete_shape`] each). The
+    /// record goes first, in one write, so no upload can enter it meanwhile; a crash before
+    /// its shapes are all gone leaves shapes of a collection that does not exist, which
+    /// [`Store::orphaned_shapes`] finds (the engine deletes them at open). Returns the number
+    /// of shapes deleted, `None` for an unknown collection. Not flushed.
+    pub fn delete_collection(&self, name: &str) -> Result<Option<usize>, StoreError> {
+        if name == DEFAULT_COLLECTION {
+            return Err(StoreError::Invalid("the default collection cannot be deleted".to_owned()));
+        }
+        let existed = {
+            let _writing = self.writing();
+            self.inner.collections.remove(name.as_bytes())?.is_some()
+        };
+        let mut deleted = 0;
+        for id in self.collection_members(name)? {
+            if self.delete_shape(id)? {
+                deleted += 1;
+            }
+        }
+        Ok((existed || deleted > 0).then_some(deleted))
+    }
+
+    /// The ids of the shapes of a collection other than the default (one prefix scan).
+    fn collection_members(&self, name: &str) -> Result<Vec<ShapeId>, StoreError> {
+        let prefix = codec::member_prefix(name);
+        let mut out = Vec::new();
+        for k in self.inner.by_collection.scan_prefix(&prefix).keys() {
+            let k = k?;
+            out.push(codec::decode_shape_id(tree::BY_COLLECTION, &k[prefix.len()..])?);
+        }
+        Ok(out)
+    }
+
+    /// Shapes whose collection has no record (what an interrupted
+    /// [`Store::delete_collection`] leaves): one pass over `by_collection`'s keys.
+    pub fn orphaned_shapes(&self) -> Result<Vec<ShapeId>, StoreError> {
+        let mut out = Vec::new();
+        for k in self.inner.by_collection.iter().keys() {
+            let k = k?;
+            let n = usize::from(k.first().copied().unwrap_or(0));
+            let (Some(name), Some(id)) = (k.get(1..1 + n), k.get(1 + n..)) else {
+                return Err(StoreError::corrupt(tree::BY_COLLECTION, "short key"));
+            };
+            if !self.inner.collections.contains_key(name)? {
+                out.push(codec::decode_shape_id(tree::BY_COLLECTION, id)?);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Up to `limit` shapes in id order, starting after `after` (a cursor: pass the last id of
+    /// the previous page): of one collection, or of every collection with `None`; only those
+    /// with this label if `label` is given. A label uses the `by_label` index and a collection
+    /// other than the default `by_collection`, so those read O(limit) records (plus the label's
+    /// shapes in other collections); the default collection's unlabelled listing skips the
+    /// shapes of other collections on its way through `shapes`.
     pub fn list_shapes(
         &self,
+        collection: Option<&str>,
         after: Option<ShapeId>,
         limit: usize,
         label: Option<&str>,
@@ -195,8 +306,30 @@ impl Store {
         if limit == 0 {
             return Ok(out);
         }
-        match label {
-            None => {
+        let wanted = |s: &ShapeRecord| collection.is_none_or(|c| s.collection == c);
+        match (label, collection) {
+            (None, Some(collection)) if collection != DEFAULT_COLLECTION => {
+                if invalid_collection_name(collection).is_some() {
+                    return Ok(out);
+                }
+                let prefix = codec::member_prefix(collection);
+                let start = match after {
+                    Some(a) => Bound::Excluded(codec::member_key(collection, a)),
+                    None => Bound::Included(prefix.clone()),
+                };
+                for kv in self.inner.by_collection.range::<Vec<u8>, _>((start, Bound::Unbounded)) {
+                    let (k, _) = kv?;
+                    let Some(rest) = k.strip_prefix(prefix.as_slice()) else { break };
+                    let id = codec::decode_shape_id(tree::BY_COLLECTION, rest)?;
+                    if let Some(s) = self.shape(id)? {
+                        out.push(s);
+                        if out.len() >= limit {
+                            break;
+                        }
+                    }
+                }
+            }
+            (None, _) => {
                 let start = match after {
                     Some(a) => Bound::Excluded(a.to_key().to_vec()),
                     None => Bound::Unbounded,
@@ -204,13 +337,17 @@ impl Store {
                 for kv in self.inner.shapes.range::<Vec<u8>, _>((start, Bound::Unbounded)) {
                     let (k, v) = kv?;
                     let id = codec::decode_shape_id(tree::SHAPES, &k)?;
-                    out.push(codec::decode_shape(id, &v)?);
+                    let s = codec::decode_shape(id, &v)?;
+                    if !wanted(&s) {
+                        continue;
+                    }
+                    out.push(s);
                     if out.len() >= limit {
                         break;
                     }
                 }
             }
-            Some(label) => {
+            (Some(label), _) => {
                 if label.len() > codec::MAX_NAME_BYTES {
                     return Ok(out);
                 }
@@ -223,7 +360,7 @@ impl Store {
                     let (k, _) = kv?;
                     let Some(rest) = k.strip_prefix(prefix.as_slice()) else { break };
                     let id = codec::decode_shape_id(tree::BY_LABEL, rest)?;
-                    if let Some(s) = self.shape(id)? {
+                    if let Some(s) = self.shape(id)?.filter(wanted) {
                         out.push(s);
                         if out.len() >= limit {
                             break;
@@ -242,7 +379,8 @@ impl Store {
 
     /// Deletes a shape: its record, hash and label entries, all its descriptors and fields, its
     /// queued job (marked failed, "shape deleted"; a worker holding it will find it dropped), and
-    /// its mesh blob. Returns whether it existed. Not flushed: flush before acknowledging.
+    /// its mesh blob unless a shape of another collection has the same geometry. Returns
+    /// whether it existed. Not flushed: flush before acknowledging.
     pub fn delete_shape(&self, id: ShapeId) -> Result<bool, StoreError> {
         let i = &*self.inner;
         let _writing = self.writing();
@@ -261,24 +399,41 @@ impl Store {
             &i.pending,
             &i.inflight,
             &i.by_external,
+            &i.by_collection,
         )
             .transaction(
-                |(shapes, by_hash, by_label, descs, fields, jobs, pending, inflight, by_ext)| {
+                |(
+                    shapes,
+                    by_hash,
+                    by_label,
+                    descs,
+                    fields,
+                    jobs,
+                    pending,
+                    inflight,
+                    by_ext,
+                    members,
+                )| {
                     let Some(v) = shapes.remove(&key)? else { return Ok(None) };
                     let rec = match codec::decode_shape(id, &v) {
                         Ok(r) => r,
                         Err(e) => return abort(e),
                     };
-                    if by_hash.get(rec.mesh_hash.as_bytes())?.as_deref() == Some(&key[..]) {
-                        by_hash.remove(rec.mesh_hash.as_bytes())?;
+                    let hk = codec::hash_key(&rec.collection, &rec.mesh_hash);
+                    if by_hash.get(hk.as_slice())?.as_deref() == Some(&key[..]) {
+                        by_hash.remove(hk)?;
                     }
                     if let Some(l) = &rec.label {
                         by_label.remove(codec::label_key(l, id))?;
                     }
                     if let Some(x) = &rec.external_id {
-                        if by_ext.get(x.as_bytes())?.as_deref() == Some(&key[..]) {
-                            by_ext.remove(x.as_bytes())?;
+                        let xk = codec::external_key(&rec.collection, x);
+                        if by_ext.get(xk.as_slice())?.as_deref() == Some(&key[..]) {
+                            by_ext.remove(xk)?;
                         }
+                    }
+                    if rec.collection != DEFAULT_COLLECTION {
+                        members.remove(codec::member_key(&rec.collection, id))?;
                     }
                     for k in &desc_keys {
                         descs.remove(k)?;
@@ -307,7 +462,11 @@ impl Store {
             i.descriptors.remove(&k)?;
             i.fields.remove(&k)?;
         }
-        i.blobs.remove(&hash)?;
+        // The same geometry can be a shape in several collections, each with its own
+        // `by_hash` key (the hash, then the collection): the file goes with the last of them.
+        if i.by_hash.scan_prefix(hash.as_bytes()).next().is_none() {
+            i.blobs.remove(&hash)?;
+        }
         Ok(true)
     }
 
@@ -396,7 +555,8 @@ impl Store {
     ///   `Pending` and for its `descriptor_id`;
     /// - a `Ready` shape has a descriptor under its `descriptor_id`;
     /// - every pending or in-flight job is `Pending` and belongs to an existing `Queued` shape;
-    /// - `by_hash`, `by_label` and the shape records agree; every shape's mesh blob exists;
+    /// - `by_hash`, `by_label`, `by_external`, `by_collection` and the shape records agree;
+    ///   every shape's collection exists; every shape's mesh blob exists;
     /// - every descriptor belongs to an existing shape; the in-memory counters match the trees.
     pub fn check_consistency(&self) -> Result<Vec<String>, StoreError> {
         let i = &*self.inner;
@@ -456,7 +616,7 @@ impl Store {
             if s.status == ShapeStatus::Ready && self.descriptor(id, &s.descriptor_id)?.is_none() {
                 bad.push(format!("ready shape {id} has no descriptor {:?}", s.descriptor_id));
             }
-            if self.shape_by_hash(&s.mesh_hash)? != Some(id) {
+            if self.shape_by_hash(&s.collection, &s.mesh_hash)? != Some(id) {
                 bad.push(format!("shape {id}: by_hash entry missing or wrong"));
             }
             if let Some(l) = &s.label {
@@ -465,8 +625,16 @@ impl Store {
                 }
             }
             if let Some(x) = &s.external_id {
-                if self.shape_by_external_id(x)? != Some(id) {
+                if self.shape_by_external_id(&s.collection, x)? != Some(id) {
                     bad.push(format!("shape {id}: by_external entry missing or wrong"));
+                }
+            }
+            if s.collection != DEFAULT_COLLECTION {
+                if !i.collections.contains_key(s.collection.as_bytes())? {
+                    bad.push(format!("shape {id}: collection {:?} does not exist", s.collection));
+                }
+                if !i.by_collection.contains_key(codec::member_key(&s.collection, id))? {
+                    bad.push(format!("shape {id}: by_collection entry missing"));
                 }
             }
             if !i.blobs.exists(&s.mesh_hash)? {
@@ -488,9 +656,18 @@ impl Store {
         for kv in i.by_external.iter() {
             let (x, v) = kv?;
             let id = codec::decode_shape_id(tree::BY_EXTERNAL, &v)?;
-            let has = self.shape(id)?.and_then(|s| s.external_id);
-            if has.as_deref().map(str::as_bytes) != Some(&x[..]) {
+            let has = self
+                .shape(id)?
+                .and_then(|s| s.external_id.map(|e| codec::external_key(&s.collection, &e)));
+            if has.as_deref() != Some(&x[..]) {
                 bad.push(format!("by_external names shape {id}, which does not have that id"));
+            }
+        }
+        for k in i.by_collection.iter().keys() {
+            let k = k?;
+            let id = codec::decode_shape_id(tree::BY_COLLECTION, &k[k.len().saturating_sub(16)..])?;
+            if !i.shapes.contains_key(id.to_key())? {
+                bad.push(format!("by_collection names missing shape {id}"));
             }
         }
         for k in i.by_label.iter().keys() {

@@ -12,7 +12,7 @@ use tdsearch_store::{ShapeEdit, ShapeStatus, Store, StoreError, Submitted};
 /// Everything a client can read of a store, in a comparable form.
 fn contents(store: &Store) -> String {
     let mut out = String::new();
-    for rec in store.list_shapes(None, usize::MAX, None).unwrap() {
+    for rec in store.list_shapes(None, None, usize::MAX, None).unwrap() {
         out += &format!("{rec:?}\n");
         out += &format!("  mesh {:?}\n", store.mesh_blob(&rec.mesh_hash).unwrap().len());
         for d in store.descriptor_ids(rec.id).unwrap() {
@@ -67,7 +67,7 @@ fn a_restored_snapshot_holds_exactly_the_original() {
     assert_consistent(&restored);
     // The job that was in flight is recovered like after a crash, and completes.
     assert_eq!(restored.recover_jobs_isolated().unwrap().requeued, 1);
-    assert_eq!(restored.list_shapes(None, 10, Some("edited")).unwrap().len(), 1);
+    assert_eq!(restored.list_shapes(None, None, 10, Some("edited")).unwrap().len(), 1);
     let mut done = 0;
     while let Some(c) = restored.claim_job().unwrap() {
         restored.complete_job(c.job.id, c.shape.id, &descriptor(9)).unwrap();

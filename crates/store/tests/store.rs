@@ -31,7 +31,10 @@ fn submit_claim_complete_round_trip() {
     assert_eq!(got.job_id, Some(job));
     assert_eq!(got.metadata, rec.metadata);
     assert_eq!(got.name, rec.name);
-    assert_eq!(store.shape_by_hash(&rec.mesh_hash).unwrap(), Some(id));
+    assert_eq!(
+        store.shape_by_hash(tdsearch_store::DEFAULT_COLLECTION, &rec.mesh_hash).unwrap(),
+        Some(id)
+    );
     assert_eq!(store.pending_count(), 1);
     assert_eq!(store.shape_count().unwrap(), 1);
 
@@ -93,11 +96,18 @@ fn external_ids_are_unique_and_freed_by_delete() {
     let Submitted::Enqueued { shape_id: a, .. } = store.submit(with(1, "sku-1")).unwrap() else {
         panic!("new")
     };
-    assert_eq!(store.shape_by_external_id("sku-1").unwrap(), Some(a));
+    assert_eq!(
+        store.shape_by_external_id(tdsearch_store::DEFAULT_COLLECTION, "sku-1").unwrap(),
+        Some(a)
+    );
     assert_eq!(store.shape(a).unwrap().unwrap().external_id.as_deref(), Some("sku-1"));
     assert_eq!(store.submit(with(1, "sku-1")).unwrap(), Submitted::Duplicate { shape_id: a });
     assert_eq!(store.submit(with(1, "sku-9")).unwrap(), Submitted::Duplicate { shape_id: a });
-    assert_eq!(store.shape_by_external_id("sku-9").unwrap(), None, "a duplicate registers nothing");
+    assert_eq!(
+        store.shape_by_external_id(tdsearch_store::DEFAULT_COLLECTION, "sku-9").unwrap(),
+        None,
+        "a duplicate registers nothing"
+    );
     match store.submit(with(2, "sku-1")) {
         Err(StoreError::ExternalIdTaken { external_id, shape }) => {
             assert_eq!((external_id.as_str(), shape), ("sku-1", a));
@@ -113,11 +123,162 @@ fn external_ids_are_unique_and_freed_by_delete() {
     store.snapshot(&mut snap).unwrap();
     let into = tempfile::tempdir().unwrap();
     let (restored, _) = Store::restore(snap.as_slice(), &into.path().join("r")).unwrap();
-    assert_eq!(restored.shape_by_external_id("sku-1").unwrap(), Some(a), "a snapshot keeps it");
+    assert_eq!(
+        restored.shape_by_external_id(tdsearch_store::DEFAULT_COLLECTION, "sku-1").unwrap(),
+        Some(a),
+        "a snapshot keeps it"
+    );
     assert_consistent(&restored);
     assert!(store.delete_shape(a).unwrap());
-    assert_eq!(store.shape_by_external_id("sku-1").unwrap(), None);
+    assert_eq!(
+        store.shape_by_external_id(tdsearch_store::DEFAULT_COLLECTION, "sku-1").unwrap(),
+        None
+    );
     assert!(matches!(store.submit(with(2, "sku-1")).unwrap(), Submitted::Enqueued { .. }));
+    assert_consistent(&store);
+}
+
+#[test]
+fn collections_scope_geometry_external_ids_listing_reindex_and_delete() {
+    use tdsearch_store::{CollectionRecord, DEFAULT_COLLECTION};
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let parts = CollectionRecord {
+        name: "parts".into(),
+        descriptor_id: "d2-test".into(),
+        created_at_ms: 1,
+    };
+    store.create_collection(&parts).unwrap();
+    assert!(matches!(store.create_collection(&parts), Err(StoreError::CollectionExists(_))));
+    let named = |name: &str| CollectionRecord { name: name.into(), ..parts.clone() };
+    assert!(matches!(
+        store.create_collection(&named(DEFAULT_COLLECTION)),
+        Err(StoreError::CollectionExists(_))
+    ));
+    for bad in ["", "Parts", "a b", "-x", "a/b", &"x".repeat(65)] {
+        assert!(
+            matches!(store.create_collection(&named(bad)), Err(StoreError::Invalid(_))),
+            "{bad:?}"
+        );
+    }
+    assert_eq!(store.collections().unwrap(), vec![parts.clone()]);
+    assert_eq!(store.collection("parts").unwrap(), Some(parts.clone()));
+    assert_eq!(store.collection(DEFAULT_COLLECTION).unwrap(), None);
+
+    let into = |n: u64, coll: &str, x: Option<&str>| {
+        let mut r = shape(&store, n, Some("bolt"));
+        r.collection = coll.into();
+        r.external_id = x.map(str::to_owned);
+        if coll == "parts" {
+            r.descriptor_id = "d2-test".into();
+        }
+        r
+    };
+    let new = |r| match store.submit(r).unwrap() {
+        Submitted::Enqueued { shape_id, .. } => shape_id,
+        d => panic!("expected a new shape, got {d:?}"),
+    };
+    // The same geometry and the same external id in two collections are two shapes.
+    let a = new(into(1, DEFAULT_COLLECTION, Some("sku-1")));
+    let b = new(into(1, "parts", Some("sku-1")));
+    assert_ne!(a, b);
+    assert_eq!(store.submit(into(1, "parts", None)).unwrap(), Submitted::Duplicate { shape_id: b });
+    assert!(matches!(
+        store.submit(into(2, "parts", Some("sku-1"))),
+        Err(StoreError::ExternalIdTaken { shape, .. }) if shape == b
+    ));
+    assert_eq!(
+        store.shape_by_hash("parts", &ContentHash::of(&common::mesh_bytes(1))).unwrap(),
+        Some(b)
+    );
+    assert_eq!(store.shape_by_external_id("parts", "sku-1").unwrap(), Some(b));
+    assert_eq!(store.shape_by_external_id(DEFAULT_COLLECTION, "sku-1").unwrap(), Some(a));
+    let c = new(into(3, "parts", None));
+    // A collection's shapes carry its descriptor; an unknown collection takes none.
+    let mut wrong = into(4, "parts", None);
+    wrong.descriptor_id = "td-test".into();
+    assert!(matches!(store.submit(wrong), Err(StoreError::Invalid(_))));
+    assert!(matches!(store.submit(into(4, "nope", None)), Err(StoreError::UnknownCollection(_))));
+    assert_consistent(&store);
+
+    let ids = |coll: Option<&str>, label: Option<&str>| {
+        let mut v: Vec<ShapeId> =
+            store.list_shapes(coll, None, 100, label).unwrap().into_iter().map(|s| s.id).collect();
+        v.sort();
+        v
+    };
+    let sorted = |mut v: Vec<ShapeId>| {
+        v.sort();
+        v
+    };
+    assert_eq!(ids(Some(DEFAULT_COLLECTION), None), vec![a]);
+    assert_eq!(ids(Some("parts"), None), sorted(vec![b, c]));
+    assert_eq!(ids(Some("parts"), Some("bolt")), sorted(vec![b, c]));
+    assert_eq!(ids(Some(DEFAULT_COLLECTION), Some("bolt")), vec![a]);
+    assert_eq!(ids(None, None), sorted(vec![a, b, c]));
+    assert!(ids(Some("nope"), None).is_empty());
+    // Pages of a collection follow its own cursor.
+    let first = store.list_shapes(Some("parts"), None, 1, None).unwrap();
+    let second = store.list_shapes(Some("parts"), Some(first[0].id), 1, None).unwrap();
+    assert_eq!(sorted(vec![first[0].id, second[0].id]), sorted(vec![b, c]));
+
+    // A reindex re-describes the default collection only.
+    assert_eq!(store.requeue_all("td-new").unwrap(), 1);
+    assert_eq!(store.shape(b).unwrap().unwrap().descriptor_id, "d2-test");
+    assert_consistent(&store);
+
+    // A snapshot keeps collections and their shapes.
+    let mut snap = Vec::new();
+    store.snapshot(&mut snap).unwrap();
+    let to = tempfile::tempdir().unwrap();
+    let (restored, _) = Store::restore(snap.as_slice(), &to.path().join("r")).unwrap();
+    assert_eq!(restored.collections().unwrap(), vec![parts.clone()]);
+    assert_eq!(restored.shape_by_external_id("parts", "sku-1").unwrap(), Some(b));
+    assert_consistent(&restored);
+
+    // Deleting the collection deletes its shapes, and keeps the mesh the default one shares.
+    assert_eq!(store.delete_collection("parts").unwrap(), Some(2));
+    assert_eq!(store.delete_collection("parts").unwrap(), None);
+    assert!(matches!(store.delete_collection(DEFAULT_COLLECTION), Err(StoreError::Invalid(_))));
+    assert!(store.shape(b).unwrap().is_none() && store.shape(c).unwrap().is_none());
+    assert!(store.has_mesh_blob(&ContentHash::of(&common::mesh_bytes(1))).unwrap());
+    assert!(!store.has_mesh_blob(&ContentHash::of(&common::mesh_bytes(3))).unwrap());
+    assert!(store.collections().unwrap().is_empty());
+    assert!(store.orphaned_shapes().unwrap().is_empty());
+    assert_eq!(ids(None, None), vec![a]);
+    assert_consistent(&store);
+}
+
+#[test]
+fn a_collection_deleted_half_way_leaves_orphans_that_are_found() {
+    use tdsearch_store::CollectionRecord;
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let parts = CollectionRecord {
+        name: "parts".into(),
+        descriptor_id: "td-test".into(),
+        created_at_ms: 1,
+    };
+    store.create_collection(&parts).unwrap();
+    let mut r = shape(&store, 1, None);
+    r.collection = "parts".into();
+    let Submitted::Enqueued { shape_id, .. } = store.submit(r).unwrap() else { panic!("new") };
+    store.create_collection(&CollectionRecord { name: "other".into(), ..parts }).unwrap();
+    assert!(store.orphaned_shapes().unwrap().is_empty());
+    store.flush().unwrap();
+    drop(store);
+    // What a crash right after `delete_collection` removed the record leaves: the collection
+    // is gone, its shape is not (written with raw sled, as the crash would leave it).
+    {
+        let db = sled::open(dir.path().join("db")).unwrap();
+        db.open_tree("collections").unwrap().remove("parts").unwrap();
+        db.flush().unwrap();
+    }
+    let store = Store::open(dir.path()).unwrap();
+    assert_eq!(store.orphaned_shapes().unwrap(), vec![shape_id]);
+    assert!(!store.check_consistency().unwrap().is_empty(), "an orphan is inconsistent");
+    assert!(store.delete_shape(shape_id).unwrap());
+    assert!(store.orphaned_shapes().unwrap().is_empty());
     assert_consistent(&store);
 }
 
@@ -253,11 +414,11 @@ fn delete_while_queued_drops_the_job() {
     assert!(store.delete_shape(id).unwrap());
     assert!(!store.delete_shape(id).unwrap());
     assert!(store.shape(id).unwrap().is_none());
-    assert!(store.shape_by_hash(&hash).unwrap().is_none());
+    assert!(store.shape_by_hash(tdsearch_store::DEFAULT_COLLECTION, &hash).unwrap().is_none());
     assert!(!store.has_mesh_blob(&hash).unwrap());
     assert!(matches!(store.job(job).unwrap().unwrap().state, JobState::Failed { .. }));
     assert_eq!(store.pending_count(), 1);
-    assert_eq!(store.list_shapes(None, 10, Some("dog")).unwrap().len(), 1);
+    assert_eq!(store.list_shapes(None, None, 10, Some("dog")).unwrap().len(), 1);
     // The next claim is the other shape's job.
     let c = store.claim_job().unwrap().unwrap();
     assert_eq!((c.job.id, c.shape.id), (job2, id2));
@@ -337,7 +498,7 @@ fn list_pages_with_a_cursor_and_filters_by_label() {
     let mut got = Vec::new();
     let mut after = None;
     loop {
-        let page = store.list_shapes(after, 7, None).unwrap();
+        let page = store.list_shapes(None, after, 7, None).unwrap();
         if page.is_empty() {
             break;
         }
@@ -349,7 +510,7 @@ fn list_pages_with_a_cursor_and_filters_by_label() {
     let mut got = Vec::new();
     let mut after = None;
     loop {
-        let page = store.list_shapes(after, 2, Some("cat")).unwrap();
+        let page = store.list_shapes(None, after, 2, Some("cat")).unwrap();
         if page.is_empty() {
             break;
         }
@@ -358,8 +519,8 @@ fn list_pages_with_a_cursor_and_filters_by_label() {
         got.extend(page.into_iter().map(|s| s.id));
     }
     assert_eq!(got, cats);
-    assert!(store.list_shapes(None, 10, Some("zebra")).unwrap().is_empty());
-    assert!(store.list_shapes(None, 0, None).unwrap().is_empty());
+    assert!(store.list_shapes(None, None, 10, Some("zebra")).unwrap().is_empty());
+    assert!(store.list_shapes(None, None, 0, None).unwrap().is_empty());
 }
 
 #[test]

@@ -136,13 +136,18 @@ fn check_upgraded(store: &Store) {
         store.job(JC).unwrap().unwrap().state,
         JobState::Failed { reason: "mesh has no faces".into() }
     );
-    assert_eq!(store.shape_by_hash(&ContentHash::of(&mesh(2))).unwrap(), Some(B));
+    assert_eq!(
+        store
+            .shape_by_hash(tdsearch_store::DEFAULT_COLLECTION, &ContentHash::of(&mesh(2)))
+            .unwrap(),
+        Some(B)
+    );
     assert_eq!(store.mesh_blob(&ContentHash::of(&mesh(4))).unwrap(), mesh(4));
     // The label index was built by the upgrade.
     let cats: Vec<_> =
-        store.list_shapes(None, 10, Some("cat")).unwrap().into_iter().map(|s| s.id).collect();
+        store.list_shapes(None, None, 10, Some("cat")).unwrap().into_iter().map(|s| s.id).collect();
     assert_eq!(cats, vec![A, D]);
-    assert_eq!(store.list_shapes(None, 10, None).unwrap().len(), 4);
+    assert_eq!(store.list_shapes(None, None, 10, None).unwrap().len(), 4);
     assert_eq!(store.shape_count().unwrap(), 4);
 }
 

@@ -53,6 +53,14 @@ fn fixture() -> &'static Fixture {
         ));
         assert_eq!(s, 202, "{v}");
         let shape = v["shape_id"].as_str().expect("shape id").to_string();
+        let (s, c) = rt.block_on(call(
+            &app,
+            Request::post("/v1/collections")
+                .header("content-type", "application/json")
+                .body(Body::from(r#"{"name": "parts", "descriptor": "d2"}"#))
+                .unwrap(),
+        ));
+        assert_eq!(s, 201, "{c}");
         let job = v["job_id"].as_str().expect("job id").to_string();
         Fixture { rt, app, shape, job, _dir: dir }
     })
@@ -70,7 +78,8 @@ const PATHS: &[&str] = &[
     "/v1/shapes/{id}/similar", "/v1/shapes/{id}/field", "/v1/shapes/{id}/mesh",
     "/v1/shapes/{id}/retry", "/v1/search", "/v1/search/batch", "/v1/jobs", "/v1/jobs/{id}",
     "/v1/jobs/{id}/cancel", "/v1/snapshots", "/v1/snapshots/{id}", "/", "/assets/app.js",
-    "/{id}", "/v1/{id}",
+    "/{id}", "/v1/{id}", "/v1/collections", "/v1/collections/{id}", "/v1/collections/{id}/shapes",
+    "/v1/collections/{id}/search", "/v1/collections/{id}/search/batch",
 ];
 const METHODS: &[Method] =
     &[Method::GET, Method::POST, Method::PATCH, Method::DELETE, Method::PUT, Method::HEAD, Method::OPTIONS];
@@ -88,6 +97,8 @@ const HEADERS: &[&str] =
 enum Id {
     KnownShape,
     KnownJob,
+    /// `parts`, a collection the fixture made.
+    KnownCollection,
     Raw(String),
 }
 
@@ -131,6 +142,7 @@ fn request(f: &Fixture, input: Input) -> Option<Request<Body>> {
     let id = match input.id {
         Id::KnownShape => f.shape.clone(),
         Id::KnownJob => f.job.clone(),
+        Id::KnownCollection => "parts".to_owned(),
         Id::Raw(s) => encode(&s),
     };
     let mut uri = template.replace("{id}", &id);

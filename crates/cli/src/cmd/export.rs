@@ -29,6 +29,7 @@ use base64::Engine as _;
 use serde::{Deserialize, Serialize};
 use tdsearch_store::{
     ContentHash, Metadata, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor, Submitted,
+    DEFAULT_COLLECTION,
 };
 
 use super::serve::{init_tracing, load_config};
@@ -55,6 +56,9 @@ struct Line {
     metadata: Metadata,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     external_id: Option<String>,
+    /// Absent for the default collection.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    collection: Option<String>,
     created_at_ms: u64,
     status: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -133,6 +137,7 @@ fn line_of(store: &Store, rec: ShapeRecord, meshes: bool) -> anyhow::Result<Line
         label: rec.label,
         metadata: rec.metadata,
         external_id: rec.external_id,
+        collection: (rec.collection != DEFAULT_COLLECTION).then_some(rec.collection),
         created_at_ms: rec.created_at_ms,
         status: status.to_string(),
         reason,
@@ -162,7 +167,7 @@ pub(crate) fn export(args: ExportArgs) -> anyhow::Result<()> {
     let mut out = BufWriter::new(sink);
     let (mut n, mut after) = (0usize, None);
     loop {
-        let page = store.list_shapes(after, 256, None)?;
+        let page = store.list_shapes(None, after, 256, None)?;
         let Some(last) = page.last() else { break };
         after = Some(last.id);
         for rec in page {
@@ -202,6 +207,19 @@ fn import_line(store: &Store, line: Line) -> anyhow::Result<Imported> {
         "queued" | "ready" | "failed" => line.status.as_str(),
         other => anyhow::bail!("unknown status `{other}`"),
     };
+    let collection = line.collection.unwrap_or_else(|| DEFAULT_COLLECTION.to_owned());
+    if collection != DEFAULT_COLLECTION && store.collection(&collection)?.is_none() {
+        // A collection's descriptor is its shapes' (fixed at creation): the line says it.
+        let c = tdsearch_store::CollectionRecord {
+            name: collection.clone(),
+            descriptor_id: line.descriptor_id.clone(),
+            created_at_ms: tdsearch_store::now_ms(),
+        };
+        match store.create_collection(&c) {
+            Ok(()) | Err(tdsearch_store::StoreError::CollectionExists(_)) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
     store.put_mesh_blob(&hash, &bytes)?;
     let rec = ShapeRecord {
         id,
@@ -209,6 +227,7 @@ fn import_line(store: &Store, line: Line) -> anyhow::Result<Imported> {
         label: line.label,
         metadata: line.metadata,
         external_id: line.external_id,
+        collection,
         mesh_hash: hash,
         format: line.format,
         n_vertices: line.n_vertices,

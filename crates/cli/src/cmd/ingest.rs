@@ -40,6 +40,10 @@ pub(crate) struct Args {
     /// Label every shape with this label (overrides --label-from-dir).
     #[arg(long, value_name = "LABEL")]
     label: Option<String>,
+    /// Store the shapes in this collection (it must exist: `POST /v1/collections`), described
+    /// with its descriptor; default: the `default` collection.
+    #[arg(long, value_name = "NAME")]
+    collection: Option<String>,
     /// Only store and queue; leave the descriptors to the service's workers.
     #[arg(long, conflicts_with = "server")]
     no_compute: bool,
@@ -112,6 +116,10 @@ fn source_metadata(path: &Path) -> serde_json::Map<String, serde_json::Value> {
 fn run_remote(args: &Args, url: &str, files: &[PathBuf]) -> anyhow::Result<()> {
     use super::remote::{Remote, Uploaded};
     let remote = Remote::connect(url, args.api_key.clone())?;
+    if let Some(c) = &args.collection {
+        // Refused before any upload: every file would be.
+        remote.get(&format!("/v1/collections/{c}"))?;
+    }
     let start = Instant::now();
     let (mut new, mut duplicates, mut rejected) = (Vec::new(), 0usize, 0usize);
     let pb = bar(files.len() as u64, "uploading");
@@ -123,7 +131,8 @@ fn run_remote(args: &Args, url: &str, files: &[PathBuf]) -> anyhow::Result<()> {
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
         let label = label_of(args, path);
         let meta = source_metadata(path);
-        match remote.upload(path, &bytes, name.as_deref(), label.as_deref(), &meta)? {
+        let collection = args.collection.as_deref();
+        match remote.upload(collection, path, &bytes, name.as_deref(), label.as_deref(), &meta)? {
             Uploaded::New(id) => new.push(id),
             Uploaded::Duplicate => duplicates += 1,
             Uploaded::Refused(why) => {
@@ -182,6 +191,10 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let mut opts = config.engine_options()?;
     opts.ann.min_vectors = 0;
     let engine = Engine::open(&opts)?;
+    if let Some(c) = &args.collection {
+        // Refused before any file is read: every file would be.
+        engine.collection_descriptor(c)?;
+    }
     let start = Instant::now();
     let (mut queued, mut duplicates, mut rejected) = (0usize, 0usize, Vec::new());
     let pb = bar(files.len() as u64, "storing");
@@ -197,7 +210,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             let label = label_of(&args, path);
             let name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
             let metadata = source_metadata(path);
-            Ok(engine.ingest(&prepared, UploadMeta { name, label, metadata, external_id: None })?)
+            let collection = args.collection.clone();
+            let meta = UploadMeta { name, label, metadata, collection, ..UploadMeta::default() };
+            Ok(engine.ingest(&prepared, meta)?)
         })();
         match result {
             Ok(Ingested::Queued { .. }) => queued += 1,

@@ -123,9 +123,11 @@ impl Remote {
         anyhow::bail!("{} stayed busy (429/503) for {BUSY_TRIES} tries", self.base)
     }
 
-    /// Uploads one mesh file with its name, label and metadata.
+    /// Uploads one mesh file with its name, label and metadata, into a collection (`None`:
+    /// the default one).
     pub(crate) fn upload(
         &self,
+        collection: Option<&str>,
         path: &Path,
         bytes: &[u8],
         name: Option<&str>,
@@ -147,7 +149,10 @@ impl Remote {
                 query.push(("format", ext.to_ascii_lowercase()));
             }
         }
-        let url = format!("{}/v1/shapes", self.base);
+        let url = match collection {
+            Some(c) => format!("{}/v1/collections/{c}/shapes", self.base),
+            None => format!("{}/v1/shapes", self.base),
+        };
         let (status, body) = self.send(|| {
             self.http
                 .post(&url)

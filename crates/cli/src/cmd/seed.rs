@@ -165,6 +165,7 @@ fn add_one(
         label: Some(format!("class-{class}")),
         metadata,
         external_id: None,
+        collection: tdsearch_store::DEFAULT_COLLECTION.to_owned(),
         mesh_hash: hash,
         format: "off".into(),
         n_vertices: 4,

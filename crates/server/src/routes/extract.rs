@@ -165,6 +165,7 @@ pub(crate) async fn read_mesh_parts(
             label: check_text("label", query.label.clone())?,
             metadata: parse_metadata(query.metadata.as_deref())?,
             external_id: check_external_id(query.external_id.clone())?,
+            collection: None,
         };
         return Ok(vec![UploadPart {
             file_name: None,
@@ -257,6 +258,7 @@ pub(crate) async fn read_mesh_parts(
                     label: label.clone(),
                     metadata: metadata.clone(),
                     external_id: external_id.clone(),
+                    collection: None,
                 };
                 Ok(MeshUpload { bytes, hint, meta })
             })();
@@ -400,5 +402,26 @@ mod tests {
         assert!(parse_metadata(None).unwrap().is_empty());
         assert!(matches!(parse_metadata(Some("[1]")), Err(ApiError::InvalidParameter(_))));
         assert!(matches!(parse_metadata(Some("{")), Err(ApiError::InvalidParameter(_))));
+    }
+}
+
+/// The collection a request is scoped to: the `{collection}` segment of the
+/// `/v1/collections/{collection}/...` routes, `default` on the routes without one (`/v1/shapes`,
+/// `/v1/search`), so one handler serves both. Whether it exists is the engine's to say (404).
+#[derive(Debug, Clone)]
+pub(crate) struct Collection(pub(crate) String);
+
+impl<S: Send + Sync> axum::extract::FromRequestParts<S> for Collection {
+    type Rejection = std::convert::Infallible;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        state: &S,
+    ) -> Result<Self, Self::Rejection> {
+        let params = axum::extract::RawPathParams::from_request_parts(parts, state).await;
+        let named = params
+            .ok()
+            .and_then(|p| p.iter().find(|(k, _)| *k == "collection").map(|(_, v)| v.to_owned()));
+        Ok(Collection(named.unwrap_or_else(|| tdsearch_store::DEFAULT_COLLECTION.to_owned())))
     }
 }

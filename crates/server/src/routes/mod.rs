@@ -19,6 +19,7 @@ use tower_http::trace::{DefaultOnResponse, TraceLayer};
 use crate::error::ApiError;
 use crate::state::AppState;
 
+pub(crate) mod collections;
 pub(crate) mod extract;
 pub(crate) mod health;
 pub(crate) mod jobs;

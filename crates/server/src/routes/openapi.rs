@@ -24,11 +24,13 @@ use crate::state::AppState;
         crate::dto::ShapeList, crate::dto::Hit, crate::dto::SimilarResponse,
         crate::dto::DescriptorQuery, crate::dto::JobView, crate::dto::FieldView,
         crate::dto::Readiness, crate::dto::ShapeState, crate::dto::JobStatus, crate::error::ErrorBody, crate::error::ErrorDetail,
-        crate::dto::UploadForm, crate::dto::JobList,
+        crate::dto::UploadForm, crate::dto::JobList, crate::dto::CollectionView,
+        crate::dto::CollectionList, crate::dto::NewCollection,
     )),
     modifiers(&SecuritySchemes),
     tags(
         (name = "shapes", description = "Upload, list, read and delete shapes"),
+        (name = "collections", description = "Named sets of shapes with their own descriptor, searched on their own"),
         (name = "search", description = "k nearest neighbours by L2 distance between descriptors"),
         (name = "jobs", description = "Descriptor jobs"),
         (name = "health", description = "Liveness, readiness, metrics"),
@@ -69,7 +71,7 @@ impl Modify for SecuritySchemes {
 /// operations with a request body 413 (`server.max_body_bytes`) and 408 for a body that
 /// does not arrive within `server.upload_deadline_secs`.
 /// An error answer with the JSON error body.
-fn error(description: &str) -> utoipa::openapi::Response {
+pub(crate) fn error(description: &str) -> utoipa::openapi::Response {
     ResponseBuilder::new()
         .description(description)
         .content(
@@ -147,6 +149,7 @@ fn add_access(doc: &mut utoipa::openapi::OpenApi) {
 /// The router of every API route and its finished document.
 pub(crate) fn api() -> (axum::Router<AppState>, utoipa::openapi::OpenApi) {
     let (router, mut doc) = api_routes().split_for_parts();
+    crate::routes::collections::scoped_paths(&mut doc);
     add_common_responses(&mut doc);
     add_access(&mut doc);
     (router, doc)
@@ -156,6 +159,7 @@ pub(crate) fn api() -> (axum::Router<AppState>, utoipa::openapi::OpenApi) {
 fn api_routes() -> OpenApiRouter<AppState> {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .merge(crate::routes::shapes::router())
+        .merge(crate::routes::collections::router())
         .merge(crate::routes::search::router())
         .merge(crate::routes::jobs::router())
         .merge(crate::routes::snapshots::router())

@@ -14,7 +14,8 @@ use crate::dto::{
 };
 use crate::error::{ApiError, ApiJson, ApiQuery, ErrorBody, ErrorDetail};
 use crate::routes::extract::{
-    blocking, check_k, check_labels, label_filter, parse_shape_id, read_mesh_body, MeshUpload,
+    blocking, check_k, check_labels, label_filter, parse_shape_id, read_mesh_body, truncate,
+    Collection, MeshUpload,
 };
 use crate::state::AppState;
 
@@ -46,6 +47,7 @@ pub(crate) fn router() -> OpenApiRouter<AppState> {
 )]
 pub(crate) async fn search(
     State(state): State<AppState>,
+    Collection(collection): Collection,
     ApiQuery(q): ApiQuery<KQuery>,
     RawQuery(raw): RawQuery,
     headers: HeaderMap,
@@ -58,30 +60,51 @@ pub(crate) async fn search(
         .and_then(|v| v.to_str().ok())
         .is_some_and(|ct| ct.trim().to_ascii_lowercase().starts_with("application/json"));
     let engine = state.engine().clone();
+    let own = engine.collection_descriptor(&collection)?;
     let (descriptor_id, values, computed) = if is_json {
         let ApiJson(body) = ApiJson::<DescriptorQuery>::from_request(req, &state).await?;
         check_descriptor(&body.descriptor)?;
-        let id = body.descriptor_id.unwrap_or_else(|| engine.spec_id().to_string());
-        (id, body.descriptor, false)
+        (scoped_descriptor_id(&collection, &own, body.descriptor_id)?, body.descriptor, false)
     } else {
         let uq = UploadQuery { format: q.format.clone(), ..UploadQuery::default() };
         let MeshUpload { bytes, hint, .. } = read_mesh_body(&state, &uq, &headers, req).await?;
         let permit = state.cpu_permit().await?;
         let e = engine.clone();
+        let c = collection.clone();
         let values = blocking(move || {
             let _permit = permit;
             let prepared = prepare_mesh(&bytes, hint, e.limits())?;
-            Ok(e.describe(&prepared.geometry)?.values)
+            Ok(e.describe_in(&c, &prepared.geometry)?.values)
         })
         .await?;
-        (engine.spec_id().to_string(), values, true)
+        (own, values, true)
     };
     let id = descriptor_id.clone();
     let query = computed.then(|| values.clone());
-    let answer = blocking(move || Ok(engine.search_where(&id, &values, k, None, &filter)?)).await?;
+    let answer =
+        blocking(move || Ok(engine.search_where(&collection, &id, &values, k, None, &filter)?))
+            .await?;
     let hits = answer.hits.into_iter().map(Into::into).collect();
     let search = answer.path.as_str().to_string();
     Ok(Json(SimilarResponse { query: None, descriptor_id, k, hits, search, descriptor: query }))
+}
+
+/// The descriptor id a vector query of a collection is compared under: the one it gives, or the
+/// collection's. The default collection also answers the ids of its older descriptors (before a
+/// reindex); any other collection has one descriptor, and another id is a mistake (422).
+fn scoped_descriptor_id(
+    collection: &str,
+    own: &str,
+    given: Option<String>,
+) -> Result<String, ApiError> {
+    match given {
+        None => Ok(own.to_owned()),
+        Some(d) if d == own || collection == tdsearch_store::DEFAULT_COLLECTION => Ok(d),
+        Some(d) => Err(ApiError::InvalidParameter(format!(
+            "collection `{collection}` is described with `{own}`, not `{}`",
+            truncate(&d)
+        ))),
+    }
 }
 
 fn check_descriptor(values: &[f32]) -> Result<(), ApiError> {
@@ -114,6 +137,7 @@ const MAX_BATCH_QUERIES: usize = 256;
 )]
 pub(crate) async fn search_batch(
     State(state): State<AppState>,
+    Collection(collection): Collection,
     ApiJson(body): ApiJson<BatchSearchRequest>,
 ) -> Result<Json<BatchSearchResponse>, ApiError> {
     let k = check_k(&state, body.k)?;
@@ -125,7 +149,8 @@ pub(crate) async fn search_batch(
     let filter =
         HitFilter { labels: check_labels(body.labels)?, exact: body.exact, ..HitFilter::default() };
     let engine = state.engine().clone();
-    let vector_id = body.descriptor_id.unwrap_or_else(|| engine.spec_id().to_string());
+    let own = engine.collection_descriptor(&collection)?;
+    let vector_id = scoped_descriptor_id(&collection, &own, body.descriptor_id)?;
     let permit = state.cpu_permit().await?;
     let results = blocking(move || {
         let _permit = permit;
@@ -135,6 +160,14 @@ pub(crate) async fn search_batch(
             slots.push(match (q.shape_id, q.descriptor) {
                 (Some(id), None) => parse_shape_id(&id).and_then(|id| {
                     let (d, v) = engine.query_of(id)?;
+                    // A stored query shape is searched among the shapes of its collection,
+                    // as `/similar` is: the batch's own collection.
+                    let theirs = engine.collection_of(id)?;
+                    if theirs != collection {
+                        return Err(ApiError::InvalidParameter(format!(
+                            "shape `{id}` is in collection `{theirs}`, not `{collection}`"
+                        )));
+                    }
                     Ok((d, v, Some(id)))
                 }),
                 (None, Some(v)) => check_descriptor(&v).map(|()| (vector_id.clone(), v, None)),
@@ -159,7 +192,7 @@ pub(crate) async fn search_batch(
                     Err(_) => unreachable!("only answerable queries are grouped"),
                 })
                 .collect();
-            match engine.search_many(&descriptor_id, &queries, k, &filter) {
+            match engine.search_many(&collection, &descriptor_id, &queries, k, &filter) {
                 Ok(found) => {
                     for (&i, answer) in members.iter().zip(found) {
                         let result = SimilarResponse {

@@ -19,7 +19,7 @@ use crate::dto::{
 use crate::error::{ApiError, ApiJson, ApiPath, ApiQuery, ErrorBody, ErrorDetail};
 use crate::routes::extract::{
     blocking, check_k, check_text, label_filter, page_limit, parse_shape_id, read_mesh_parts,
-    truncate, MeshUpload, UploadPart,
+    truncate, Collection, MeshUpload, UploadPart,
 };
 use crate::state::AppState;
 
@@ -84,6 +84,7 @@ fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
 )]
 pub(crate) async fn upload(
     State(state): State<AppState>,
+    Collection(collection): Collection,
     ApiQuery(query): ApiQuery<UploadQuery>,
     headers: HeaderMap,
     req: Request,
@@ -91,6 +92,8 @@ pub(crate) async fn upload(
     if state.shutdown().is_cancelled() {
         return Err(ApiError::Unavailable("the service is shutting down".into()));
     }
+    // An unknown collection is refused before the body is read.
+    state.engine().collection_descriptor(&collection)?;
     let wait = match query.wait {
         None => None,
         Some(w) if w.is_finite() && w >= 0.0 => {
@@ -137,14 +140,14 @@ pub(crate) async fn upload(
                 "`wait` applies to one file: poll the shapes of a batch".into(),
             ));
         }
-        return upload_batch(&state, parts).await;
+        return upload_batch(&state, &collection, parts).await;
     }
     let Some(UploadPart { upload, .. }) = parts.pop() else {
         return Err(ApiError::BadRequest("multipart upload without a `file` field".into()));
     };
     let upload = upload?;
     let given = upload.meta.clone();
-    let ingested = ingest_one(&state, upload).await?;
+    let ingested = ingest_one(&state, &collection, upload).await?;
     engine.store().flush_async().await.map_err(ApiError::internal)?;
     let shape_id = ingested.shape_id();
     let location = state.url(&format!("/v1/shapes/{shape_id}"));
@@ -192,8 +195,13 @@ pub(crate) async fn upload(
 }
 
 /// Parses, cleans and stores one mesh and queues its job (not flushed).
-async fn ingest_one(state: &AppState, upload: MeshUpload) -> Result<Ingested, ApiError> {
-    let MeshUpload { bytes, hint, meta } = upload;
+async fn ingest_one(
+    state: &AppState,
+    collection: &str,
+    upload: MeshUpload,
+) -> Result<Ingested, ApiError> {
+    let MeshUpload { bytes, hint, mut meta } = upload;
+    meta.collection = Some(collection.to_owned());
     let permit = state.cpu_permit().await?;
     let e = state.engine().clone();
     blocking(move || {
@@ -207,7 +215,11 @@ async fn ingest_one(state: &AppState, upload: MeshUpload) -> Result<Ingested, Ap
 /// Several files of one multipart upload: each is stored and queued as if uploaded alone
 /// (or refused alone), in order, then everything stored is flushed once and the answer (207)
 /// gives each file's outcome with the status its own upload would have had.
-async fn upload_batch(state: &AppState, parts: Vec<UploadPart>) -> Result<Response, ApiError> {
+async fn upload_batch(
+    state: &AppState,
+    collection: &str,
+    parts: Vec<UploadPart>,
+) -> Result<Response, ApiError> {
     let engine = state.engine().clone();
     let max_depth = state.config().workers.max_queue_depth;
     let mut outcomes = Vec::with_capacity(parts.len());
@@ -225,7 +237,7 @@ async fn upload_batch(state: &AppState, parts: Vec<UploadPart>) -> Result<Respon
                 });
             }
             let given = upload.meta.clone();
-            Ok((ingest_one(state, upload).await?, given))
+            Ok((ingest_one(state, collection, upload).await?, given))
         }
         .await;
         outcomes.push((file_name, outcome));
@@ -358,8 +370,10 @@ pub(crate) async fn get_shape(
 )]
 pub(crate) async fn list_shapes(
     State(state): State<AppState>,
+    Collection(collection): Collection,
     ApiQuery(q): ApiQuery<ListQuery>,
 ) -> Result<Json<ShapeList>, ApiError> {
+    state.engine().collection_descriptor(&collection)?;
     let limit = page_limit(q.limit)?;
     let after = match q.after.as_deref().filter(|a| !a.is_empty()) {
         None => None,
@@ -372,7 +386,8 @@ pub(crate) async fn list_shapes(
         let label = q.label.as_deref().filter(|l| !l.is_empty());
         if let Some(x) = q.external_id.as_deref() {
             // One shape or none; `label` and `after` still apply to it.
-            let rec = match engine.store().shape_by_external_id(x).map_err(ApiError::internal)? {
+            let found = engine.store().shape_by_external_id(&collection, x);
+            let rec = match found.map_err(ApiError::internal)? {
                 Some(id) => engine.store().shape(id).map_err(ApiError::internal)?,
                 None => None,
             };
@@ -384,7 +399,10 @@ pub(crate) async fn list_shapes(
                 rec.into_iter().map(|r| view(&engine, r, false)).collect::<Result<_, _>>()?;
             return Ok(Json(ShapeList { items, next: None }));
         }
-        let recs = engine.store().list_shapes(after, limit, label).map_err(ApiError::internal)?;
+        let recs = engine
+            .store()
+            .list_shapes(Some(&collection), after, limit, label)
+            .map_err(ApiError::internal)?;
         let next = (recs.len() == limit).then(|| recs.last().map(|r| r.id.to_string())).flatten();
         let items =
             recs.into_iter().map(|r| view(&engine, r, false)).collect::<Result<Vec<_>, _>>()?;

@@ -19,6 +19,7 @@ pub fn shape(store: &Store, n: u64, label: Option<&str>) -> ShapeRecord {
         label: label.map(str::to_owned),
         metadata: serde_json::json!({ "n": n }).as_object().unwrap().clone(),
         external_id: None,
+        collection: tdsearch_store::DEFAULT_COLLECTION.to_owned(),
         mesh_hash: hash,
         format: "off".into(),
         n_vertices: 3,
