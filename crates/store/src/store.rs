@@ -313,21 +313,12 @@ impl Store {
                     return Ok(out);
                 }
                 let prefix = codec::member_prefix(collection);
-                let start = match after {
-                    Some(a) => Bound::Excluded(codec::member_key(collection, a)),
-                    None => Bound::Included(prefix.clone()),
-                };
-                for kv in self.inner.by_collection.range::<Vec<u8>, _>((start, Bound::Unbounded)) {
-                    let (k, _) = kv?;
-                    let Some(rest) = k.strip_prefix(prefix.as_slice()) else { break };
-                    let id = codec::decode_shape_id(tree::BY_COLLECTION, rest)?;
-                    if let Some(s) = self.shape(id)? {
-                        out.push(s);
-                        if out.len() >= limit {
-                            break;
-                        }
-                    }
-                }
+                let after = after.map(|a| codec::member_key(collection, a));
+                let index = &self.inner.by_collection;
+                out =
+                    self.page_of_index(index, tree::BY_COLLECTION, &prefix, after, limit, &|_| {
+                        true
+                    })?;
             }
             (None, _) => {
                 let start = match after {
@@ -352,20 +343,44 @@ impl Store {
                     return Ok(out);
                 }
                 let prefix = codec::label_prefix(label);
-                let start = match after {
-                    Some(a) => Bound::Excluded(codec::label_key(label, a)),
-                    None => Bound::Included(prefix.clone()),
-                };
-                for kv in self.inner.by_label.range::<Vec<u8>, _>((start, Bound::Unbounded)) {
-                    let (k, _) = kv?;
-                    let Some(rest) = k.strip_prefix(prefix.as_slice()) else { break };
-                    let id = codec::decode_shape_id(tree::BY_LABEL, rest)?;
-                    if let Some(s) = self.shape(id)?.filter(wanted) {
-                        out.push(s);
-                        if out.len() >= limit {
-                            break;
-                        }
-                    }
+                let after = after.map(|a| codec::label_key(label, a));
+                out = self.page_of_index(
+                    &self.inner.by_label,
+                    tree::BY_LABEL,
+                    &prefix,
+                    after,
+                    limit,
+                    &wanted,
+                )?;
+            }
+        }
+        Ok(out)
+    }
+
+    /// Up to `limit` records of the shapes an index tree names under `prefix` (keys `prefix ++
+    /// shape id`), in key order after the key `after`, those `wanted` accepts.
+    fn page_of_index(
+        &self,
+        index: &sled::Tree,
+        name: &'static str,
+        prefix: &[u8],
+        after: Option<Vec<u8>>,
+        limit: usize,
+        wanted: &dyn Fn(&ShapeRecord) -> bool,
+    ) -> Result<Vec<ShapeRecord>, StoreError> {
+        let mut out = Vec::new();
+        let start = match after {
+            Some(a) => Bound::Excluded(a),
+            None => Bound::Included(prefix.to_vec()),
+        };
+        for kv in index.range::<Vec<u8>, _>((start, Bound::Unbounded)) {
+            let (k, _) = kv?;
+            let Some(rest) = k.strip_prefix(prefix) else { break };
+            let id = codec::decode_shape_id(name, rest)?;
+            if let Some(s) = self.shape(id)?.filter(|s| wanted(s)) {
+                out.push(s);
+                if out.len() >= limit {
+                    break;
                 }
             }
         }
