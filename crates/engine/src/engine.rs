@@ -924,8 +924,8 @@ impl Engine {
         if batch_max > 1 && filter.admits_all() && (filter.exact || ix.ann.is_none()) {
             drop(g);
             let q = Query { vector: query.to_vec(), k, exclude };
-            // One lane per tier: a collection name has no `/`-free descriptor id in it
-            // ambiguously (names are `[a-z0-9_-]`), so the pair is the key.
+            // One lane per tier. A collection name has no `/` (names are `[a-z0-9_-]`), so
+            // `collection/descriptor id` names exactly one pair.
             let lane = format!("{collection}/{descriptor_id}");
             let neighbors = self.inner.coalescer.search(&lane, q, batch_max, |batch| {
                 self.scan_exact(collection, descriptor_id, batch)
