@@ -44,6 +44,9 @@ pub(crate) mod tree {
     /// `u8 name length ++ collection name ++ shape id` -> empty: the shapes of every
     /// collection but the default.
     pub(crate) const BY_COLLECTION: &str = "by_collection";
+    /// The change log of a primary and a replica's feed position
+    /// (`crate::replication`; not in snapshots).
+    pub(crate) const REPLICATION: &str = "replication";
 }
 
 /// Key of the schema version in the `meta` tree (value: u32 BE).

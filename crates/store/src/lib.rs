@@ -61,6 +61,7 @@ mod error;
 mod ids;
 mod jobs;
 mod records;
+mod replication;
 mod snapshot;
 mod store;
 mod upgrade;
@@ -75,6 +76,7 @@ pub use crate::{
         JobRecord, JobState, Metadata, Recovered, Retried, ShapeEdit, ShapeRecord, ShapeStatus,
         StoredDescriptor, Submitted, DEFAULT_COLLECTION, MAX_COLLECTION_NAME_BYTES,
     },
+    replication::{decode_collection_state, encode_collection_state, Changed, ShapeState},
     snapshot::SnapshotInfo,
     store::{now_ms, Store},
     upgrade::SCHEMA_VERSION,

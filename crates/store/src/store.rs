@@ -3,7 +3,7 @@
 use std::collections::HashMap;
 use std::ops::Bound;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicI64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::{Arc, RwLock};
 
 use sled::transaction::{ConflictableTransactionError, TransactionError};
@@ -44,6 +44,9 @@ pub(crate) struct Inner {
     pub(crate) jobs: sled::Tree,
     pub(crate) pending: sled::Tree,
     pub(crate) inflight: sled::Tree,
+    pub(crate) replication: sled::Tree,
+    /// Whether writers log their changes (`crate::replication`).
+    pub(crate) change_log: AtomicBool,
     pub(crate) blobs: Blobs,
     /// Number of entries in `pending`, kept in memory (sled's `Tree::len` is O(n)): counted once at
     /// open, then moved by the delta each committed transaction reports.
@@ -104,6 +107,8 @@ impl Store {
             jobs: t(tree::JOBS)?,
             pending: t(tree::PENDING)?,
             inflight: t(tree::INFLIGHT)?,
+            replication: t(tree::REPLICATION)?,
+            change_log: AtomicBool::new(false),
             blobs: Blobs::open(dir.join("meshes"))?,
             pending_count: AtomicI64::new(0),
             shape_count: AtomicI64::new(0),
@@ -114,6 +119,8 @@ impl Store {
         };
         inner.pending_count.store(inner.pending.len() as i64, Ordering::Relaxed);
         inner.shape_count.store(inner.shapes.len() as i64, Ordering::Relaxed);
+        let logged = inner.replication.contains_key(crate::replication::LOG_ENABLED)?;
+        inner.change_log.store(logged, Ordering::SeqCst);
         Ok(Store { inner: Arc::new(inner) })
     }
 
@@ -212,6 +219,7 @@ impl Store {
             return Err(StoreError::Invalid("bad descriptor id".to_owned()));
         }
         let bytes = codec::encode_collection(c);
+        self.note(&crate::replication::Changed::Collection(c.name.clone()))?;
         let swapped = self.inner.collections.compare_and_swap(
             c.name.as_bytes(),
             None as Option<&[u8]>,
@@ -250,6 +258,7 @@ impl Store {
         }
         let existed = {
             let _writing = self.writing();
+            self.note(&crate::replication::Changed::Collection(name.to_owned()))?;
             self.inner.collections.remove(name.as_bytes())?.is_some()
         };
         let mut deleted = 0;
@@ -401,6 +410,7 @@ impl Store {
         let _writing = self.writing();
         let _guard = i.blob_lock.write().unwrap_or_else(|p| p.into_inner());
         let key = id.to_key();
+        self.note_shape(id)?;
         let desc_keys: Vec<sled::IVec> =
             i.descriptors.scan_prefix(key).keys().collect::<Result<_, _>>()?;
         let now = now_ms();
@@ -576,6 +586,7 @@ impl Store {
     pub fn check_consistency(&self) -> Result<Vec<String>, StoreError> {
         let i = &*self.inner;
         let mut bad = Vec::new();
+        let follower = self.is_follower()?;
         let mut queued_jobs = HashMap::new();
         for kv in i.pending.iter().chain(i.inflight.iter()) {
             let (k, v) = kv?;
@@ -609,6 +620,8 @@ impl Store {
             let s = codec::decode_shape(id, &v)?;
             let mine: &[JobId] = jobs_of.get(&id).map_or(&[], Vec::as_slice);
             match &s.status {
+                // A replica's queued shapes have their jobs on the primary.
+                ShapeStatus::Queued if follower => {}
                 ShapeStatus::Queued => {
                     if mine.len() != 1 || Some(mine[0]) != s.job_id {
                         bad.push(format!(
