@@ -76,7 +76,13 @@ def main():
     # SIMD_LEVELS="avx2 avx512": each level is run (as TDSEARCH_SIMD) against one shared
     # reference run per repeat; empty: the best level the CPU has.
     levels = os.environ.get("SIMD_LEVELS", "").split() or [None]
-    binary = os.environ.get("BIN") or os.path.join(a.root, "target", "ci", "examples", "eigen_json")
+    target = os.environ.get("CARGO_TARGET_DIR") or os.path.join(a.root, "target")
+    binary = os.environ.get("BIN") or os.path.join(target, "ci", "examples", "eigen_json")
+    # BASE_BIN: an earlier build of the same example, run in the same rounds (interleaved),
+    # so a before/after comparison shares the machine's state; its rows are labelled "base".
+    variants = [(lv, binary) for lv in levels]
+    if os.environ.get("BASE_BIN"):
+        variants += [("base:" + (lv or ""), os.environ["BASE_BIN"]) for lv in levels]
     print(f"CPU: {cpu_model()}; load average at the start {os.getloadavg()[0]:.1f}")
     print()
     ref = os.path.join(a.shared, "reference", "ref_td.py")
@@ -106,16 +112,17 @@ def main():
     for name, path, is_sphere, k in jobs:
         # REPEAT rounds, interleaved (each level, then the reference, then again); the fastest
         # of each is kept, which removes most of the noise of a shared machine from the ratio.
-        ours = {lv: None for lv in levels}
+        ours = {lv: None for lv, _ in variants}
         theirs = None
         for _ in range(repeat):
-            for lv in levels:
+            for lv, exe in variants:
                 env = dict(os.environ)
-                if lv:
-                    env["TDSEARCH_SIMD"] = lv
-                cmd = [binary, path, "--k", str(k)]
-                if os.path.basename(binary) == "tdsearch":
-                    cmd = [binary, "eigen", path, "--k", str(k), "--json"]
+                level = lv.split(":", 1)[1] if lv and lv.startswith("base:") else lv
+                if level:
+                    env["TDSEARCH_SIMD"] = level
+                cmd = [exe, path, "--k", str(k)]
+                if os.path.basename(exe) == "tdsearch":
+                    cmd = [exe, "eigen", path, "--k", str(k), "--json"]
                 out, rss_i, wall_i = timed(cmd, env)
                 o = json.loads(out)
                 best = ours[lv]
@@ -126,7 +133,7 @@ def main():
             if theirs is None or tt(t) < tt(theirs[0]):
                 theirs = (t, rrss_i, rwall_i)
         t, rrss, rwall = theirs
-        for lv in levels:
+        for lv, _ in variants:
             o, rss, wall = ours[lv]
             row = {
                 "mesh": name, "sphere": is_sphere, "n": o["n_vertices"], "k": k,
@@ -147,19 +154,20 @@ def main():
     print(f"load average at the end {os.getloadavg()[0]:.1f} (a loaded machine slows the "
           "reference more than us: quote only quiet-machine ratios)")
     print()
-    for lv in levels:
+    for lv, exe in variants:
         rows = [r for r in results if r["simd_asked"] == lv]
         ran = sorted({r["simd"] for r in rows})
-        print(f"### vector level {lv or 'default'} (ran: {', '.join(ran)}), best of {repeat}")
+        print(f"### {exe}, vector level {lv or 'default'} (ran: {', '.join(ran)}), best of {repeat}")
         print()
         print("| mesh | N | k | ours eigensolve s | ref eigensolve s | ref/ours | ours RSS MB | ref RSS MB "
-              "| ours max res | ref max res | max eig rel diff | ours orth s | level |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+              "| ours max res | ref max res | max eig rel diff | ours orth s | column solves | level |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for r in rows:
             print(f"| {r['mesh']} | {r['n']} | {r['k']} | {r['ours_s']:.2f} | {r['ref_s']:.2f} | "
                   f"{r['ref_s'] / r['ours_s']:.2f}x | {r['ours_rss_mb']:.0f} | {r['ref_rss_mb']:.0f} | "
                   f"{r['ours_res']:.1e} | {r['ref_res']:.1e} | {r['max_eig_rel_diff']:.1e} | "
-                  f"{r['ours_timings'].get('orth_s', float('nan')):.2f} | {r['simd']} |")
+                  f"{r['ours_timings'].get('orth_s', float('nan')):.2f} | "
+                  f"{r['ours_solver'].get('column_solves', '?')} | {r['simd']} |")
         print()
         if any(r["sphere"] for r in rows):
             print("| k | fitted exponent of eigensolve cost vs N over the perf spheres (ours) | (ref) |")

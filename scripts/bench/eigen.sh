@@ -11,6 +11,9 @@
 #   SPHERES="5k 25k 50k 100k 200k" ...     # which perf spheres (default: all five)
 #   REPEAT=3 ...                           # best of 3 interleaved runs of each side
 #   SIMD_LEVELS="avx2 avx512" ...          # TDSEARCH_SIMD per table (default: the best level)
+#   BASE_BIN=/tmp/eigen_json.old ...       # an earlier build, interleaved in the same rounds
+#                                          # (a before/after table from one machine state)
+#   CARGO_TARGET_DIR=...                   # where the example is built and run from
 #
 # The issue #13 measurement:
 #   REPEAT=3 SIMD_LEVELS="avx2 avx512" \

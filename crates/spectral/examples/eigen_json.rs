@@ -58,6 +58,7 @@ fn main() {
             "block_size": st.block_size,
             "max_basis": st.max_basis,
             "restarts": st.restarts,
+            "early_checks": st.early_checks,
             "block_solves": st.block_solves,
             "column_solves": st.column_solves,
             "factor_nnz": st.factor_nnz,

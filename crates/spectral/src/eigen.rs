@@ -161,6 +161,9 @@ pub struct SolveStats {
     pub max_basis: usize,
     /// Thick restarts performed.
     pub restarts: usize,
+    /// Convergence checks (Rayleigh-Ritz) made before the basis was full: near convergence
+    /// a cycle stops as soon as the wanted pairs have converged.
+    pub early_checks: usize,
     /// Block applications of the shift-invert operator.
     pub block_solves: usize,
     /// Columns solved in total (`block_solves * block_size`).

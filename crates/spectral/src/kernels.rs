@@ -311,6 +311,9 @@ impl WithSimd for ZAddQc<'_, '_> {
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
         let ZAddQc { mut z, q, cs, n, b } = self;
+        if S::F64_LANES == 4 {
+            return z_add_qc_avx2(simd, &mut z, &q, &cs, n, b);
+        }
         let m = q.len();
         let lanes = S::F64_LANES;
         let mut r0 = 0;
@@ -343,6 +346,118 @@ impl WithSimd for ZAddQc<'_, '_> {
                 i0 = i1;
             }
             r0 = r1;
+        }
+    }
+}
+
+/// Rows of a register tile of the AVX2 `z += q cs` (three vectors of four).
+const AVX2_TILE: usize = 12;
+/// Rows and columns of `q` per cache block of the AVX2 `z += q cs`.
+const AVX2_ROWS: usize = 480;
+const AVX2_COLS: usize = 12;
+
+/// The column tiles of `z` for the AVX2 kernel: widths of at most 4, as even as possible
+/// (10 = 4 + 3 + 3, 6 = 3 + 3), so no tile is much narrower than the others.
+fn col_tiles(b: usize) -> Vec<(usize, usize)> {
+    let count = b.div_ceil(4);
+    let mut out = Vec::with_capacity(count);
+    let mut j0 = 0;
+    for t in 0..count {
+        let w = (b - j0).div_ceil(count - t);
+        out.push((j0, w));
+        j0 += w;
+    }
+    out
+}
+
+/// `z += q cs` with 16 vector registers (AVX2): register tiles of 12 rows (three vectors)
+/// by at most 4 columns of `z`, accumulated over blocks of `AVX2_COLS` columns of `q` and
+/// `AVX2_ROWS` rows. Measured on an AMD EPYC (Zen 1, one thread, n = 52565, m = 300,
+/// b = 10, and n = 27894, m = 130, b = 6): 11-13 and 10-12 GFLOP/s against 7.4 and 6 for
+/// the AVX-512-shaped tiles below (32 columns a block, a runtime check of the tile's
+/// fullness inside the loop) and 10-12 and 4-6 for faer's GEMM. Blocks of 16 or more
+/// columns of `q` ran slower (more concurrent streams than the prefetcher follows), 8 too
+/// (`z` read and written too often).
+fn z_add_qc_avx2<S: Simd>(
+    simd: S,
+    z: &mut [&mut [f64]],
+    q: &[&[f64]],
+    cs: &[f64],
+    n: usize,
+    b: usize,
+) {
+    let m = q.len();
+    let full = n / AVX2_TILE * AVX2_TILE;
+    let tiles = col_tiles(b);
+    let mut r0 = 0;
+    while r0 < full {
+        let r1 = (r0 + AVX2_ROWS).min(full);
+        let mut i0 = 0;
+        while i0 < m {
+            let kb = (m - i0).min(AVX2_COLS);
+            let qs = &q[i0..i0 + kb];
+            let cb = &cs[i0 * b..(i0 + kb) * b];
+            let mut r = r0;
+            while r < r1 {
+                for &(j0, w) in &tiles {
+                    match w {
+                        4 => avx2_tile::<S, 4>(simd, qs, cb, b, j0, z, r),
+                        3 => avx2_tile::<S, 3>(simd, qs, cb, b, j0, z, r),
+                        2 => avx2_tile::<S, 2>(simd, qs, cb, b, j0, z, r),
+                        _ => avx2_tile::<S, 1>(simd, qs, cb, b, j0, z, r),
+                    }
+                }
+                r += AVX2_TILE;
+            }
+            i0 += kb;
+        }
+        r0 = r1;
+    }
+    // The last rows (fewer than a tile): every entry rounded exactly as a lane of a tile
+    // (the same fused products over the same column blocks, then one addition to `z`), so
+    // where the two halves of a parallel call meet does not change any bit.
+    for r in full..n {
+        for (j, zj) in z.iter_mut().enumerate() {
+            let mut i0 = 0;
+            while i0 < m {
+                let i1 = (i0 + AVX2_COLS).min(m);
+                let mut acc = 0.0;
+                for (i, qi) in q.iter().enumerate().take(i1).skip(i0) {
+                    acc = f64::mul_add(qi[r], cs[i * b + j], acc);
+                }
+                zj[r] += acc;
+                i0 = i1;
+            }
+        }
+    }
+}
+
+/// One tile: `z[r..r + 12, j0..j0 + C] += q[r..r + 12, ..] cb[.., j0..j0 + C]`.
+#[inline(always)]
+fn avx2_tile<S: Simd, const C: usize>(
+    simd: S,
+    q: &[&[f64]],
+    cb: &[f64],
+    b: usize,
+    j0: usize,
+    z: &mut [&mut [f64]],
+    r: usize,
+) {
+    let mut acc = [[simd.splat_f64s(0.0); C]; 3];
+    for (qi, crow) in q.iter().zip(cb.chunks_exact(b)) {
+        let x = S::as_simd_f64s(&qi[r..r + AVX2_TILE]).0;
+        let crow = &crow[j0..j0 + C];
+        for c in 0..C {
+            let s = simd.splat_f64s(crow[c]);
+            for t in 0..3 {
+                acc[t][c] = simd.mul_add_e_f64s(x[t], s, acc[t][c]);
+            }
+        }
+    }
+    for c in 0..C {
+        let v = S::as_mut_simd_f64s(&mut z[j0 + c][r..r + AVX2_TILE]).0;
+        for t in 0..3 {
+            v[t] = simd.add_f64s(v[t], acc[t][c]);
         }
     }
 }
@@ -451,6 +566,19 @@ pub(crate) mod tests {
             }
         }
         v
+    }
+
+    #[test]
+    fn avx2_column_tiles_cover_every_column_evenly() {
+        assert_eq!(col_tiles(10), vec![(0, 4), (4, 3), (7, 3)]);
+        assert_eq!(col_tiles(6), vec![(0, 3), (3, 3)]);
+        assert_eq!(col_tiles(1), vec![(0, 1)]);
+        for b in 1..70 {
+            let t = col_tiles(b);
+            assert_eq!(t.iter().map(|&(_, w)| w).sum::<usize>(), b);
+            assert!(t.iter().all(|&(_, w)| (1..=4).contains(&w)));
+            assert!(t.windows(2).all(|p| p[0].0 + p[0].1 == p[1].0));
+        }
     }
 
     #[test]

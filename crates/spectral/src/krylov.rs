@@ -89,6 +89,35 @@ const RESIDUAL_FLOOR: f64 = 1e-13;
 /// [`SpectralError::NotConverged`] instead of exhausting its restart budget.
 const STALL_RESTARTS: usize = 12;
 
+/// Checks in the middle of a cycle start this many times above the tolerance on the
+/// extrapolated residual: at the rate per block the last cycle achieved (the rate grows
+/// from cycle to cycle, so the extrapolation is pessimistic and the first check comes a
+/// little early rather than late).
+const EARLY_CHECK_MARGIN: f64 = 10.0;
+
+/// Blocks between two checks in the middle of a cycle: a check (a dense `j` by `j`
+/// eigendecomposition, about `9 j^3` flops) costs at most about a quarter of a block's
+/// orthogonalisation (`4 n j b` flops). Depends only on the shapes (deterministic).
+fn check_interval(n: usize, j: usize, b: usize) -> usize {
+    (9 * j * j).div_ceil(n * b).max(1)
+}
+
+/// The outcome of one Rayleigh-Ritz step ([`BlockKrylov::assess`]).
+struct Assessment {
+    /// Ritz values, descending.
+    theta: Vec<f64>,
+    /// Their vectors in the basis, in the same order.
+    s: Mat<f64>,
+    /// Operator residual of every pair relative to its Ritz value.
+    rel: Vec<f64>,
+    /// Leading pairs converged.
+    conv: usize,
+    /// The block size to grow to, when a converged cluster fills the block.
+    grow: Option<usize>,
+    /// Whether the run can stop here.
+    accept: bool,
+}
+
 /// The solver's state between calls of [`BlockKrylov::run`].
 pub(crate) struct BlockKrylov<'a> {
     p: KrylovParams,
@@ -106,7 +135,14 @@ pub(crate) struct BlockKrylov<'a> {
     best_conv: usize,
     best_lead: f64,
     stall: usize,
+    /// The worst relative residual of the wanted pairs at the end of the last two cycles,
+    /// and the blocks the last cycle added (the rate of convergence per block).
+    last_worst: f64,
+    prev_worst: f64,
+    last_cycle_blocks: usize,
     pub(crate) restarts: usize,
+    /// Rayleigh-Ritz checks made in the middle of a cycle.
+    pub(crate) early_checks: usize,
     pub(crate) block_applies: usize,
     pub(crate) column_applies: usize,
     pub(crate) replaced_columns: usize,
@@ -132,7 +168,11 @@ impl<'a> BlockKrylov<'a> {
             best_conv: 0,
             best_lead: f64::INFINITY,
             stall: 0,
+            last_worst: f64::INFINITY,
+            prev_worst: f64::INFINITY,
+            last_cycle_blocks: 0,
             restarts: 0,
+            early_checks: 0,
             block_applies: 0,
             column_applies: 0,
             replaced_columns: 0,
@@ -190,20 +230,31 @@ impl<'a> BlockKrylov<'a> {
     /// the operator's eigenvalue) and no converged cluster is as large as the block, then
     /// returns their Ritz values (descending); the vectors are [`Self::ritz_vectors`].
     /// Calling again continues the iteration (with a tighter `tol`, say).
+    ///
+    /// Near convergence the pairs are also checked before the basis is full, and the run
+    /// stops there when every wanted residual is `<= early_tol` (at most `tol`): a caller
+    /// that does not yet know how the operator residual translates into the pencil's asks
+    /// for a margin below `tol` (the end of a cycle usually overshoots `tol` by that much).
     pub(crate) fn run(
         &mut self,
         op: &dyn Fn(MatMut<'_, f64>),
         tol: f64,
+        early_tol: f64,
     ) -> Result<Vec<f64>, SpectralError> {
         let (n, nev) = (self.n, self.p.nev);
         if !self.started {
             self.start();
         }
         loop {
-            // Expand the basis to m_max columns.
+            // Expand the basis to m_max columns; near convergence, check every few blocks
+            // whether the wanted pairs have converged already and stop the cycle there.
             let b = self.b;
             let mut z = Mat::<f64>::zeros(n, b);
             let first = self.j;
+            let check_from = self.first_check(early_tol.min(tol));
+            let mut since_check = 0;
+            let mut blocks = 0;
+            let mut early = None;
             while self.j + b <= self.p.m_max {
                 let j = self.j;
                 let local_from = if j == first { 0 } else { j - b };
@@ -228,42 +279,33 @@ impl<'a> BlockKrylov<'a> {
                 self.h.as_mut().submatrix_mut(j + b, j, b, b).copy_from(&r);
                 self.v.as_mut().submatrix_mut(0, j + b, n, b).copy_from(&z);
                 self.j += b;
-            }
-            // Rayleigh-Ritz on the symmetric part of H_j.
-            let t2 = std::time::Instant::now();
-            let j = self.j;
-            let mut hs = Mat::<f64>::zeros(j, j);
-            for c in 0..j {
-                for r in 0..j {
-                    hs[(r, c)] = 0.5 * (self.h[(r, c)] + self.h[(c, r)]);
+                since_check += 1;
+                blocks += 1;
+                // A check in the middle of the cycle (the end of the cycle checks anyway).
+                let jn = self.j;
+                if check_from.is_some_and(|f| blocks >= f)
+                    && jn + b <= self.p.m_max
+                    && jn >= nev + b
+                    && since_check >= check_interval(n, jn, b)
+                {
+                    since_check = 0;
+                    self.early_checks += 1;
+                    let a = self.assess(tol)?;
+                    let worst = a.rel[..nev].iter().copied().fold(0.0f64, f64::max);
+                    if a.accept && worst <= early_tol.min(tol) {
+                        early = Some(a);
+                        break;
+                    }
                 }
             }
-            let (vals, vecs) = sym_eigen(hs.as_ref())?;
-            // Descending order.
-            let theta: Vec<f64> = vals.iter().rev().copied().collect();
-            let mut s = Mat::<f64>::zeros(j, j);
-            for c in 0..j {
-                s.as_mut().col_mut(c).copy_from(vecs.as_ref().col(j - 1 - c));
-            }
-            self.rr_seconds += t2.elapsed().as_secs_f64();
-            if theta.iter().any(|t| !t.is_finite()) {
-                return Err(SpectralError::Factorization(
-                    "the Krylov projection became non-finite (a breakdown of the shift-invert \
-                     solve)"
-                        .into(),
-                ));
-            }
-            let rel = self.relative_residuals(&theta, &s);
-            let theta_max = theta.first().map_or(0.0, |t| t.abs());
-            let conv = rel
-                .iter()
-                .zip(&theta)
-                .take_while(|&(&r, &t)| r <= tol || r * t.abs() <= RESIDUAL_FLOOR * theta_max)
-                .count();
-            let cluster = largest_cluster(&theta[..conv]);
-            let grow = (cluster >= self.b && self.b < self.p.max_block)
-                .then(|| (cluster + 8).min(self.p.max_block));
-            let accept = conv >= nev && grow.is_none();
+            let Assessment { theta, s, rel, conv, grow, accept } = match early {
+                Some(a) => a,
+                None => self.assess(tol)?,
+            };
+            let worst = rel[..nev.min(rel.len())].iter().copied().fold(0.0f64, f64::max);
+            self.prev_worst = self.last_worst;
+            self.last_worst = worst;
+            self.last_cycle_blocks = blocks;
             // Progress: more converged pairs, or the first unconverged residual halved.
             let lead = rel.get(conv).copied().unwrap_or(0.0);
             if conv > self.best_conv || lead < 0.5 * self.best_lead || grow.is_some() {
@@ -277,9 +319,8 @@ impl<'a> BlockKrylov<'a> {
                 self.stall += 1;
             }
             if !accept && (self.restarts >= self.p.max_restarts || self.stall >= STALL_RESTARTS) {
-                let worst = rel[..nev.min(rel.len())].iter().copied().fold(0.0f64, f64::max);
                 // Leave the current Ritz vectors in place for the caller to inspect.
-                self.restart(&theta, &s, None);
+                self.restart(&theta, &s, None, false);
                 self.restarts += 1;
                 return Err(SpectralError::NotConverged {
                     converged: conv.min(nev),
@@ -289,7 +330,7 @@ impl<'a> BlockKrylov<'a> {
                 });
             }
             // Restart in place; the first nev kept columns are then the Ritz vectors.
-            self.restart(&theta, &s, grow);
+            self.restart(&theta, &s, grow, accept);
             self.restarts += 1;
             if accept {
                 // A later call (a tighter tolerance) measures its progress afresh.
@@ -299,6 +340,67 @@ impl<'a> BlockKrylov<'a> {
                 return Ok(theta[..nev].to_vec());
             }
         }
+    }
+
+    /// The block of the coming cycle from which to check convergence in its middle: where
+    /// the worst wanted residual, falling at the last cycle's rate per block, comes within
+    /// [`EARLY_CHECK_MARGIN`] of `target`; `None` without two cycles to measure a rate
+    /// from, or when the extrapolation does not reach the target within the cycle.
+    fn first_check(&self, target: f64) -> Option<usize> {
+        let (w0, w1, nb) = (self.prev_worst, self.last_worst, self.last_cycle_blocks);
+        if !(w0.is_finite() && w1 > 0.0 && w1 < w0 && nb > 0) {
+            return None;
+        }
+        if w1 <= EARLY_CHECK_MARGIN * target {
+            return Some(1);
+        }
+        let rate = (w1 / w0).ln() / nb as f64;
+        let blocks = ((EARLY_CHECK_MARGIN * target / w1).ln() / rate).ceil();
+        // Blocks this cycle adds (the basis now holds the kept vectors and the pending block).
+        let cycle = (self.p.m_max.saturating_sub(self.j) / self.b.max(1)).max(1);
+        (blocks < cycle as f64).then(|| (blocks as usize).max(1))
+    }
+
+    /// Rayleigh-Ritz on the symmetric part of `H_j` and the convergence test of its pairs
+    /// at `tol`: how many lead pairs converged, whether the block must grow, whether the
+    /// run can stop.
+    fn assess(&mut self, tol: f64) -> Result<Assessment, SpectralError> {
+        let t2 = std::time::Instant::now();
+        let (j, nev) = (self.j, self.p.nev);
+        let mut hs = Mat::<f64>::zeros(j, j);
+        for c in 0..j {
+            for r in 0..j {
+                hs[(r, c)] = 0.5 * (self.h[(r, c)] + self.h[(c, r)]);
+            }
+        }
+        let (vals, vecs) = sym_eigen(hs.as_ref())?;
+        // Descending order.
+        let theta: Vec<f64> = vals.iter().rev().copied().collect();
+        let mut s = Mat::<f64>::zeros(j, j);
+        for c in 0..j {
+            s.as_mut().col_mut(c).copy_from(vecs.as_ref().col(j - 1 - c));
+        }
+        if theta.iter().any(|t| !t.is_finite()) {
+            self.rr_seconds += t2.elapsed().as_secs_f64();
+            return Err(SpectralError::Factorization(
+                "the Krylov projection became non-finite (a breakdown of the shift-invert \
+                 solve)"
+                    .into(),
+            ));
+        }
+        let rel = self.relative_residuals(&theta, &s);
+        let theta_max = theta.first().map_or(0.0, |t| t.abs());
+        let conv = rel
+            .iter()
+            .zip(&theta)
+            .take_while(|&(&r, &t)| r <= tol || r * t.abs() <= RESIDUAL_FLOOR * theta_max)
+            .count();
+        let cluster = largest_cluster(&theta[..conv]);
+        let grow = (cluster >= self.b && self.b < self.p.max_block)
+            .then(|| (cluster + 8).min(self.p.max_block));
+        let accept = conv >= nev && grow.is_none();
+        self.rr_seconds += t2.elapsed().as_secs_f64();
+        Ok(Assessment { theta, s, rel, conv, grow, accept })
     }
 
     /// Operator residual norm of every Ritz pair relative to its Ritz value (from the last
@@ -325,10 +427,15 @@ impl<'a> BlockKrylov<'a> {
     /// Thick restart: keep the best `keep` Ritz vectors and the pending block; optionally
     /// grow the block with random columns (zero rows in the coupling, so the Krylov-Schur
     /// relation still holds).
-    fn restart(&mut self, theta: &[f64], s: &Mat<f64>, grow: Option<usize>) {
+    ///
+    /// With `wanted_only` (the run accepts), only the `nev` wanted Ritz vectors are kept: the
+    /// caller most often stops there, and a continuation (a tighter tolerance) is still a
+    /// valid thick restart, with a longer cycle.
+    fn restart(&mut self, theta: &[f64], s: &Mat<f64>, grow: Option<usize>, wanted_only: bool) {
         let t0 = std::time::Instant::now();
         let (n, b, j) = (self.n, self.b, self.j);
-        let p = self.p.keep.min(j - b).max(self.p.nev.min(j - b));
+        let keep = if wanted_only { self.p.nev } else { self.p.keep };
+        let p = keep.min(j - b).max(self.p.nev.min(j - b));
         let sp = s.as_ref().submatrix(0, 0, j, p);
         // New coupling block: E S_p, before H is cleared.
         let mut es = Mat::<f64>::zeros(b, p);
@@ -598,5 +705,73 @@ fn axpy_col(mut z: MatMut<'_, f64>, alpha: f64, src: usize, dst: usize) {
 fn scale_col(mut z: MatMut<'_, f64>, c: usize, s: f64) {
     for i in 0..z.nrows() {
         z[(i, c)] *= s;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params(nev: usize, block: usize, m_max: usize) -> KrylovParams {
+        KrylovParams {
+            nev,
+            block,
+            max_block: 64,
+            m_max,
+            keep: nev + (m_max - nev) / 3,
+            max_restarts: 200,
+            seed: 7,
+            parallel: false,
+        }
+    }
+
+    /// A diagonal operator with a slowly decaying spectrum (many cycles, so the checks in
+    /// the middle of a cycle start): the run that may stop early finds the same top
+    /// eigenvalues as the definition, to the tolerance, and did check early.
+    #[test]
+    fn early_checks_stop_a_cycle_and_find_the_right_values() {
+        let n = 3000;
+        let d: Vec<f64> = (0..n).map(|i| 1.0 / (1.0 + 0.05 * i as f64)).collect();
+        let defl = Deflation { label: vec![usize::MAX; n], value: vec![0.0; n], count: 0 };
+        let op = |mut x: MatMut<'_, f64>| {
+            for c in 0..x.ncols() {
+                for (i, &di) in d.iter().enumerate() {
+                    x[(i, c)] *= di;
+                }
+            }
+        };
+        let (nev, b) = (20, 4);
+        let mut solver = BlockKrylov::new(n, &defl, params(nev, b, 2 * nev + 2 * b));
+        let theta = solver.run(&op, 1e-10, 1e-10).expect("converges");
+        for (i, t) in theta.iter().enumerate() {
+            assert!((t - d[i]).abs() <= 1e-8 * d[i], "pair {i}: {t} against {}", d[i]);
+        }
+        assert!(solver.early_checks > 0, "no check in the middle of a cycle was made");
+        // A tighter continuation (as the caller's tightening does) checks early too.
+        let before = solver.early_checks;
+        let theta2 = solver.run(&op, 1e-13, 1e-13).expect("converges");
+        for (i, t) in theta2.iter().enumerate() {
+            assert!((t - d[i]).abs() <= 1e-11 * d[i], "pair {i}: {t} against {}", d[i]);
+        }
+        assert!(solver.early_checks >= before);
+    }
+
+    /// The first block to check at: the extrapolation at the last cycle's rate per block.
+    #[test]
+    fn first_check_extrapolates_the_last_cycle_rate() {
+        let defl = Deflation { label: vec![usize::MAX; 100], value: vec![0.0; 100], count: 0 };
+        let mut s = BlockKrylov::new(100, &defl, params(10, 2, 40));
+        s.j = 20; // 10 blocks left in the cycle
+        assert_eq!(s.first_check(1e-9), None, "no rate measured yet");
+        // 1e-2 -> 1e-6 in 8 blocks: half a decade a block; 1e-8 (10 x 1e-9) 4 blocks on.
+        (s.prev_worst, s.last_worst, s.last_cycle_blocks) = (1e-2, 1e-6, 8);
+        assert_eq!(s.first_check(1e-9), Some(4));
+        // Already within the margin: from the first block.
+        assert_eq!(s.first_check(1e-6), Some(1));
+        // Out of reach within this cycle's 10 blocks.
+        assert_eq!(s.first_check(1e-20), None);
+        // No progress: no rate.
+        (s.prev_worst, s.last_worst) = (1e-6, 1e-6);
+        assert_eq!(s.first_check(1e-9), None);
     }
 }

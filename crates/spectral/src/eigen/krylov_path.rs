@@ -49,6 +49,7 @@ pub(super) fn solve(
         solver.release();
         stats.iterate_s = t1.elapsed().as_secs_f64() - stats.verify_s;
         stats.restarts += solver.restarts;
+        stats.early_checks += solver.early_checks;
         stats.block_solves += solver.block_applies;
         stats.column_solves += solver.column_applies;
         stats.op_s += solver.op_seconds;
@@ -171,6 +172,13 @@ fn krylov_params(plan: &Plan, cfg: &EigenConfig) -> KrylovParams {
     }
 }
 
+/// Before the first exact verification, a cycle of the iteration stops early (before its
+/// basis is full) only with every wanted operator residual this factor below the operator
+/// tolerance: what a full cycle usually reaches, and where the pencil residuals are at
+/// their floor (a pencil residual is up to a few hundred times the operator's on the
+/// TOSCA meshes).
+const EARLY_MARGIN: f64 = 1e-3;
+
 /// Where the accepted vectors are when [`iterate`] stops.
 enum Outcome {
     /// The solver's current Ritz vectors, with their checks.
@@ -206,7 +214,12 @@ fn iterate(
         max_rel_residual: reached,
     };
     loop {
-        match solver.run(apply, tol_op) {
+        // Before the first exact check, a cycle stops early only with every operator
+        // residual far below `tol_op` (the pencil residual is often a few hundred times the
+        // operator's); after one, the tightened `tol_op` already accounts for that.
+        let early_tol =
+            if stats.verify_history.is_empty() { tol_op * EARLY_MARGIN } else { tol_op };
+        match solver.run(apply, tol_op, early_tol) {
             Ok(_theta) => {}
             Err(SpectralError::NotConverged { converged, wanted, restarts, .. }) => {
                 // The solver leaves its current Ritz vectors in place: check them exactly
