@@ -4,7 +4,11 @@
 //!
 //! ```text
 //! cargo run --release -p tdsearch-spectral --example blas_shapes
+//! N=27894 MB=130x6,300x10 REPS=50 ...   # rows, (columns of Q)x(columns of Z) pairs, calls
+//! RESTART=1 ...                          # the restart's V S by row chunks instead
 //! ```
+//!
+//! Each figure is the fastest of `REPS` calls (the machine is shared).
 use std::time::Instant;
 
 use faer::linalg::matmul::matmul;
