@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use tdsearch_descriptor::{compute_geometry, ComputeOptions, Descriptor, DescriptorSpec};
 use tdsearch_index::{FlatIndex, HnswIndex, IndexError};
 use tdsearch_mesh::{Geometry, Limits};
-use tdsearch_nats::{NatsOptions, NatsQueue};
+use tdsearch_nats::{Feed, NatsOptions, NatsQueue};
 use tdsearch_queue::{
     run_once, Cancelled, Finish, JobFailure, JobId, JobQueue, JobRecord, JobState, Outcome,
     Retried, SledQueue, Submitted,
@@ -23,6 +23,7 @@ use crate::coalesce::{Coalescer, Query};
 use crate::error::EngineError;
 use crate::isolate::{abort_hook, compute_stored};
 use crate::prepare::{read_canonical, PreparedMesh};
+use crate::replica::FeedRole;
 use crate::tier::{AnnOptions, SearchPath, Tier};
 use crate::wake::Wake;
 
@@ -59,6 +60,10 @@ pub enum QueueBackend {
     /// processes on any host (and by this process's workers, if it has any); results come
     /// back through [`Engine::apply_remote_results`].
     Nats(NatsOptions),
+    /// A read replica of the primary whose NATS feed is at these options
+    /// ([`crate::replica`]): shapes, descriptors and collections arrive from the feed; this
+    /// engine takes no uploads and runs no jobs (its local queue stays empty).
+    Follow(NatsOptions),
 }
 
 impl EngineOptions {
@@ -353,6 +358,8 @@ struct EngineInner {
     completions: tokio::sync::Notify,
     index_loaded: AtomicBool,
     stopping: AtomicBool,
+    /// Whether this engine publishes a feed (the primary) or follows one (a replica).
+    feed: FeedRole,
 }
 
 impl std::fmt::Debug for Engine {
@@ -409,6 +416,29 @@ impl Engine {
                 NatsQueue::primary(&store, nats.clone())
                     .map_err(|e| EngineError::queue("connecting the job queue", e))?,
             ),
+            QueueBackend::Follow(_) => Box::new(SledQueue::new(&store)),
+        };
+        let feed = match &opts.queue {
+            QueueBackend::Embedded => FeedRole::None,
+            QueueBackend::Nats(nats) => {
+                let feed = Feed::connect(nats.clone())
+                    .map_err(|e| EngineError::queue("connecting the feed", e))?;
+                let logged = store
+                    .enable_change_log()
+                    .map_err(|e| EngineError::store("enabling the change log", e))?;
+                if logged > 0 {
+                    tracing::info!(
+                        entities = logged,
+                        "change log on: every shape is published once"
+                    );
+                }
+                FeedRole::Primary(feed)
+            }
+            QueueBackend::Follow(nats) => {
+                let feed = Feed::connect(nats.clone())
+                    .map_err(|e| EngineError::queue("connecting the feed", e))?;
+                crate::replica::open_replica(&store, feed, &opts.spec.id())?
+            }
         };
         let recovered = queue.recover().map_err(|e| EngineError::queue("queue recovery", e))?;
         if recovered.requeued > 0 || recovered.failed > 0 {
@@ -471,6 +501,7 @@ impl Engine {
                 completions: tokio::sync::Notify::new(),
                 index_loaded: AtomicBool::new(false),
                 stopping: AtomicBool::new(false),
+                feed,
             }),
         };
         let start = Instant::now();
@@ -481,6 +512,7 @@ impl Engine {
             n += engine.ensure_index(&d)?;
         }
         engine.inner.index_loaded.store(true, Ordering::SeqCst);
+        engine.publish_config()?;
         tracing::info!(vectors = n, descriptor = %spec_id, secs = start.elapsed().as_secs_f64(), "index loaded");
         Ok(engine)
     }
@@ -665,6 +697,7 @@ impl Engine {
         prepared: &PreparedMesh,
         meta: UploadMeta,
     ) -> Result<Ingested, EngineError> {
+        self.writable()?;
         let store = &self.inner.store;
         let collection = meta.collection.clone().unwrap_or_else(|| DEFAULT_COLLECTION.to_owned());
         let descriptor_id = self.collection_descriptor(&collection)?;
@@ -1086,6 +1119,7 @@ impl Engine {
     /// [`EngineError::NotFound`] for an unknown shape; a store error (an over-long name or
     /// label is [`tdsearch_store::StoreError::Invalid`]).
     pub fn edit(&self, id: ShapeId, edit: &ShapeEdit) -> Result<ShapeRecord, EngineError> {
+        self.writable()?;
         let _serial = self.inner.edits.lock().unwrap_or_else(|e| e.into_inner());
         let rec = self
             .inner
@@ -1109,6 +1143,7 @@ impl Engine {
     /// [`EngineError::NotFound`] for an unknown job, [`EngineError::Conflict`] for one a worker
     /// is computing or that has finished.
     pub fn cancel_job(&self, job: JobId) -> Result<JobRecord, EngineError> {
+        self.writable()?;
         let outcome = match self.inner.queue.cancel(job, "cancelled by a client") {
             Err(tdsearch_queue::QueueError::UnknownJob(_)) => {
                 return Err(EngineError::NotFound(format!("no job `{job}`")))
@@ -1148,6 +1183,7 @@ impl Engine {
     /// [`EngineError::NotFound`] for an unknown shape, [`EngineError::Conflict`] for one that
     /// has not failed.
     pub fn retry(&self, id: ShapeId) -> Result<JobId, EngineError> {
+        self.writable()?;
         match self.inner.queue.retry(id).map_err(|e| EngineError::queue("retrying the shape", e))? {
             None => Err(EngineError::NotFound(format!("no shape `{id}`"))),
             Some(Retried::Queued(job)) => {
@@ -1171,6 +1207,7 @@ impl Engine {
     /// `/similar` answers not-ready); searches see each shape as its job completes. The
     /// caller flushes.
     pub fn reindex(&self) -> Result<usize, EngineError> {
+        self.writable()?;
         let queued = self
             .inner
             .queue
@@ -1184,6 +1221,12 @@ impl Engine {
 
     /// Deletes a shape from the store and every index; false when it did not exist.
     pub fn delete(&self, id: ShapeId) -> Result<bool, EngineError> {
+        self.writable()?;
+        self.delete_here(id)
+    }
+
+    /// [`Engine::delete`] without the replica check (a replica applies the primary's deletes).
+    pub(crate) fn delete_here(&self, id: ShapeId) -> Result<bool, EngineError> {
         let existed =
             self.inner.store.delete_shape(id).map_err(|e| EngineError::store("delete", e))?;
         let mut g = self.write_indexes();
@@ -1230,6 +1273,7 @@ impl Engine {
         name: &str,
         descriptor: &str,
     ) -> Result<CollectionInfo, EngineError> {
+        self.writable()?;
         if let Some(why) = tdsearch_store::invalid_collection_name(name) {
             return Err(EngineError::InvalidParameter(why));
         }
@@ -1299,6 +1343,12 @@ impl Engine {
     /// [`EngineError::NotFound`] for an unknown collection, [`EngineError::Conflict`] for the
     /// default one (which always exists).
     pub fn delete_collection(&self, name: &str) -> Result<usize, EngineError> {
+        self.writable()?;
+        self.delete_collection_here(name)
+    }
+
+    /// [`Engine::delete_collection`] without the replica check.
+    pub(crate) fn delete_collection_here(&self, name: &str) -> Result<usize, EngineError> {
         if name == DEFAULT_COLLECTION {
             return Err(EngineError::Conflict(
                 "the default collection always exists: delete its shapes instead".to_owned(),
@@ -1323,6 +1373,64 @@ impl Engine {
             g.remove_meta(id);
         }
         Ok(deleted)
+    }
+
+    /// [`EngineError::ReadOnly`] on a read replica: its shapes are the primary's.
+    fn writable(&self) -> Result<(), EngineError> {
+        if self.is_replica() {
+            return Err(EngineError::ReadOnly(
+                "this is a read replica: its shapes come from the primary, which takes every write"
+                    .to_owned(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Whether this engine publishes a feed or follows one.
+    pub(crate) fn feed_role(&self) -> &FeedRole {
+        &self.inner.feed
+    }
+
+    /// Wakes whoever waits for completions (a replica's import counts as one).
+    pub(crate) fn notify_completions(&self) {
+        self.inner.completions.notify_waiters();
+    }
+
+    /// The in-memory side of a shape a replica imported: its name, label and collection, and
+    /// its vectors in every loaded index (removed from those of descriptor ids it no longer
+    /// has).
+    pub(crate) fn replicated_shape(&self, state: &tdsearch_store::ShapeState) {
+        let id = state.record.id;
+        {
+            let mut g = self.write_indexes();
+            for (did, tiers) in g.loaded.iter_mut() {
+                if !state.descriptors.iter().any(|(d, _)| d == did) {
+                    for t in tiers.values_mut() {
+                        t.remove(id);
+                    }
+                }
+            }
+            g.set_meta(id, HitMeta::of(&state.record));
+        }
+        for (did, d) in &state.descriptors {
+            self.index_insert(did, id, &d.values);
+        }
+    }
+
+    /// The in-memory side of a collection a replica imported (as [`Engine::create_collection`]
+    /// does after its store write).
+    pub(crate) fn replicated_collection(&self, record: CollectionRecord) {
+        let mut g = self.write_indexes();
+        g.known.insert(record.descriptor_id.clone());
+        if let Some(tiers) = g.loaded.get_mut(&record.descriptor_id) {
+            tiers.entry(Arc::from(record.name.as_str())).or_insert_with(empty_tier);
+        }
+        g.collections.insert(record.name.clone(), record);
+    }
+
+    /// Waits (on the feed thread) for a write that queues work, or `timeout`.
+    pub(crate) fn wait_for_change(&self, timeout: Duration) {
+        self.inner.wake.wait(timeout);
     }
 
     /// Waits (on a worker thread) for work or the polling interval.

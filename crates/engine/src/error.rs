@@ -31,6 +31,9 @@ pub enum EngineError {
     /// descriptor id, ...).
     #[error("{0}")]
     InvalidParameter(String),
+    /// A write sent to a read replica (the primary takes every write).
+    #[error("{0}")]
+    ReadOnly(String),
     /// The configuration cannot be used (an unparsable descriptor spec, a locked store).
     #[error("{0}")]
     Config(String),

@@ -36,6 +36,7 @@ mod engine;
 mod error;
 pub mod isolate;
 mod prepare;
+mod replica;
 pub mod tier;
 mod wake;
 mod worker;
@@ -47,6 +48,7 @@ pub use crate::{
     },
     error::EngineError,
     prepare::{prepare_mesh, read_canonical, PreparedMesh},
+    replica::ReplicaStatus,
     tier::{AnnOptions, SearchPath},
     worker::{RemoteWorkers, WorkerPool},
 };

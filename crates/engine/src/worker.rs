@@ -16,9 +16,14 @@ use tdsearch_queue::{run_once, Outcome};
 use crate::engine::Engine;
 use crate::error::EngineError;
 use crate::isolate::{abort_hook, compute_stored};
+use crate::replica::FeedRole;
 
 /// How long an idle worker sleeps before polling the queue again (it is also woken on submit).
 const POLL_INTERVAL: Duration = Duration::from_millis(500);
+/// How often the feed publisher looks at an empty change log (it is also woken by writes).
+const FEED_POLL: Duration = Duration::from_millis(50);
+/// How long a stopping primary keeps publishing what its change log still holds.
+const FEED_FINAL_DRAIN: Duration = Duration::from_secs(2);
 /// How long a worker waits after a store error before trying again.
 const ERROR_BACKOFF: Duration = Duration::from_millis(500);
 
@@ -47,6 +52,25 @@ impl WorkerPool {
                 .name("tdsearch-results".into())
                 .spawn(move || record_remote_results(&engine))?;
             threads.push(handle);
+        }
+        match engine.feed_role() {
+            FeedRole::None => {}
+            FeedRole::Primary(_) => {
+                let engine = engine.clone();
+                threads.push(
+                    std::thread::Builder::new()
+                        .name("tdsearch-feed".into())
+                        .spawn(move || publish_feed(&engine))?,
+                );
+            }
+            FeedRole::Replica(..) => {
+                let engine = engine.clone();
+                threads.push(
+                    std::thread::Builder::new()
+                        .name("tdsearch-follow".into())
+                        .spawn(move || follow_feed(&engine))?,
+                );
+            }
         }
         tracing::info!(workers = n, "worker pool started");
         Ok(Self { engine, threads })
@@ -107,6 +131,38 @@ fn record_remote_results(engine: &Engine) {
     while !engine.stopping() {
         if let Err(e) = engine.apply_remote_results(POLL_INTERVAL) {
             tracing::error!(error = %e, "recording remote results");
+            std::thread::sleep(ERROR_BACKOFF);
+        }
+    }
+}
+
+/// The primary's feed publisher: drains the change log until the engine stops, then once
+/// more (for at most [`FEED_FINAL_DRAIN`]) so a graceful stop leaves nothing unpublished.
+fn publish_feed(engine: &Engine) {
+    while !engine.stopping() {
+        match engine.publish_changes() {
+            Ok(0) => engine.wait_for_change(FEED_POLL),
+            Ok(_) => {}
+            Err(e) => {
+                tracing::error!(error = %e, "publishing the feed");
+                std::thread::sleep(ERROR_BACKOFF);
+            }
+        }
+    }
+    let deadline = Instant::now() + FEED_FINAL_DRAIN;
+    while Instant::now() < deadline {
+        match engine.publish_changes() {
+            Ok(0) | Err(_) => break,
+            Ok(_) => {}
+        }
+    }
+}
+
+/// A replica's feed reader: applies the primary's feed until the engine stops.
+fn follow_feed(engine: &Engine) {
+    while !engine.stopping() {
+        if let Err(e) = engine.follow_feed(POLL_INTERVAL) {
+            tracing::warn!(error = %e, "following the primary's feed");
             std::thread::sleep(ERROR_BACKOFF);
         }
     }

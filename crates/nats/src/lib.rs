@@ -7,8 +7,10 @@
 //!
 //! [`testing`] starts a real `nats-server` for tests.
 
+mod feed;
 mod queue;
 pub mod testing;
 mod wire;
 
+pub use crate::feed::{Feed, FeedEntry, FeedSubject};
 pub use crate::queue::{NatsOptions, NatsQueue};

@@ -76,7 +76,7 @@ impl NatsOptions {
         }
     }
 
-    fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), String> {
         if self.urls.is_empty() {
             return Err("queue.url: no NATS server given".into());
         }
@@ -104,9 +104,37 @@ impl NatsOptions {
         format!("{}.results.{job}", self.prefix)
     }
 
-    fn stream_name(&self, what: &str) -> String {
+    pub(crate) fn feed_subject(&self, entity: &str) -> String {
+        format!("{}.feed.{entity}", self.prefix)
+    }
+
+    pub(crate) fn stream_name(&self, what: &str) -> String {
         format!("{}_{what}", self.prefix.to_ascii_uppercase().replace('-', "_"))
     }
+}
+
+/// The mesh bucket (`prefix-meshes`), created if missing.
+pub(crate) async fn mesh_bucket(
+    js: &jetstream::Context,
+    o: &NatsOptions,
+) -> Result<ObjectStore, QueueError> {
+    let bucket = format!("{}-meshes", o.prefix);
+    match js.get_object_store(&bucket).await {
+        Ok(b) => Ok(b),
+        Err(_) => js
+            .create_object_store(jetstream::object_store::Config {
+                bucket: bucket.clone(),
+                num_replicas: o.replicas,
+                ..Default::default()
+            })
+            .await
+            .map_err(tr("creating the mesh bucket")),
+    }
+}
+
+/// The name of a mesh's object in the bucket.
+pub(crate) fn mesh_object(hash: &ContentHash) -> String {
+    hash.to_string()
 }
 
 /// A job this process claimed and has not finished: the message to acknowledge, what it said,
@@ -292,18 +320,7 @@ impl NatsQueue {
                 .get_or_create_consumer("primary", consumer("primary", o.results_subject(">")))
                 .await
                 .map_err(tr("creating the primary's consumer"))?;
-            let bucket = format!("{}-meshes", o.prefix);
-            let meshes = match js.get_object_store(&bucket).await {
-                Ok(b) => b,
-                Err(_) => js
-                    .create_object_store(jetstream::object_store::Config {
-                        bucket: bucket.clone(),
-                        num_replicas: o.replicas,
-                        ..Default::default()
-                    })
-                    .await
-                    .map_err(tr("creating the mesh bucket"))?,
-            };
+            let meshes = mesh_bucket(&js, &o).await?;
             Ok::<_, QueueError>(Jet {
                 js,
                 jobs,
@@ -428,14 +445,19 @@ impl NatsQueue {
         outcome: Result<StoredDescriptor, String>,
     ) -> Result<Finish, QueueError> {
         let finish = if let Some(local) = &self.inner.local {
-            match outcome {
+            let f = match outcome {
                 Ok(d) => local.complete(job, shape, d)?,
                 Err(reason) => local.fail(job, shape, &reason)?,
+            };
+            if let Some(h) = &held {
+                local.store().record_attempts(job, h.attempts)?;
             }
+            f
         } else {
             let Some(h) = &held else { return Ok(Finish::Dropped) };
             let descriptor_id = h.job.descriptor_id.clone();
-            self.publish_result(&ResultMsg { job, shape, descriptor_id, outcome })?;
+            let attempts = h.attempts;
+            self.publish_result(&ResultMsg { job, shape, descriptor_id, outcome, attempts })?;
             Finish::Applied { shape_updated: false }
         };
         if let Some(h) = held {
@@ -447,7 +469,7 @@ impl NatsQueue {
     /// Puts a mesh in the bucket the workers read, unless it is there.
     fn put_in_bucket(&self, hash: &ContentHash, bytes: &[u8]) -> Result<(), QueueError> {
         use async_nats::jetstream::object_store::InfoErrorKind;
-        let name = hash.to_string();
+        let name = mesh_object(hash);
         self.run(async {
             match self.inner.jet.meshes.info(&name).await {
                 Ok(info) if !info.deleted => return Ok(()),
@@ -544,6 +566,9 @@ impl NatsQueue {
             Err(QueueError::UnknownJob(_)) => Finish::Dropped,
             Err(e) => return Err(ApplyError::Retry(format!("recording a result: {e}"))),
         };
+        if let Err(e) = local.store().record_attempts(r.job, r.attempts) {
+            return Err(ApplyError::Retry(format!("recording a result's attempts: {e}")));
+        }
         Ok(Applied { job: r.job, shape: r.shape, descriptor_id: r.descriptor_id, outcome, finish })
     }
 }
@@ -592,7 +617,7 @@ impl JobQueue for NatsQueue {
         if let Some(local) = &self.inner.local {
             return local.mesh_bytes(shape);
         }
-        self.read_object(&shape.mesh_hash.to_string())
+        self.read_object(&mesh_object(&shape.mesh_hash))
             .map_err(tr("reading the mesh from the bucket"))
     }
 

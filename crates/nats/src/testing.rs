@@ -134,3 +134,144 @@ pub fn worker_deliveries(url: &str, prefix: &str) -> u64 {
         consumer.info().await.expect("consumer info").delivered.consumer_sequence
     })
 }
+
+/// A cluster of `nats-server -js` processes on loopback ports, routed to each other, for the
+/// fault tests with replicated streams (`queue.replicas = 3`). Each member is killed when the
+/// cluster is dropped; [`NatsCluster::kill`] SIGKILLs one earlier.
+#[derive(Debug)]
+pub struct NatsCluster {
+    members: Vec<Option<Member>>,
+}
+
+#[derive(Debug)]
+struct Member {
+    child: Child,
+    port: u16,
+    name: String,
+    _dir: tempfile::TempDir,
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind((Ipv4Addr::LOCALHOST, 0))
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+impl NatsCluster {
+    /// Starts `n` routed servers and waits until each answers as itself and JetStream can
+    /// place a stream with `n` replicas (the meta leader is elected).
+    ///
+    /// # Panics
+    /// When the binary is missing or the cluster is not up within 60 s.
+    pub fn start(n: usize) -> NatsCluster {
+        let tag = format!("{}-{}", std::process::id(), free_port());
+        let ports: Vec<(u16, u16)> = (0..n).map(|_| (free_port(), free_port())).collect();
+        let routes = |me: usize| -> String {
+            ports
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != me)
+                .map(|(_, (_, c))| format!("nats://127.0.0.1:{c}"))
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        let members = ports
+            .iter()
+            .enumerate()
+            .map(|(i, (port, cport))| {
+                let name = format!("tdsearch-cluster-{tag}-{i}");
+                let dir = tempfile::tempdir().expect("a temporary directory for JetStream");
+                let child = Command::new(server_binary())
+                    .args(["-js", "-a", "127.0.0.1", "-p", &port.to_string(), "-n", &name])
+                    .args(["--cluster_name", &format!("tds-{tag}")])
+                    .args(["--cluster", &format!("nats://127.0.0.1:{cport}")])
+                    .args(["--routes", &routes(i), "-sd"])
+                    .arg(dir.path())
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .expect("nats-server starts");
+                Some(Member { child, port: *port, name, _dir: dir })
+            })
+            .collect();
+        let cluster = NatsCluster { members };
+        let deadline = Instant::now() + Duration::from_secs(60);
+        for m in cluster.members.iter().flatten() {
+            let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, m.port));
+            while !answers_as(addr, &m.name) {
+                assert!(Instant::now() < deadline, "cluster member {} did not come up", m.name);
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+        let rt =
+            tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+        let urls: Vec<String> = cluster.urls().split(',').map(String::from).collect();
+        rt.block_on(async {
+            let client = async_nats::connect(urls).await.expect("connect to the cluster");
+            let js = async_nats::jetstream::new(client);
+            loop {
+                let probe = async_nats::jetstream::stream::Config {
+                    name: "CLUSTER_PROBE".into(),
+                    num_replicas: n,
+                    ..Default::default()
+                };
+                if js.get_or_create_stream(probe).await.is_ok() {
+                    let _ = js.delete_stream("CLUSTER_PROBE").await;
+                    break;
+                }
+                assert!(Instant::now() < deadline, "JetStream of the cluster not ready in 60 s");
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+        });
+        cluster
+    }
+
+    /// Every member's `nats://127.0.0.1:PORT`, comma-separated (what `queue.url` takes).
+    pub fn urls(&self) -> String {
+        self.members
+            .iter()
+            .flatten()
+            .map(|m| format!("nats://127.0.0.1:{}", m.port))
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+
+    /// The index of the member that leads `stream` (its Raft leader), asked of any live one.
+    ///
+    /// # Panics
+    /// When no live member answers with a leader.
+    pub fn stream_leader(&self, stream: &str) -> usize {
+        let rt =
+            tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+        let leader = rt.block_on(async {
+            let urls: Vec<String> = self.urls().split(',').map(String::from).collect();
+            let client = async_nats::connect(urls).await.expect("connect");
+            let js = async_nats::jetstream::new(client);
+            let s = js.get_stream(stream).await.expect("the stream");
+            let info = s.get_info().await.expect("stream info");
+            info.cluster.and_then(|c| c.leader).expect("the stream has a leader")
+        });
+        self.members
+            .iter()
+            .position(|m| m.as_ref().is_some_and(|m| m.name == leader))
+            .expect("the leader is a member")
+    }
+
+    /// SIGKILLs member `i`.
+    pub fn kill(&mut self, i: usize) {
+        if let Some(mut m) = self.members[i].take() {
+            let _ = m.child.kill();
+            let _ = m.child.wait();
+        }
+    }
+}
+
+impl Drop for NatsCluster {
+    fn drop(&mut self) {
+        for m in self.members.iter_mut().flatten() {
+            let _ = m.child.kill();
+            let _ = m.child.wait();
+        }
+    }
+}

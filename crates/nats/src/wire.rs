@@ -125,6 +125,10 @@ struct ResultHead {
     /// Length of the per-vertex field after the values (`None`: no field).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     n_field: Option<usize>,
+    /// The job's attempts when it was computed (its deliveries plus those of earlier
+    /// messages); 0 from workers older than this field.
+    #[serde(default)]
+    attempts: u32,
 }
 
 /// A worker's result for one job.
@@ -134,6 +138,8 @@ pub(crate) struct ResultMsg {
     pub(crate) shape: ShapeId,
     pub(crate) descriptor_id: String,
     pub(crate) outcome: Result<StoredDescriptor, String>,
+    /// The job's attempts, this one included (what the primary's job view shows).
+    pub(crate) attempts: u32,
 }
 
 impl ResultMsg {
@@ -152,6 +158,7 @@ impl ResultMsg {
             compute_ms,
             n_values: values.len(),
             n_field: field.map(<[f32]>::len),
+            attempts: self.attempts,
         };
         let head = serde_json::to_vec(&head).expect("a result head serialises");
         let n = values.len() + field.map_or(0, <[f32]>::len);
@@ -194,7 +201,13 @@ impl ResultMsg {
                 compute_ms: head.compute_ms,
             }),
         };
-        Ok(ResultMsg { job, shape, descriptor_id: head.descriptor_id, outcome })
+        Ok(ResultMsg {
+            job,
+            shape,
+            descriptor_id: head.descriptor_id,
+            outcome,
+            attempts: head.attempts,
+        })
     }
 }
 
@@ -216,6 +229,7 @@ mod tests {
                 shape: ShapeId::from_u128(9),
                 descriptor_id: "hybrid/v1".into(),
                 outcome,
+                attempts: 2,
             };
             assert_eq!(ResultMsg::decode(&m.encode()).unwrap(), m);
         }
@@ -228,6 +242,7 @@ mod tests {
             shape: ShapeId::from_u128(9),
             descriptor_id: "x".into(),
             outcome: Ok(StoredDescriptor { values: vec![1.0; 3], field: None, compute_ms: 1.0 }),
+            attempts: 1,
         };
         let bytes = m.encode();
         assert!(ResultMsg::decode(&bytes[..bytes.len() - 1]).is_err());

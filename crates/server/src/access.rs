@@ -232,10 +232,33 @@ pub(crate) async fn authorize(
     let route = m.strip_prefix(base.as_str()).unwrap_or(m).to_string();
     let peer = req.extensions().get::<ConnectInfo<SocketAddr>>().map(|c| c.0.ip());
     let rule = rule_of(req.method(), &route);
-    match state.access().check(rule, req.headers(), peer) {
-        Ok(()) => next.run(req).await,
-        Err(e) => e.into_response(),
+    if let Err(e) = state.access().check(rule, req.headers(), peer) {
+        return e.into_response();
     }
+    if state.engine().is_replica() && primary_only(req.method(), &route) {
+        let to = state.primary_url().map_or_else(String::new, |u| format!(" at {u}"));
+        return ApiError::ReadReplica(format!(
+            "this server is a read replica: send writes (and job requests) to the primary{to}"
+        ))
+        .into_response();
+    }
+    next.run(req).await
+}
+
+/// Whether a read replica refuses the request with 421: every write (the primary's shapes
+/// are the only ones), and the job routes (jobs live on the primary). Searches with a body,
+/// reads, health, metrics and snapshots (a replica's own backups) are answered.
+pub(crate) fn primary_only(method: &Method, path: &str) -> bool {
+    if path.starts_with("/v1/jobs") {
+        return true;
+    }
+    if path.starts_with("/v1/snapshots")
+        || matches!(path, "/healthz" | "/readyz" | "/metrics" | "/v1/openapi.json")
+    {
+        return false;
+    }
+    let read = *method == Method::GET || *method == Method::HEAD;
+    !read && rule_of(method, path).rate != Some(RateClass::Search)
 }
 
 /// Token buckets per (class, client).

@@ -109,6 +109,12 @@ pub struct QueueConfig {
     pub replicas: usize,
     /// Crashes of its computation before a job is failed as one that kills its workers.
     pub max_attempts: u32,
+    /// NATS server URLs of a primary's feed, comma-separated: set, this process is a read
+    /// replica of that primary (`url` must then be empty).
+    pub follow: String,
+    /// A read replica's primary, as clients reach it (`https://api.example.com`): named in
+    /// the 421 answer to a write sent to the replica.
+    pub primary_url: String,
 }
 
 /// `[server]`.
@@ -315,6 +321,11 @@ impl Config {
         if !(self.queue.ack_wait_secs.is_finite() && self.queue.ack_wait_secs >= 0.3) {
             return bad("queue.ack_wait_secs must be at least 0.3");
         }
+        if self.nats_options().is_some() && self.follow_options().is_some() {
+            return bad(
+                "queue.url and queue.follow: a process is a primary or a read replica, not both",
+            );
+        }
         if self.queue.max_attempts == 0 {
             return bad("queue.max_attempts must be positive");
         }
@@ -395,9 +406,10 @@ impl Config {
                 exact_filter_fraction: self.index.exact_filter_fraction,
                 exact_batch_max: self.index.exact_batch_max,
             },
-            queue: match self.nats_options() {
-                Some(n) => tdsearch_engine::QueueBackend::Nats(n),
-                None => tdsearch_engine::QueueBackend::Embedded,
+            queue: match (self.nats_options(), self.follow_options()) {
+                (_, Some(f)) => tdsearch_engine::QueueBackend::Follow(f),
+                (Some(n), None) => tdsearch_engine::QueueBackend::Nats(n),
+                (None, None) => tdsearch_engine::QueueBackend::Embedded,
             },
         };
         opts.with_spec(&self.descriptor.spec)
@@ -406,14 +418,22 @@ impl Config {
 
     /// The NATS queue of `[queue]`, or `None` when `queue.url` is empty (the embedded queue).
     pub fn nats_options(&self) -> Option<tdsearch_engine::NatsOptions> {
-        let urls: Vec<String> = self
-            .queue
-            .url
-            .split(',')
-            .map(str::trim)
-            .filter(|u| !u.is_empty())
-            .map(String::from)
-            .collect();
+        self.nats_at(&self.queue.url)
+    }
+
+    /// The primary's feed a read replica follows (`queue.follow`), or `None`.
+    pub fn follow_options(&self) -> Option<tdsearch_engine::NatsOptions> {
+        self.nats_at(&self.queue.follow)
+    }
+
+    /// Whether this process is a read replica (`queue.follow` is set).
+    pub fn is_replica(&self) -> bool {
+        self.follow_options().is_some()
+    }
+
+    fn nats_at(&self, urls: &str) -> Option<tdsearch_engine::NatsOptions> {
+        let urls: Vec<String> =
+            urls.split(',').map(str::trim).filter(|u| !u.is_empty()).map(String::from).collect();
         if urls.is_empty() {
             return None;
         }

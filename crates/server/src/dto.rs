@@ -521,6 +521,34 @@ pub struct Readiness {
     /// Free bytes on the data directory's filesystem, when checked.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disk_free_bytes: Option<u64>,
+    /// On a read replica: how far it trails the primary (absent elsewhere).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replica: Option<ReplicaView>,
+}
+
+/// A read replica's progress in the primary's feed (`replica` in [`Readiness`]).
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct ReplicaView {
+    /// The last feed sequence applied.
+    pub position: u64,
+    /// Feed messages not yet applied, as of the last read (0: caught up).
+    pub behind: u64,
+    /// How far behind the primary its answers may be, in ms (0 when caught up; absent while
+    /// it has applied nothing since it started and is behind).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lag_ms: Option<u64>,
+    /// From the primary's publish to this replica's import, for the last message, in ms.
+    pub last_apply_lag_ms: u64,
+    /// Feed messages applied since this process started.
+    pub applied: u64,
+    /// It reached the end of the feed once since it started (it is ready from then on).
+    pub caught_up: bool,
+    /// The primary's URL, as configured (`queue.primary_url`), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub primary: Option<String>,
+    /// The last error reading or applying the feed, while it lasts.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub last_error: Option<String>,
 }
 
 /// The wire status of a record (`running` comes from the workers' in-memory set).

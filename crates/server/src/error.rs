@@ -66,6 +66,9 @@ pub enum ApiError {
     /// The disk is full: nothing was stored.
     #[error("{0}")]
     InsufficientStorage(String),
+    /// A write sent to a read replica: 421, the message names the primary.
+    #[error("{0}")]
+    ReadReplica(String),
     /// The service is starting or shutting down.
     #[error("{0}")]
     Unavailable(String),
@@ -119,6 +122,7 @@ impl ApiError {
                 (StatusCode::INSUFFICIENT_STORAGE, "insufficient_storage")
             }
             Self::Unavailable(_) => (StatusCode::SERVICE_UNAVAILABLE, "unavailable"),
+            Self::ReadReplica(_) => (StatusCode::MISDIRECTED_REQUEST, "read_replica"),
             Self::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
         }
     }
@@ -212,6 +216,7 @@ impl From<tdsearch_engine::EngineError> for ApiError {
             E::NotFound(m) => Self::NotFound(m),
             E::NotReady(m) | E::Conflict(m) => Self::Conflict(m),
             E::InvalidParameter(m) => Self::InvalidParameter(m),
+            E::ReadOnly(m) => Self::ReadReplica(m),
             E::Queue { context, source: tdsearch_queue::QueueError::Transport(m) } => {
                 tracing::error!(%context, error = %m, "job queue unavailable");
                 Self::Unavailable(format!("the job queue is unavailable ({context}); retry later"))

@@ -42,7 +42,8 @@ impl Application {
     pub async fn build(config: Config) -> anyhow::Result<Self> {
         let opts = config.engine_options()?;
         let engine = tokio::task::spawn_blocking(move || Engine::open(&opts)).await??;
-        let n_workers = if config.workers.enabled { config.worker_count() } else { 0 };
+        let n_workers =
+            if config.workers.enabled && !config.is_replica() { config.worker_count() } else { 0 };
         let pool = WorkerPool::start(engine.clone(), n_workers)?;
         let listener = tokio::net::TcpListener::bind(config.server.listen)
             .await

@@ -66,6 +66,12 @@ impl AppState {
         &self.inner.config
     }
 
+    /// A read replica's primary as clients reach it (`queue.primary_url`), if configured.
+    pub(crate) fn primary_url(&self) -> Option<String> {
+        let u = self.inner.config.queue.primary_url.trim();
+        (!u.is_empty()).then(|| u.to_owned())
+    }
+
     /// Whether the data directory's filesystem has at least `store.min_free_bytes` free, and
     /// the free bytes (`None` when the check is off or the filesystem cannot tell).
     pub(crate) fn disk_ok(&self) -> (bool, Option<u64>) {

@@ -165,7 +165,7 @@ impl Store {
             return Err(StoreError::BlobMissing(shape.mesh_hash));
         }
         let job_id = self.new_job_id()?;
-        self.note_shape(shape.id)?;
+        let _noted = self.noting_shape(shape.id)?;
         shape.status = ShapeStatus::Queued;
         shape.job_id = Some(job_id);
         let job = JobRecord::pending(job_id, shape.id, &shape.descriptor_id, now_ms());
@@ -348,7 +348,7 @@ impl Store {
         let i = &*self.inner;
         let jk = job_id.to_key();
         let now = now_ms();
-        self.note_shape(shape_id)?;
+        let _noted = self.noting_shape(shape_id)?;
         let (finish, removed_pending) =
             (&i.jobs, &i.shapes, &i.descriptors, &i.fields, &i.pending, &i.inflight)
                 .transaction(|(jobs, shapes, descs, fields, pending, inflight)| {
@@ -432,7 +432,7 @@ impl Store {
         let now = now_ms();
         for k in keys {
             let job_id = codec::decode_job_id(tree::INFLIGHT, &k)?;
-            self.note_queued_shape(&i.inflight, &k)?;
+            let _noted = self.noting_queued_shape(&i.inflight, &k)?;
             let step = (&i.inflight, &i.pending, &i.jobs, &i.shapes)
                 .transaction(|(inflight, pending, jobs, shapes)| {
                     let Some(v) = inflight.remove(&k)? else { return Ok(0) };
@@ -524,7 +524,7 @@ impl Store {
             let shape_id = codec::decode_shape_id(tree::SHAPES, &k)?;
             let new_job = self.new_job_id()?;
             let dkey = codec::descriptor_key(shape_id, descriptor_id);
-            self.note_shape(shape_id)?;
+            let _noted = self.noting_shape(shape_id)?;
             let (enq, pending_delta) =
                 (&i.shapes, &i.descriptors, &i.jobs, &i.pending, &i.inflight)
                     .transaction(|(shapes, descs, jobs, pending, inflight)| {
@@ -593,7 +593,7 @@ impl Store {
         let i = &*self.inner;
         let k = job_id.to_key();
         let now = now_ms();
-        self.note_queued_shape(&i.inflight, &k)?;
+        let _noted = self.noting_queued_shape(&i.inflight, &k)?;
         let step = (&i.inflight, &i.pending, &i.jobs, &i.shapes)
             .transaction(|(inflight, pending, jobs, shapes)| {
                 let Some(v) = inflight.remove(&k)? else { return Ok(0) };
@@ -635,7 +635,7 @@ impl Store {
         let k = job_id.to_key();
         let reason = cap_reason(reason);
         let now = now_ms();
-        self.note_queued_shape(&i.pending, &k)?;
+        let _noted = self.noting_queued_shape(&i.pending, &k)?;
         let (outcome, removed) = (&i.jobs, &i.shapes, &i.pending, &i.inflight)
             .transaction(|(jobs, shapes, pending, inflight)| {
                 let Some(jv) = jobs.get(k)? else { return abort(StoreError::UnknownJob(job_id)) };
@@ -669,7 +669,7 @@ impl Store {
         let k = shape_id.to_key();
         let new_job = self.new_job_id()?;
         let now = now_ms();
-        self.note_shape(shape_id)?;
+        let _noted = self.noting_shape(shape_id)?;
         let out = (&i.shapes, &i.jobs, &i.pending)
             .transaction(|(shapes, jobs, pending)| {
                 let Some(sv) = shapes.get(k)? else { return Ok(None) };
@@ -707,7 +707,7 @@ impl Store {
         let _writing = self.writing();
         let i = &*self.inner;
         let k = shape_id.to_key();
-        self.note_shape(shape_id)?;
+        let _noted = self.noting_shape(shape_id)?;
         (&i.shapes, &i.by_label)
             .transaction(|(shapes, by_label)| {
                 let Some(sv) = shapes.get(k)? else { return Ok(None) };
@@ -742,6 +742,33 @@ impl Store {
                 Ok(Some(s))
             })
             .map_err(tx_err)
+    }
+
+    /// Raises a job's recorded attempts to `attempts` (never lowers them): for a queue whose
+    /// claims are counted elsewhere (JetStream's deliveries), so the job view shows them.
+    /// `false` for an unknown job. Not flushed.
+    pub fn record_attempts(&self, job_id: JobId, attempts: u32) -> Result<bool, StoreError> {
+        let _writing = self.writing();
+        let k = job_id.to_key();
+        let mut bad = None;
+        let old = self.inner.jobs.fetch_and_update(k, |v| {
+            let v = v?;
+            match codec::decode_job(job_id, v) {
+                Ok(mut j) if j.attempts < attempts => {
+                    j.attempts = attempts;
+                    Some(codec::encode_job(&j))
+                }
+                Ok(_) => Some(v.to_vec()),
+                Err(e) => {
+                    bad = Some(e);
+                    Some(v.to_vec())
+                }
+            }
+        })?;
+        match bad {
+            Some(e) => Err(e),
+            None => Ok(old.is_some()),
+        }
     }
 
     /// Number of pending jobs (O(1): a counter beside the tree; in-flight jobs not included).

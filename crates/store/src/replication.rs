@@ -8,10 +8,12 @@
 //! so publishing twice, out of order across entities, or after a crash is harmless, and the
 //! feed can keep only the latest message per entity.
 //!
-//! Durability: an entry is written before the transaction that changes its entity (one sled
-//! insert, not flushed by itself). sled recovers a prefix of its log, so whenever the change is
-//! durable its entry is too; an entry whose change was lost in a crash only makes the entity
-//! be published once more as it is. The log is off until [`Store::enable_change_log`] (the
+//! Durability: an entry is written before the transaction that changes its entity and again
+//! after it (one sled insert each, not flushed by themselves). sled recovers a prefix of its
+//! log, so whenever the change is durable its first entry is too; the second one is there for
+//! a publisher that took the first while the transaction was running (it would have read the
+//! old state and forgotten the entry). An entry whose change was lost in a crash only makes
+//! the entity be published once more as it is. The log is off until [`Store::enable_change_log`] (the
 //! primary of a NATS deployment calls it); once on it stays on for the data directory, so
 //! a later start without NATS cannot make a replica miss changes. Everything lives in the
 //! `replication` tree, which snapshots do not copy: a restored store starts without a log and
@@ -70,6 +72,20 @@ impl Changed {
                     .to_owned(),
             )),
             _ => Err(StoreError::corrupt(T, "unknown change entry")),
+        }
+    }
+}
+
+/// The second change-log entry of a change, written when dropped ([`Store::noting`]).
+pub(crate) struct Noted<'a> {
+    store: &'a Store,
+    what: Option<Changed>,
+}
+
+impl Drop for Noted<'_> {
+    fn drop(&mut self) {
+        if let Some(w) = self.what.take() {
+            let _ = self.store.note(&w);
         }
     }
 }
@@ -252,28 +268,39 @@ impl Store {
         Ok(())
     }
 
-    /// [`Store::note`] for a shape.
-    pub(crate) fn note_shape(&self, id: ShapeId) -> Result<(), StoreError> {
-        if self.change_log_enabled() {
-            self.note(&Changed::Shape(id))?;
+    /// Logs `what` now and again when the returned guard is dropped (after the change's
+    /// transaction): the first entry makes a durable change always have one, the second makes
+    /// sure the publisher, which reads entries before it reads states, never forgets an entry
+    /// whose change it did not see (it may have taken the first one while the transaction was
+    /// still running). A failure of the second write is not reported (the guard runs in
+    /// `drop`); the first entry, or the next change, then publishes the state.
+    pub(crate) fn noting(&self, what: Changed) -> Result<Noted<'_>, StoreError> {
+        if !self.change_log_enabled() {
+            return Ok(Noted { store: self, what: None });
         }
-        Ok(())
+        self.note(&what)?;
+        Ok(Noted { store: self, what: Some(what) })
     }
 
-    /// [`Store::note`] for the shape whose job sits under `job_key` in `tree_` (`pending` or
-    /// `inflight`, whose values are shape ids).
-    pub(crate) fn note_queued_shape(
+    /// [`Store::noting`] for a shape.
+    pub(crate) fn noting_shape(&self, id: ShapeId) -> Result<Noted<'_>, StoreError> {
+        self.noting(Changed::Shape(id))
+    }
+
+    /// [`Store::noting`] for the shape whose job sits under `job_key` in `tree_` (`pending` or
+    /// `inflight`, whose values are shape ids); nothing when the job is not there.
+    pub(crate) fn noting_queued_shape(
         &self,
         tree_: &sled::Tree,
         job_key: &[u8],
-    ) -> Result<(), StoreError> {
+    ) -> Result<Noted<'_>, StoreError> {
         if !self.change_log_enabled() {
-            return Ok(());
+            return Ok(Noted { store: self, what: None });
         }
-        if let Some(v) = tree_.get(job_key)? {
-            self.note(&Changed::Shape(codec::decode_shape_id(tree::PENDING, &v)?))?;
+        match tree_.get(job_key)? {
+            Some(v) => self.noting(Changed::Shape(codec::decode_shape_id(tree::PENDING, &v)?)),
+            None => Ok(Noted { store: self, what: None }),
         }
-        Ok(())
     }
 
     /// The oldest `limit` change-log entries: `(sequence, entity)`, in the order they were

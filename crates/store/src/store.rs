@@ -219,7 +219,7 @@ impl Store {
             return Err(StoreError::Invalid("bad descriptor id".to_owned()));
         }
         let bytes = codec::encode_collection(c);
-        self.note(&crate::replication::Changed::Collection(c.name.clone()))?;
+        let _noted = self.noting(crate::replication::Changed::Collection(c.name.clone()))?;
         let swapped = self.inner.collections.compare_and_swap(
             c.name.as_bytes(),
             None as Option<&[u8]>,
@@ -258,7 +258,7 @@ impl Store {
         }
         let existed = {
             let _writing = self.writing();
-            self.note(&crate::replication::Changed::Collection(name.to_owned()))?;
+            let _noted = self.noting(crate::replication::Changed::Collection(name.to_owned()))?;
             self.inner.collections.remove(name.as_bytes())?.is_some()
         };
         let mut deleted = 0;
@@ -410,7 +410,7 @@ impl Store {
         let _writing = self.writing();
         let _guard = i.blob_lock.write().unwrap_or_else(|p| p.into_inner());
         let key = id.to_key();
-        self.note_shape(id)?;
+        let _noted = self.noting_shape(id)?;
         let desc_keys: Vec<sled::IVec> =
             i.descriptors.scan_prefix(key).keys().collect::<Result<_, _>>()?;
         let now = now_ms();

@@ -158,8 +158,10 @@ fn a_replica_built_from_the_change_log_equals_the_primary() {
     assert!(primary.change_log_enabled());
     assert_eq!(replica.feed_position().unwrap(), 41);
     assert!(replica.is_follower().unwrap());
+    // A change is logged before its transaction and again after it (for a publisher that
+    // took the first entry while the transaction ran).
     enqueue(&primary, 9, None);
-    assert_eq!(primary.change_log_len(), 1);
+    assert_eq!(primary.change_log_len(), 2);
 }
 
 #[test]

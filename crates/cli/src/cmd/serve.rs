@@ -28,6 +28,15 @@ pub(crate) struct Args {
     /// (overrides `queue.url`): `tdsearch worker` processes on any host compute them.
     #[arg(long, value_name = "URL")]
     queue: Option<String>,
+    /// Run as a read replica of the primary whose feed is on these NATS server(s),
+    /// comma-separated (overrides `queue.follow`): every read is answered from this data
+    /// directory, every write with 421.
+    #[arg(long, value_name = "URL", conflicts_with = "queue")]
+    follow: Option<String>,
+    /// The primary's URL as clients reach it, named in a replica's 421 answers (overrides
+    /// `queue.primary_url`).
+    #[arg(long, value_name = "URL")]
+    primary_url: Option<String>,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     print_config: bool,
@@ -70,6 +79,13 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(q) = &args.queue {
         config.queue.url.clone_from(q);
+    }
+    if let Some(f) = &args.follow {
+        config.queue.follow.clone_from(f);
+        config.queue.url.clear();
+    }
+    if let Some(p) = &args.primary_url {
+        config.queue.primary_url.clone_from(p);
     }
     config.validate()?;
     // `workers.isolate`: the workers run `tdsearch __compute-job` children of this binary.

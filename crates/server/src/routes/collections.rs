@@ -88,7 +88,7 @@ pub(crate) async fn create_collection(
     let created = blocking(move || {
         let descriptor = body.descriptor.unwrap_or_else(|| engine.spec_id().to_owned());
         let c = engine.create_collection(&body.name, &descriptor)?;
-        engine.store().flush().map_err(ApiError::internal)?;
+        engine.store().flush().map_err(ApiError::from)?;
         Ok(c)
     })
     .await?;
@@ -123,7 +123,7 @@ pub(crate) async fn delete_collection(
     let engine = state.engine().clone();
     blocking(move || {
         let n = engine.delete_collection(&name)?;
-        engine.store().flush().map_err(ApiError::internal)?;
+        engine.store().flush().map_err(ApiError::from)?;
         tracing::info!(collection = %name, shapes = n, "collection deleted");
         Ok(StatusCode::NO_CONTENT)
     })

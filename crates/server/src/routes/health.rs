@@ -26,8 +26,9 @@ pub(crate) async fn healthz() -> Json<serde_json::Value> {
     Json(serde_json::json!({"status": "ok"}))
 }
 
-/// Readiness: the store answers, the index is loaded, the queue is below its bound and the
-/// data directory has `store.min_free_bytes` free.
+/// Readiness: the store answers, the index is loaded, the queue is below its bound, the
+/// data directory has `store.min_free_bytes` free, and a read replica has caught up with the
+/// primary's feed once since it started (`replica` then says how far it trails).
 #[utoipa::path(get, path = "/readyz", tag = "health",
     responses((status = 200, body = Readiness), (status = 503, body = Readiness)))]
 pub(crate) async fn readyz(State(state): State<AppState>) -> impl IntoResponse {
@@ -42,7 +43,23 @@ pub(crate) async fn readyz(State(state): State<AppState>) -> impl IntoResponse {
         let queue_depth = depth.unwrap_or(0);
         let index_loaded = engine.index_loaded();
         let indexed = engine.indexed(engine.spec_id());
-        let ready = store && index_loaded && queue_depth < max_queue_depth && !stopping && disk_ok;
+        let replica = engine.replica_status().map(|r| crate::dto::ReplicaView {
+            position: r.position,
+            behind: r.behind,
+            lag_ms: r.lag_ms,
+            last_apply_lag_ms: r.last_apply_lag_ms,
+            applied: r.applied,
+            caught_up: r.caught_up,
+            primary: s.primary_url(),
+            last_error: r.last_error,
+        });
+        let following = replica.as_ref().is_none_or(|r| r.caught_up);
+        let ready = store
+            && index_loaded
+            && queue_depth < max_queue_depth
+            && !stopping
+            && disk_ok
+            && following;
         Ok(Readiness {
             ready,
             store,
@@ -52,6 +69,7 @@ pub(crate) async fn readyz(State(state): State<AppState>) -> impl IntoResponse {
             indexed,
             disk_ok,
             disk_free_bytes,
+            replica,
         })
     })
     .await;

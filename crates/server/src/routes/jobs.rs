@@ -50,8 +50,8 @@ pub(crate) async fn reindex(
     let engine = state.engine().clone();
     let e = engine.clone();
     let queued = blocking(move || Ok(e.reindex()?)).await?;
-    engine.store().flush_async().await.map_err(ApiError::internal)?;
-    let shapes = engine.store().shape_count().map_err(ApiError::internal)?;
+    engine.store().flush_async().await.map_err(ApiError::from)?;
+    let shapes = engine.store().shape_count().map_err(ApiError::from)?;
     let descriptor_id = engine.spec_id().to_owned();
     Ok((axum::http::StatusCode::ACCEPTED, Json(Reindexed { descriptor_id, queued, shapes })))
 }
@@ -88,7 +88,7 @@ pub(crate) async fn list_jobs(
         let mut exhausted = false;
         while items.len() < limit && scanned < MAX_SCAN {
             let batch = limit.max(256).min(MAX_SCAN - scanned);
-            let jobs = engine.queue().jobs(after, batch).map_err(ApiError::internal)?;
+            let jobs = engine.queue().jobs(after, batch).map_err(ApiError::from)?;
             exhausted = jobs.len() < batch;
             for job in jobs {
                 scanned += 1;
@@ -144,7 +144,7 @@ pub(crate) async fn get_job(
         let job = engine
             .queue()
             .job(job_id)
-            .map_err(ApiError::internal)?
+            .map_err(ApiError::from)?
             .ok_or_else(|| ApiError::NotFound(format!("no job `{job_id}`")))?;
         Ok(Json(view_of(&engine, job)))
     })
@@ -173,7 +173,7 @@ pub(crate) async fn cancel_job(
         let e = engine.clone();
         blocking(move || Ok(e.cancel_job(job_id)?)).await?
     };
-    engine.store().flush_async().await.map_err(ApiError::internal)?;
+    engine.store().flush_async().await.map_err(ApiError::from)?;
     Ok(Json(view_of(&engine, job)))
 }
 

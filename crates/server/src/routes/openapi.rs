@@ -104,7 +104,8 @@ fn add_common_responses(doc: &mut utoipa::openapi::OpenApi) {
     }
 }
 
-/// Security requirements and the 401/403/429 answers of every operation, from the rule the
+/// Security requirements and the 401/403/429 answers of every operation (and the 421 of a
+/// read replica to a write, [`crate::access::primary_only`]), from the rule the
 /// access middleware applies ([`crate::access::rule_of`]): an open route has none; any other
 /// may need a key (the empty requirement `{}` first: without configured keys, or for a read
 /// with `server.read_access = "open"`, none is needed); a rate-limited one may answer 429.
@@ -140,6 +141,12 @@ fn add_access(doc: &mut utoipa::openapi::OpenApi) {
             if rule.rate.is_some() {
                 responses.entry("429".into()).or_insert_with(|| {
                     error("Over this client's rate limit (`[rate_limit]`); Retry-After").into()
+                });
+            }
+            if crate::access::primary_only(&method, path) {
+                responses.entry("421".into()).or_insert_with(|| {
+                    error("This server is a read replica (`queue.follow`): send it to the primary")
+                        .into()
                 });
             }
         }

@@ -38,7 +38,7 @@ fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
     engine
         .store()
         .shape(id)
-        .map_err(ApiError::internal)?
+        .map_err(ApiError::from)?
         .ok_or_else(|| ApiError::NotFound(format!("no shape `{id}`")))
 }
 
@@ -124,7 +124,7 @@ pub(crate) async fn upload(
     }
     let depth = {
         let e = engine.clone();
-        blocking(move || e.queue().depth().map_err(ApiError::internal)).await?
+        blocking(move || e.queue().depth().map_err(ApiError::from)).await?
     };
     let max_depth = state.config().workers.max_queue_depth;
     if depth >= max_depth {
@@ -148,7 +148,7 @@ pub(crate) async fn upload(
     let upload = upload?;
     let given = upload.meta.clone();
     let ingested = ingest_one(&state, &collection, upload).await?;
-    engine.store().flush_async().await.map_err(ApiError::internal)?;
+    engine.store().flush_async().await.map_err(ApiError::from)?;
     let shape_id = ingested.shape_id();
     let location = state.url(&format!("/v1/shapes/{shape_id}"));
     let (status_code, rec) = match ingested {
@@ -228,7 +228,7 @@ async fn upload_batch(
             let upload = upload?;
             let depth = {
                 let e = engine.clone();
-                blocking(move || e.queue().depth().map_err(ApiError::internal)).await?
+                blocking(move || e.queue().depth().map_err(ApiError::from)).await?
             };
             if depth >= max_depth {
                 return Err(ApiError::QueueFull {
@@ -242,7 +242,7 @@ async fn upload_batch(
         .await;
         outcomes.push((file_name, outcome));
     }
-    engine.store().flush_async().await.map_err(ApiError::internal)?;
+    engine.store().flush_async().await.map_err(ApiError::from)?;
     let e = engine.clone();
     let items = blocking(move || {
         outcomes
@@ -330,7 +330,7 @@ async fn wait_until_done(
         let notified = engine.completions().notified();
         tokio::pin!(notified);
         notified.as_mut().enable();
-        let Some(rec) = engine.store().shape(id).map_err(ApiError::internal)? else {
+        let Some(rec) = engine.store().shape(id).map_err(ApiError::from)? else {
             return Ok(None);
         };
         if !matches!(rec.status, ShapeStatus::Queued) {
@@ -387,8 +387,8 @@ pub(crate) async fn list_shapes(
         if let Some(x) = q.external_id.as_deref() {
             // One shape or none; `label` and `after` still apply to it.
             let found = engine.store().shape_by_external_id(&collection, x);
-            let rec = match found.map_err(ApiError::internal)? {
-                Some(id) => engine.store().shape(id).map_err(ApiError::internal)?,
+            let rec = match found.map_err(ApiError::from)? {
+                Some(id) => engine.store().shape(id).map_err(ApiError::from)?,
                 None => None,
             };
             let rec = rec.filter(|r| {
@@ -402,7 +402,7 @@ pub(crate) async fn list_shapes(
         let recs = engine
             .store()
             .list_shapes(Some(&collection), after, limit, label)
-            .map_err(ApiError::internal)?;
+            .map_err(ApiError::from)?;
         let next = (recs.len() == limit).then(|| recs.last().map(|r| r.id.to_string())).flatten();
         let items =
             recs.into_iter().map(|r| view(&engine, r, false)).collect::<Result<Vec<_>, _>>()?;
@@ -424,11 +424,11 @@ pub(crate) async fn delete_shape(
 ) -> Result<StatusCode, ApiError> {
     let id = parse_shape_id(&id)?;
     let engine = state.engine().clone();
-    let existed = blocking(move || engine.delete(id).map_err(ApiError::internal)).await?;
+    let existed = blocking(move || engine.delete(id).map_err(ApiError::from)).await?;
     if !existed {
         return Err(ApiError::NotFound(format!("no shape `{id}`")));
     }
-    state.engine().store().flush_async().await.map_err(ApiError::internal)?;
+    state.engine().store().flush_async().await.map_err(ApiError::from)?;
     Ok(StatusCode::NO_CONTENT)
 }
 
@@ -465,7 +465,7 @@ pub(crate) async fn patch_shape(
         let e = engine.clone();
         blocking(move || Ok(e.edit(id, &edit)?)).await?
     };
-    engine.store().flush_async().await.map_err(ApiError::internal)?;
+    engine.store().flush_async().await.map_err(ApiError::from)?;
     blocking(move || view(&engine, rec, true).map(Json)).await
 }
 
@@ -490,7 +490,7 @@ pub(crate) async fn retry(
     let engine = state.engine().clone();
     let depth = {
         let e = engine.clone();
-        blocking(move || e.queue().depth().map_err(ApiError::internal)).await?
+        blocking(move || e.queue().depth().map_err(ApiError::from)).await?
     };
     if depth >= state.config().workers.max_queue_depth {
         return Err(ApiError::QueueFull {
@@ -502,12 +502,12 @@ pub(crate) async fn retry(
         let e = engine.clone();
         blocking(move || Ok(e.retry(id)?)).await?
     };
-    engine.store().flush_async().await.map_err(ApiError::internal)?;
+    engine.store().flush_async().await.map_err(ApiError::from)?;
     let job = blocking(move || {
         let job = engine
             .queue()
             .job(job_id)
-            .map_err(ApiError::internal)?
+            .map_err(ApiError::from)?
             .ok_or_else(|| ApiError::NotFound(format!("no job `{job_id}`")))?;
         Ok(crate::routes::jobs::view_of(&engine, job))
     })
@@ -533,7 +533,7 @@ pub(crate) async fn mesh(
     let engine = state.engine().clone();
     let (bytes, file) = blocking(move || {
         let rec = load_shape(&engine, id)?;
-        let bytes = engine.store().mesh_blob(&rec.mesh_hash).map_err(ApiError::internal)?;
+        let bytes = engine.store().mesh_blob(&rec.mesh_hash).map_err(ApiError::from)?;
         Ok((bytes, format!("{id}.off")))
     })
     .await?;
@@ -611,7 +611,7 @@ pub(crate) async fn field(
         let d = engine
             .store()
             .descriptor(id, &rec.descriptor_id)
-            .map_err(ApiError::internal)?
+            .map_err(ApiError::from)?
             .ok_or_else(|| ApiError::Conflict(format!("shape `{id}` has no descriptor")))?;
         let Some(field) = d.field else {
             return Err(ApiError::Conflict(format!(
@@ -619,7 +619,7 @@ pub(crate) async fn field(
                 rec.descriptor_id
             )));
         };
-        let bytes = engine.store().mesh_blob(&rec.mesh_hash).map_err(ApiError::internal)?;
+        let bytes = engine.store().mesh_blob(&rec.mesh_hash).map_err(ApiError::from)?;
         let geometry = read_canonical(&bytes, engine.limits())
             .map_err(|e| ApiError::internal(anyhow::anyhow!("stored mesh of {id} invalid: {e}")))?;
         if field.len() != geometry.n_vertices() {
