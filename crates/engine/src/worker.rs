@@ -140,11 +140,17 @@ fn record_remote_results(engine: &Engine) {
 /// more (for at most [`FEED_FINAL_DRAIN`]) so a graceful stop leaves nothing unpublished.
 fn publish_feed(engine: &Engine) {
     while !engine.stopping() {
-        match engine.publish_changes() {
-            Ok(0) => engine.wait_for_change(FEED_POLL),
-            Ok(_) => {}
-            Err(e) => {
+        let round =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| engine.publish_changes()));
+        match round {
+            Ok(Ok(0)) => engine.wait_for_change(FEED_POLL),
+            Ok(Ok(_)) => {}
+            Ok(Err(e)) => {
                 tracing::error!(error = %e, "publishing the feed");
+                std::thread::sleep(ERROR_BACKOFF);
+            }
+            Err(_) => {
+                tracing::error!("publishing the feed panicked; retrying");
                 std::thread::sleep(ERROR_BACKOFF);
             }
         }
@@ -158,12 +164,24 @@ fn publish_feed(engine: &Engine) {
     }
 }
 
-/// A replica's feed reader: applies the primary's feed until the engine stops.
+/// A replica's feed reader: applies the primary's feed until the engine stops. A panic in a
+/// round is logged and the round retried (a replica whose reader died would stay ready and
+/// fall behind for good).
 fn follow_feed(engine: &Engine) {
     while !engine.stopping() {
-        if let Err(e) = engine.follow_feed(POLL_INTERVAL) {
-            tracing::warn!(error = %e, "following the primary's feed");
-            std::thread::sleep(ERROR_BACKOFF);
+        let round = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            engine.follow_feed(POLL_INTERVAL)
+        }));
+        match round {
+            Ok(Ok(_)) => {}
+            Ok(Err(e)) => {
+                tracing::warn!(error = %e, "following the primary's feed");
+                std::thread::sleep(ERROR_BACKOFF);
+            }
+            Err(_) => {
+                tracing::error!("following the primary's feed panicked; retrying");
+                std::thread::sleep(ERROR_BACKOFF);
+            }
         }
     }
 }
