@@ -518,23 +518,10 @@ fn nats_the_jetstream_leader_sigkilled_during_uploads_loses_nothing() {
     config.queue.ack_wait_secs = 2.0;
     let primary = TestServer::start(config);
     let urls = cluster.urls();
-    let worker = {
-        let bin = tdsearch_binary().expect("the tdsearch binary (scripts/test.sh builds it)");
-        let mut child = Command::new(bin)
-            .args(["worker", "--queue", &urls, "--threads", "1"])
-            .env("TDSEARCH__QUEUE__ACK_WAIT_SECS", "2")
-            .env("TDSEARCH__QUEUE__REPLICAS", "3")
-            .env("RUST_LOG", "error")
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("spawn tdsearch worker");
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().expect("stdout")).read_line(&mut line).expect("read");
-        assert!(line.starts_with("tdsearch worker"), "worker said: {line:?}");
-        Worker(child)
-    };
+    let worker = spawn_worker(
+        &urls,
+        &[("TDSEARCH__QUEUE__ACK_WAIT_SECS", "2"), ("TDSEARCH__QUEUE__REPLICAS", "3")],
+    );
     let c = client();
     let meshes: Vec<(String, Vec<u8>)> =
         spheres(12, 30).into_iter().enumerate().map(|(i, m)| (format!("s{i}"), m)).collect();

@@ -140,19 +140,8 @@ fn record_remote_results(engine: &Engine) {
 /// more (for at most [`FEED_FINAL_DRAIN`]) so a graceful stop leaves nothing unpublished.
 fn publish_feed(engine: &Engine) {
     while !engine.stopping() {
-        let round =
-            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| engine.publish_changes()));
-        match round {
-            Ok(Ok(0)) => engine.wait_for_change(FEED_POLL),
-            Ok(Ok(_)) => {}
-            Ok(Err(e)) => {
-                tracing::error!(error = %e, "publishing the feed");
-                std::thread::sleep(ERROR_BACKOFF);
-            }
-            Err(_) => {
-                tracing::error!("publishing the feed panicked; retrying");
-                std::thread::sleep(ERROR_BACKOFF);
-            }
+        if feed_round("publishing the feed", || engine.publish_changes()) == Some(0) {
+            engine.wait_for_change(FEED_POLL);
         }
     }
     let deadline = Instant::now() + FEED_FINAL_DRAIN;
@@ -169,21 +158,20 @@ fn publish_feed(engine: &Engine) {
 /// fall behind for good).
 fn follow_feed(engine: &Engine) {
     while !engine.stopping() {
-        let round = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            engine.follow_feed(POLL_INTERVAL)
-        }));
-        match round {
-            Ok(Ok(_)) => {}
-            Ok(Err(e)) => {
-                tracing::warn!(error = %e, "following the primary's feed");
-                std::thread::sleep(ERROR_BACKOFF);
-            }
-            Err(_) => {
-                tracing::error!("following the primary's feed panicked; retrying");
-                std::thread::sleep(ERROR_BACKOFF);
-            }
-        }
+        feed_round("following the primary's feed", || engine.follow_feed(POLL_INTERVAL));
     }
+}
+
+/// One round of a feed thread: its value, or `None` after an error or a panic (logged, then
+/// [`ERROR_BACKOFF`]), so the thread goes on either way.
+fn feed_round(what: &str, round: impl FnOnce() -> Result<usize, EngineError>) -> Option<usize> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(round)) {
+        Ok(Ok(n)) => return Some(n),
+        Ok(Err(e)) => tracing::error!(error = %e, "{what}"),
+        Err(_) => tracing::error!("{what} panicked; retrying"),
+    }
+    std::thread::sleep(ERROR_BACKOFF);
+    None
 }
 
 /// The descriptor workers of a `tdsearch worker` process: threads that claim jobs from

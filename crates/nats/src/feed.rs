@@ -116,23 +116,11 @@ impl Feed {
     /// [`QueueError::Transport`] when the server cannot be reached or refuses the setup.
     pub fn connect(opts: NatsOptions) -> Result<Feed, QueueError> {
         opts.validate().map_err(QueueError::Transport)?;
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .thread_name("tdsearch-feed")
-            .enable_all()
-            .build()
-            .map_err(tr("starting the NATS client runtime"))?;
+        let rt = crate::queue::client_runtime("tdsearch-feed")?;
         let handle = rt.handle().clone();
         let o = opts.clone();
         let (js, stream, meshes, max_payload) = rt.block_on(async move {
-            let client = async_nats::ConnectOptions::new()
-                .name("tdsearch-feed")
-                .connection_timeout(o.connect_timeout)
-                .connect(o.urls.clone())
-                .await
-                .map_err(tr("connecting to NATS"))?;
-            let max_payload = client.server_info().max_payload;
-            let js = jetstream::new(client);
+            let (js, max_payload) = crate::queue::connect_jetstream(&o, "tdsearch-feed").await?;
             let stream = js
                 .get_or_create_stream(jetstream::stream::Config {
                     name: o.stream_name("FEED"),

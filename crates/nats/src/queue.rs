@@ -113,6 +113,32 @@ impl NatsOptions {
     }
 }
 
+/// The small runtime a NATS client of ours runs on (its synchronous methods block on it).
+pub(crate) fn client_runtime(thread: &str) -> Result<tokio::runtime::Runtime, QueueError> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name(thread)
+        .enable_all()
+        .build()
+        .map_err(tr("starting the NATS client runtime"))
+}
+
+/// A JetStream context on `o.urls` under the client name `name`, and the server's largest
+/// message.
+pub(crate) async fn connect_jetstream(
+    o: &NatsOptions,
+    name: &str,
+) -> Result<(jetstream::Context, usize), QueueError> {
+    let client = async_nats::ConnectOptions::new()
+        .name(name)
+        .connection_timeout(o.connect_timeout)
+        .connect(o.urls.clone())
+        .await
+        .map_err(tr("connecting to NATS"))?;
+    let max_payload = client.server_info().max_payload;
+    Ok((jetstream::new(client), max_payload))
+}
+
 /// The mesh bucket (`prefix-meshes`), created if missing.
 pub(crate) async fn mesh_bucket(
     js: &jetstream::Context,
@@ -270,23 +296,11 @@ impl NatsQueue {
 
     fn connect(opts: NatsOptions, local: Option<SledQueue>) -> Result<NatsQueue, QueueError> {
         opts.validate().map_err(QueueError::Transport)?;
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .thread_name("tdsearch-nats")
-            .enable_all()
-            .build()
-            .map_err(tr("starting the NATS client runtime"))?;
+        let rt = client_runtime("tdsearch-nats")?;
         let handle = rt.handle().clone();
         let o = opts.clone();
         let jet = rt.block_on(async move {
-            let client = async_nats::ConnectOptions::new()
-                .name("tdsearch")
-                .connection_timeout(o.connect_timeout)
-                .connect(o.urls.clone())
-                .await
-                .map_err(tr("connecting to NATS"))?;
-            let max_payload = client.server_info().max_payload;
-            let js = jetstream::new(client);
+            let (js, max_payload) = connect_jetstream(&o, "tdsearch").await?;
             let stream = |what: &str, subject: String| jetstream::stream::Config {
                 name: o.stream_name(what),
                 subjects: vec![subject],
