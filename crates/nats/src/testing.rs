@@ -248,9 +248,20 @@ impl NatsCluster {
             let urls: Vec<String> = self.urls().split(',').map(String::from).collect();
             let client = async_nats::connect(urls).await.expect("connect");
             let js = async_nats::jetstream::new(client);
-            let s = js.get_stream(stream).await.expect("the stream");
-            let info = s.get_info().await.expect("stream info");
-            info.cluster.and_then(|c| c.leader).expect("the stream has a leader")
+            // Right after a member died the JetStream API can time out while a leader is
+            // elected: ask again for up to 30 s.
+            let deadline = Instant::now() + Duration::from_secs(30);
+            loop {
+                let info = match js.get_stream(stream).await {
+                    Ok(s) => s.get_info().await.ok(),
+                    Err(_) => None,
+                };
+                if let Some(leader) = info.and_then(|i| i.cluster).and_then(|c| c.leader) {
+                    break leader;
+                }
+                assert!(Instant::now() < deadline, "stream {stream} has no leader after 30 s");
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
         });
         self.members
             .iter()
