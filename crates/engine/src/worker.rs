@@ -24,6 +24,14 @@ const POLL_INTERVAL: Duration = Duration::from_millis(500);
 const FEED_POLL: Duration = Duration::from_millis(50);
 /// How long a stopping primary keeps publishing what its change log still holds.
 const FEED_FINAL_DRAIN: Duration = Duration::from_secs(2);
+/// When the primary first sweeps the workers' mesh bucket after it starts.
+const MESH_SWEEP_FIRST: Duration = Duration::from_secs(60);
+/// How often it sweeps then: a deleted shape's mesh stays in the bucket at most this long
+/// (plus the grace). Each sweep lists the bucket once (its metadata, not the meshes).
+const MESH_SWEEP_EVERY: Duration = Duration::from_secs(3600);
+/// Meshes put less than this long ago are not swept, whatever the store says: it covers an
+/// upload racing the deletion of another shape with the same geometry.
+const MESH_SWEEP_GRACE: Duration = Duration::from_secs(600);
 /// How long a worker waits after a store error before trying again.
 const ERROR_BACKOFF: Duration = Duration::from_millis(500);
 
@@ -126,12 +134,28 @@ fn work(engine: &Engine) {
     }
 }
 
-/// Records what remote workers computed until the engine stops.
+/// Records what remote workers computed until the engine stops; between rounds, every
+/// [`MESH_SWEEP_EVERY`] (the first a minute after the start), deletes the remote workers'
+/// copies of meshes no shape has any more ([`tdsearch_queue::JobQueue::sweep_meshes`]).
 fn record_remote_results(engine: &Engine) {
+    let mut next_sweep = Instant::now() + MESH_SWEEP_FIRST;
     while !engine.stopping() {
         if let Err(e) = engine.apply_remote_results(POLL_INTERVAL) {
             tracing::error!(error = %e, "recording remote results");
             std::thread::sleep(ERROR_BACKOFF);
+        }
+        if Instant::now() >= next_sweep {
+            next_sweep = Instant::now() + MESH_SWEEP_EVERY;
+            match engine.queue().sweep_meshes(MESH_SWEEP_GRACE) {
+                Ok(s) if s.deleted > 0 => tracing::info!(
+                    deleted = s.deleted,
+                    bytes = s.bytes,
+                    kept = s.meshes - s.deleted,
+                    "meshes of deleted shapes removed from the workers' bucket"
+                ),
+                Ok(_) => {}
+                Err(e) => tracing::warn!(error = %e, "sweeping the workers' mesh bucket"),
+            }
         }
     }
 }

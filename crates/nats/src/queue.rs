@@ -17,9 +17,9 @@ use async_nats::jetstream::{
 };
 use futures_util::StreamExt;
 use tdsearch_queue::{
-    Applied, Cancelled, Claimed, ContentHash, Finish, JobId, JobQueue, JobRecord, QueueError,
-    Recovered, Retried, ShapeId, ShapeRecord, SledQueue, Store, StoredDescriptor, Submitted,
-    DEFAULT_MAX_ATTEMPTS,
+    Applied, Cancelled, Claimed, ContentHash, Finish, JobId, JobQueue, JobRecord, MeshSweep,
+    QueueError, Recovered, Retried, ShapeId, ShapeRecord, SledQueue, Store, StoredDescriptor,
+    Submitted, DEFAULT_MAX_ATTEMPTS,
 };
 use tokio::io::AsyncReadExt;
 
@@ -620,6 +620,62 @@ async fn send_progress(held: HeldMap, every: Duration) {
 }
 
 impl JobQueue for NatsQueue {
+    /// Deletes the bucket's meshes that no shape of the primary's store has any more (its
+    /// shapes were deleted; the store deletes a mesh blob with the last shape that has that
+    /// geometry), unless the object is younger than `grace`. Primary only. Other objects
+    /// (large results, the feed's large states) are left alone: their owners delete them.
+    ///
+    /// Safe against uploads: `put_mesh` stores the blob locally before it puts the object, so
+    /// an object whose blob is missing belongs to no live or arriving shape, and `grace`
+    /// covers an upload of a geometry being deleted at that moment. A job of a deleted shape
+    /// still queued then fails at its worker with [`QueueError::MeshMissing`], and its result
+    /// is dropped by the primary (the shape is gone).
+    ///
+    /// # Errors
+    /// [`QueueError::Unsupported`] on a worker; [`QueueError::Transport`] when the bucket
+    /// cannot be listed (deletions that fail are logged and retried by the next sweep).
+    fn sweep_meshes(&self, grace: Duration) -> Result<MeshSweep, QueueError> {
+        let store = self.local("sweep_meshes: the primary holds the shapes")?.store().clone();
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH);
+        let cutoff = now.unwrap_or_default().saturating_sub(grace).as_secs() as i64;
+        let bucket = &self.inner.jet.meshes;
+        let mut sweep = MeshSweep::default();
+        let mut doomed = Vec::new();
+        self.run(async {
+            let mut list = bucket.list().await?;
+            while let Some(info) = list.next().await {
+                let info = info?;
+                let Ok(hash) = info.name.parse::<ContentHash>() else { continue };
+                if info.deleted {
+                    continue;
+                }
+                sweep.meshes += 1;
+                if info.modified.is_some_and(|m| m.unix_timestamp() > cutoff) {
+                    continue;
+                }
+                doomed.push((info.name, hash, info.size));
+            }
+            Ok::<_, async_nats::Error>(())
+        })
+        .map_err(tr("listing the mesh bucket"))?;
+        for (name, hash, size) in doomed {
+            // Asked now, not at listing time: an upload since then may have brought it back.
+            if store.has_mesh_blob(&hash)? {
+                continue;
+            }
+            match self.run(bucket.delete(&name)) {
+                Ok(()) => {
+                    sweep.deleted += 1;
+                    sweep.bytes += size as u64;
+                }
+                Err(e) => {
+                    tracing::warn!(error = %e, object = %name, "a swept mesh was not deleted")
+                }
+            }
+        }
+        Ok(sweep)
+    }
+
     fn put_mesh(&self, hash: &ContentHash, bytes: &[u8]) -> Result<(), QueueError> {
         if let Some(local) = &self.inner.local {
             local.put_mesh(hash, bytes)?;
@@ -631,8 +687,17 @@ impl JobQueue for NatsQueue {
         if let Some(local) = &self.inner.local {
             return local.mesh_bytes(shape);
         }
-        self.read_object(&mesh_object(&shape.mesh_hash))
-            .map_err(tr("reading the mesh from the bucket"))
+        use async_nats::jetstream::object_store::{GetError, GetErrorKind};
+        self.read_object(&mesh_object(&shape.mesh_hash)).map_err(|e| {
+            match e.downcast_ref::<GetError>().map(GetError::kind) {
+                // Deleted with its shape (the bucket sweep) or never put: not worth a retry.
+                Some(GetErrorKind::NotFound) => QueueError::MeshMissing(format!(
+                    "mesh {} is not in the bucket {}-meshes",
+                    shape.mesh_hash, self.inner.opts.prefix
+                )),
+                _ => QueueError::Transport(format!("reading the mesh from the bucket: {e}")),
+            }
+        })
     }
 
     fn submit(&self, shape: ShapeRecord) -> Result<Submitted, QueueError> {

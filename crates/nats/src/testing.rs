@@ -15,7 +15,8 @@ use std::time::{Duration, Instant};
 pub struct NatsServer {
     child: Child,
     port: u16,
-    _dir: tempfile::TempDir,
+    name: String,
+    dir: tempfile::TempDir,
 }
 
 /// The `nats-server` binary this machine has.
@@ -61,34 +62,71 @@ impl NatsServer {
                 .and_then(|l| l.local_addr())
                 .expect("a free port")
                 .port();
-            let child = Command::new(server_binary())
-                .args(["-js", "-a", "127.0.0.1", "-p", &port.to_string(), "-n", &name, "-sd"])
-                .arg(dir.path())
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .expect("nats-server starts");
-            let mut server = NatsServer { child, port, _dir: dir };
-            let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, port));
-            while Instant::now() < deadline {
-                if let Ok(Some(status)) = server.child.try_wait() {
-                    last = format!("nats-server on {addr} exited: {status}");
-                    break;
-                }
-                if answers_as(addr, &name) {
-                    return server;
-                }
-                std::thread::sleep(Duration::from_millis(50));
+            let child = spawn_server(port, &name, dir.path());
+            let mut server = NatsServer { child, port, name, dir };
+            match server.wait_ready(deadline) {
+                Ok(()) => return server,
+                Err(why) => last = why,
             }
             assert!(Instant::now() < deadline, "nats-server did not come up within 20 s ({last})");
         }
         panic!("nats-server did not come up on five ports: {last}")
     }
 
+    /// SIGKILLs the server (its JetStream storage stays), as a crash or a lost host would.
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// Starts the killed server again: same port, name and storage, so clients reconnect and
+    /// find their streams, consumers and unacknowledged deliveries.
+    ///
+    /// # Panics
+    /// When it does not come up within 20 s.
+    pub fn restart(&mut self) {
+        self.kill();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            self.child = spawn_server(self.port, &self.name, self.dir.path());
+            match self.wait_ready(deadline) {
+                Ok(()) => return,
+                // The port may linger for a moment after the kill.
+                Err(why) => assert!(Instant::now() < deadline, "no restart within 20 s: {why}"),
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// Waits until this start answers as itself; `Err` when it exits first or at `deadline`.
+    fn wait_ready(&mut self, deadline: Instant) -> Result<(), String> {
+        let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, self.port));
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Err(format!("nats-server on {addr} exited: {status}"));
+            }
+            if answers_as(addr, &self.name) {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        Err(format!("nats-server on {addr} did not answer"))
+    }
+
     /// `nats://127.0.0.1:PORT`.
     pub fn url(&self) -> String {
         format!("nats://127.0.0.1:{}", self.port)
     }
+}
+
+fn spawn_server(port: u16, name: &str, dir: &std::path::Path) -> Child {
+    Command::new(server_binary())
+        .args(["-js", "-a", "127.0.0.1", "-p", &port.to_string(), "-n", name, "-sd"])
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("nats-server starts")
 }
 
 /// Whether the server at `addr` sends an `INFO` line naming `name` (the first thing a NATS

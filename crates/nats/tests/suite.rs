@@ -146,3 +146,113 @@ fn nats_recovery_publishes_jobs_missing_from_the_stream() {
     let bytes = worker.mesh_bytes(&c.shape).expect("its mesh reached the bucket too");
     assert_eq!(bytes, embedded.mesh_bytes(&c.shape).unwrap());
 }
+
+fn enqueue(q: &NatsQueue, n: u64) -> (tdsearch_queue::ShapeId, tdsearch_queue::JobId) {
+    match q.submit(suite::shape(q, n)).expect("submit") {
+        tdsearch_queue::Submitted::Enqueued { shape_id, job_id } => (shape_id, job_id),
+        other => panic!("expected Enqueued, got {other:?}"),
+    }
+}
+
+fn descriptor() -> tdsearch_queue::StoredDescriptor {
+    tdsearch_queue::StoredDescriptor { values: vec![0.5], field: None, compute_ms: 1.0 }
+}
+
+/// A worker that cannot read a job's mesh because the transport is down (the server died
+/// after the claim: what a JetStream leader election looks like to a worker) gives the job
+/// back instead of failing it, and the job completes once the server is back. Before this,
+/// `run_once` failed such a job with "cannot read the mesh: ... timed out", which the
+/// three-node leader-kill test hit in half its runs.
+#[test]
+#[ignore = "needs nats-server (scripts/test.sh runs it)"]
+fn nats_a_mesh_read_that_fails_on_the_transport_requeues_the_job() {
+    let mut server = NatsServer::start();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let store = Store::open(dir.path()).expect("open");
+    let o = options(&server, "blip".into());
+    let primary = NatsQueue::primary(&store, o.clone()).expect("primary");
+    let (shape, job) = enqueue(&primary, 7);
+    let worker = NatsQueue::worker(o.clone()).expect("worker");
+    let claimed = worker.claim().unwrap().expect("the job");
+    server.kill();
+    let computed = std::cell::Cell::new(false);
+    let err = tdsearch_queue::run_claimed(&worker, claimed, |_, _| {
+        computed.set(true);
+        Ok(descriptor())
+    })
+    .expect_err("the mesh cannot be read while the server is down");
+    assert!(err.is_transient(), "a transport error, not the job's fault: {err}");
+    // Not "publishing a result": the job was not failed (that publish would have met the
+    // same dead server, so only the message tells the two apart here).
+    assert!(err.to_string().contains("reading the mesh"), "{err}");
+    assert!(!computed.get(), "nothing to compute without the mesh");
+    server.restart();
+    // The give-back failed with the server down, so JetStream redelivers after ack_wait.
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    let outcome = loop {
+        match tdsearch_queue::run_once(&worker, |_, _| Ok(descriptor())) {
+            Ok(tdsearch_queue::Outcome::Empty) | Err(_) => {
+                assert!(std::time::Instant::now() < deadline, "the job never came back");
+                std::thread::sleep(Duration::from_millis(200));
+            }
+            Ok(other) => break other,
+        }
+    };
+    assert!(
+        matches!(outcome, tdsearch_queue::Outcome::Completed { job: j, .. } if j == job),
+        "{outcome:?}"
+    );
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while primary.job(job).unwrap().unwrap().state != tdsearch_queue::JobState::Done {
+        assert!(std::time::Instant::now() < deadline, "the result never reached the primary");
+        let _ = primary.apply_remote_results(Duration::from_millis(500));
+    }
+    assert_eq!(store.descriptor(shape, "suite").unwrap().unwrap(), descriptor());
+}
+
+/// The primary's sweep deletes from the bucket the meshes no shape has any more, keeps the
+/// others and the young ones; a job of a deleted shape then fails at its worker as
+/// `MeshMissing` (a reason, not a retry loop) while the others complete.
+#[test]
+#[ignore = "needs nats-server (scripts/test.sh runs it)"]
+fn nats_the_mesh_sweep_deletes_the_meshes_of_deleted_shapes_only() {
+    let server = NatsServer::start();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let store = Store::open(dir.path()).expect("open");
+    let o = options(&server, "sweep".into());
+    let primary = NatsQueue::primary(&store, o.clone()).expect("primary");
+    let (kept, kept_job) = enqueue(&primary, 1);
+    let (gone, gone_job) = enqueue(&primary, 2);
+    let hour = Duration::from_secs(3600);
+    let nothing = primary.sweep_meshes(Duration::ZERO).unwrap();
+    assert_eq!((nothing.meshes, nothing.deleted), (2, 0), "every mesh has its shape");
+    assert!(store.delete_shape(gone).unwrap());
+    let young = primary.sweep_meshes(hour).unwrap();
+    assert_eq!((young.meshes, young.deleted), (2, 0), "younger than the grace: kept");
+    let swept = primary.sweep_meshes(Duration::ZERO).unwrap();
+    assert_eq!((swept.meshes, swept.deleted), (2, 1), "the deleted shape's mesh goes");
+    assert!(swept.bytes > 0);
+    assert_eq!(primary.sweep_meshes(Duration::ZERO).unwrap().meshes, 1, "gone from the bucket");
+    let worker = NatsQueue::worker(o).expect("worker");
+    let mut outcomes = std::collections::HashMap::new();
+    for _ in 0..2 {
+        match tdsearch_queue::run_once(&worker, |_, _| Ok(descriptor())).unwrap() {
+            tdsearch_queue::Outcome::Completed { job, .. } => {
+                outcomes.insert(job, "completed".to_string());
+            }
+            tdsearch_queue::Outcome::Failed { job, reason, .. } => {
+                outcomes.insert(job, reason);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+    assert_eq!(outcomes[&kept_job], "completed");
+    let reason = &outcomes[&gone_job];
+    assert!(reason.contains("mesh is missing") && reason.contains("not in the bucket"), "{reason}");
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while primary.job(kept_job).unwrap().unwrap().state != tdsearch_queue::JobState::Done {
+        assert!(std::time::Instant::now() < deadline, "the result never reached the primary");
+        let _ = primary.apply_remote_results(Duration::from_millis(500));
+    }
+    assert_eq!(store.descriptor(kept, "suite").unwrap().unwrap(), descriptor());
+}

@@ -16,6 +16,10 @@ pub enum QueueError {
     /// reached; the message says which step.
     #[error("job transport: {0}")]
     Transport(String),
+    /// A job's mesh is not where the workers read it (deleted with its shape, or lost): the
+    /// job cannot be computed, unlike a [`QueueError::Transport`] error, which passes.
+    #[error("the mesh is missing: {0}")]
+    MeshMissing(String),
     /// This queue cannot answer: a worker-side queue of a distributed backend holds no records
     /// (the primary does).
     #[error("not available on this queue: {0}")]
@@ -31,6 +35,12 @@ impl QueueError {
     /// The data directory is read-only (see [`StoreError::is_read_only`]).
     pub fn is_read_only(&self) -> bool {
         matches!(self, QueueError::Store(e) if e.is_read_only())
+    }
+
+    /// The failure may pass: the transport could not be reached or timed out (a broker
+    /// restarting, a leader election). A job that meets one is given back, not failed.
+    pub fn is_transient(&self) -> bool {
+        matches!(self, QueueError::Transport(_))
     }
 
     /// Stored data is corrupt (see [`StoreError::is_corruption`]).

@@ -27,7 +27,10 @@ pub mod suite;
 
 pub use crate::{
     error::QueueError,
-    queue::{run_once, Applied, JobFailure, JobQueue, Outcome, DEFAULT_MAX_ATTEMPTS},
+    queue::{
+        run_claimed, run_once, Applied, JobFailure, JobQueue, MeshSweep, Outcome,
+        DEFAULT_MAX_ATTEMPTS,
+    },
     sled_queue::SledQueue,
 };
 pub use tdsearch_store::{

@@ -184,19 +184,55 @@ pub trait JobQueue: Send + Sync + std::fmt::Debug {
         let _ = wait;
         Ok(Vec::new())
     }
+
+    /// Deletes the meshes kept where workers of other processes read them (a broker's object
+    /// store) that no shape has any more, except those younger than `grace`. A queue whose
+    /// workers read the store's own mesh blobs has nothing to sweep (the store deletes a
+    /// blob with its last shape) and returns at once.
+    fn sweep_meshes(&self, grace: std::time::Duration) -> Result<MeshSweep, QueueError> {
+        let _ = grace;
+        Ok(MeshSweep::default())
+    }
+}
+
+/// What [`JobQueue::sweep_meshes`] found and did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MeshSweep {
+    /// Meshes in the bucket before the sweep.
+    pub meshes: usize,
+    /// Meshes deleted: no shape has them any more.
+    pub deleted: usize,
+    /// Their bytes.
+    pub bytes: u64,
 }
 
 /// Claims one job of `queue`, runs `compute` on its shape (whose `descriptor_id` is the job's)
 /// and mesh bytes, and records the result: the one driver of the job cycle, for every
 /// [`JobQueue`]. A [`JobFailure::Crashed`] is counted with [`JobQueue::crashed`]. A mesh that
-/// cannot be read fails the job with that reason, except when the disk is full or read-only:
-/// then the job is given back (not its fault) and the storage error returned. Does not flush.
+/// cannot be read fails the job with that reason, except when the cause is not the job's: a
+/// full or read-only disk, or a transport error that may pass ([`QueueError::is_transient`]:
+/// a broker restarting, a leader election). Then the job is given back with its attempt
+/// refunded and the error returned (for a transport error, the read's error even if giving
+/// the job back fails too: the broker then redelivers the unacknowledged claim). Does not
+/// flush.
 pub fn run_once<Q, F>(queue: &Q, compute: F) -> Result<Outcome, QueueError>
 where
     Q: JobQueue + ?Sized,
     F: FnOnce(&ShapeRecord, &[u8]) -> Result<StoredDescriptor, JobFailure>,
 {
-    let Some(Claimed { job, mut shape }) = queue.claim()? else { return Ok(Outcome::Empty) };
+    let Some(claimed) = queue.claim()? else { return Ok(Outcome::Empty) };
+    run_claimed(queue, claimed, compute)
+}
+
+/// The rest of [`run_once`] for a job already claimed from `queue`: reads its mesh, computes,
+/// records. (A test that needs the transport to fail between the claim and the mesh read
+/// claims first and stops the broker.)
+pub fn run_claimed<Q, F>(queue: &Q, claimed: Claimed, compute: F) -> Result<Outcome, QueueError>
+where
+    Q: JobQueue + ?Sized,
+    F: FnOnce(&ShapeRecord, &[u8]) -> Result<StoredDescriptor, JobFailure>,
+{
+    let Claimed { job, mut shape } = claimed;
     let (job_id, shape_id) = (job.id, shape.id);
     // The shape as this job sees it: the descriptor to compute is the job's.
     shape.descriptor_id = job.descriptor_id;
@@ -204,6 +240,12 @@ where
         Ok(bytes) => compute(&shape, &bytes),
         Err(e) if e.is_full_disk() || e.is_read_only() => {
             queue.release(job_id)?;
+            return Err(e);
+        }
+        Err(e) if e.is_transient() => {
+            // Given back now, or, when the transport is down for that too, redelivered by the
+            // broker once the claim's ack wait passes: either way the job comes back.
+            let _ = queue.release(job_id);
             return Err(e);
         }
         Err(e) => Err(JobFailure::Failed(format!("cannot read the mesh: {e}"))),
