@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 
 use tdsearch_descriptor::{compute_geometry, ComputeOptions, Descriptor, DescriptorSpec};
-use tdsearch_index::{FlatIndex, HnswIndex, IndexError};
+use tdsearch_index::{FlatIndex, IndexError};
 use tdsearch_mesh::{Geometry, Limits};
 use tdsearch_nats::{Feed, NatsOptions, NatsQueue};
 use tdsearch_queue::{
@@ -24,7 +24,7 @@ use crate::error::EngineError;
 use crate::isolate::{abort_hook, compute_stored};
 use crate::prepare::{read_canonical, PreparedMesh};
 use crate::replica::FeedRole;
-use crate::tier::{AnnOptions, SearchPath, Tier};
+use crate::tier::{obtain_graph, AnnOptions, GraphFile, GraphSource, SearchPath, Tier};
 use crate::wake::Wake;
 
 /// What [`Engine::open`] needs: where the data lives, which descriptor is computed, and the
@@ -347,6 +347,8 @@ struct EngineInner {
     limits: Limits,
     compute_exe: Option<PathBuf>,
     ann: AnnOptions,
+    /// Where the HNSW graphs are saved (`DATA_DIR/graphs`, [`GraphFile`]).
+    graph_dir: PathBuf,
     indexes: RwLock<Indexes>,
     /// Shares one exact scan among concurrent searches ([`crate::coalesce`]).
     coalescer: Coalescer,
@@ -487,6 +489,7 @@ impl Engine {
                 limits: opts.limits,
                 compute_exe: opts.compute_exe.clone(),
                 ann: opts.ann,
+                graph_dir: opts.data_dir.join("graphs"),
                 indexes: RwLock::new({
                     let mut ix = Indexes { known, collections, ..Indexes::default() };
                     for (id, m) in meta {
@@ -642,22 +645,20 @@ impl Engine {
                 let Some(t) = g.tier(&coll, &id) else { return };
                 t.exact.clone()
             };
-            let built = HnswIndex::build(
-                tdsearch_descriptor::DIM,
-                opts.params,
-                snapshot.iter(),
-                opts.build_threads,
-            );
+            // A saved graph, verified and reconciled with the snapshot, else a new one.
+            let file = GraphFile::of(&engine.inner.graph_dir, &id, &coll);
+            let built = obtain_graph(&snapshot, &opts, Some(&file));
             drop(snapshot);
             let mut g = engine.write_indexes();
             let Some(t) = g.loaded.get_mut(&id).and_then(|t| t.get_mut(&*coll)) else { return };
-            let outcome = built.and_then(|ann| t.install(ann));
+            let outcome = built.and_then(|(ann, source)| Ok((t.install(ann)?, source)));
             match outcome {
-                Ok(replayed) => tracing::info!(
+                Ok((replayed, source)) => tracing::info!(
                     descriptor = %id,
                     collection = %coll,
                     vectors = t.len(),
                     replayed,
+                    loaded = matches!(source, GraphSource::Loaded(_)),
                     secs = start.elapsed().as_secs_f64(),
                     "approximate index built"
                 ),
@@ -1364,8 +1365,10 @@ impl Engine {
             .map_err(|e| EngineError::store("deleting the collection", e))?
             .unwrap_or(0);
         let mut g = self.write_indexes();
-        for tiers in g.loaded.values_mut() {
-            tiers.remove(name);
+        for (did, tiers) in g.loaded.iter_mut() {
+            if tiers.remove(name).is_some() {
+                GraphFile::of(&self.inner.graph_dir, did, name).remove();
+            }
         }
         let gone: Vec<ShapeId> =
             g.meta.iter().filter(|(_, m)| &*m.collection == name).map(|(id, _)| *id).collect();

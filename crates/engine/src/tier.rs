@@ -10,8 +10,21 @@
 //!   logged; the finished graph replays the log under the write lock before it answers, so it
 //!   never misses a new shape nor returns a deleted one. The pause is the replay (one graph
 //!   insert, tens of microseconds, per change made during the build), never the build.
+//! - A graph is saved to the data directory after it is built ([`GraphFile`]), and at the next
+//!   start the background thread loads it instead of building ([`obtain_graph`]): the saved
+//!   graph is verified (hashes, descriptor id and collection, dimension, parameters, count;
+//!   `tdsearch_index::HnswIndex::load`), then reconciled with the snapshot of the exact index,
+//!   which the store filled: keys the store no longer has are removed, vectors that differ are
+//!   replaced, missing shapes inserted. Only then does it answer, after the same replay of the
+//!   changes logged meanwhile as a build. A file that cannot be trusted, or one so stale that
+//!   more than half the graph would change, is rebuilt, never served.
 
-use tdsearch_index::{FlatIndex, HnswIndex, HnswParams, IndexError, Neighbor};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use tdsearch_index::{
+    FlatIndex, HnswIndex, HnswParams, IndexError, Neighbor, PersistError, Reconciled,
+};
 use tdsearch_store::ShapeId;
 
 /// When and how the approximate index is built.
@@ -162,4 +175,121 @@ impl Tier {
             }
         }
     }
+}
+
+/// Where the graph of one descriptor id and collection is saved: `DIR/STEM.meta` and
+/// `DIR/STEM.GEN.usearch` (`tdsearch_index::HnswIndex::save`), the stem a hash of the tag, the
+/// tag the descriptor id and the collection (checked on load).
+#[derive(Debug, Clone)]
+pub(crate) struct GraphFile {
+    dir: PathBuf,
+    stem: String,
+    tag: Vec<u8>,
+}
+
+impl GraphFile {
+    /// The files of `collection`'s graph under `descriptor_id` in `dir`.
+    pub(crate) fn of(dir: &Path, descriptor_id: &str, collection: &str) -> Self {
+        let mut tag = Vec::with_capacity(descriptor_id.len() + collection.len() + 16);
+        tag.extend_from_slice(&(descriptor_id.len() as u64).to_le_bytes());
+        tag.extend_from_slice(descriptor_id.as_bytes());
+        tag.extend_from_slice(&(collection.len() as u64).to_le_bytes());
+        tag.extend_from_slice(collection.as_bytes());
+        GraphFile { dir: dir.to_path_buf(), stem: tdsearch_index::stem_of(&tag), tag }
+    }
+
+    /// Removes the saved graph (its collection was deleted).
+    pub(crate) fn remove(&self) {
+        tdsearch_index::remove_saved(&self.dir, &self.stem);
+    }
+
+    fn save(&self, graph: &HnswIndex<ShapeId>) {
+        let start = Instant::now();
+        match graph.save(&self.dir, &self.stem, &self.tag, ShapeId::as_u128) {
+            Ok(s) => tracing::info!(
+                file = %self.dir.join(&self.stem).display(),
+                vectors = graph.len(),
+                mb = s.bytes as f64 / 1e6,
+                secs = start.elapsed().as_secs_f64(),
+                "approximate index saved"
+            ),
+            // Not fatal: the next start builds the graph again.
+            Err(e) => tracing::warn!(error = %e, "approximate index not saved"),
+        }
+    }
+}
+
+/// How [`obtain_graph`] got its graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum GraphSource {
+    /// Built from the snapshot (no saved graph, or one that could not be used).
+    Built,
+    /// Loaded from the data directory and reconciled with the snapshot.
+    Loaded(Reconciled),
+}
+
+/// A reconciled graph is saved again when it changed by this many keys or more (1% of it, at
+/// least 1,000), so the next start reconciles little; below, the next start repeats the same
+/// small reconciliation rather than rewrite the whole file at every start.
+fn resave_after(len: usize) -> usize {
+    (len / 100).max(1000)
+}
+
+/// The graph of `snapshot` (a copy of the exact index): the saved one of `file`, verified and
+/// reconciled with the snapshot, when there is one that can be trusted and needs fewer
+/// changes than half the snapshot's size; else built on `opts.build_threads` threads and saved.
+/// Runs on the build thread with no lock held.
+///
+/// # Errors
+/// The build failed (a usearch error); a saved graph that fails is logged and rebuilt.
+pub(crate) fn obtain_graph(
+    snapshot: &FlatIndex<ShapeId>,
+    opts: &AnnOptions,
+    file: Option<&GraphFile>,
+) -> Result<(HnswIndex<ShapeId>, GraphSource), IndexError> {
+    if let Some(f) = file {
+        let start = Instant::now();
+        match HnswIndex::load(&f.dir, &f.stem, &f.tag, snapshot.dim(), opts.params, |v| {
+            ShapeId::from_u128(v)
+        }) {
+            Ok(mut graph) => {
+                let loaded = start.elapsed().as_secs_f64();
+                match graph.reconcile(snapshot, opts.build_threads, snapshot.len() / 2) {
+                    Ok(Some(r)) => {
+                        tracing::info!(
+                            vectors = graph.len(),
+                            removed = r.removed,
+                            inserted = r.inserted,
+                            replaced = r.replaced,
+                            load_secs = loaded,
+                            secs = start.elapsed().as_secs_f64(),
+                            "saved approximate index loaded and reconciled with the store"
+                        );
+                        if r.changes() >= resave_after(graph.len()) {
+                            f.save(&graph);
+                        }
+                        return Ok((graph, GraphSource::Loaded(r)));
+                    }
+                    Ok(None) => tracing::info!(
+                        saved = graph.len(),
+                        vectors = snapshot.len(),
+                        "saved approximate index too far behind the store; building a new one"
+                    ),
+                    Err(e) => tracing::warn!(
+                        error = %e,
+                        "reconciling the saved approximate index failed; building a new one"
+                    ),
+                }
+            }
+            Err(PersistError::Missing) => {}
+            Err(e) => {
+                tracing::warn!(error = %e, "saved approximate index not used; building a new one")
+            }
+        }
+    }
+    let graph = HnswIndex::build(snapshot.dim(), opts.params, snapshot.iter(), opts.build_threads)?;
+    if let Some(f) = file {
+        f.save(&graph);
+    }
+    Ok((graph, GraphSource::Built))
 }

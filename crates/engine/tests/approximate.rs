@@ -18,12 +18,24 @@ const N: usize = 2000;
 /// `N` ready shapes with clustered 128-d descriptors: label `rare` on 1 in 100, else `even` or
 /// `odd` (half each).
 fn seed(dir: &std::path::Path, descriptor_id: &str) -> Vec<ShapeId> {
+    add_shapes(dir, descriptor_id, 0..N, 11)
+}
+
+/// Ready shapes `range` (distinct meshes per number) written straight to the store, as
+/// [`seed`] does, their vectors drawn around the same 40 centres with `seed`'s noise.
+fn add_shapes(
+    dir: &std::path::Path,
+    descriptor_id: &str,
+    range: std::ops::Range<usize>,
+    seed: u64,
+) -> Vec<ShapeId> {
     let store = Store::open(dir).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut centre_rng = ChaCha8Rng::seed_from_u64(11);
     let centres: Vec<Vec<f32>> =
-        (0..40).map(|_| (0..128).map(|_| rng.random_range(0.0..1.0)).collect()).collect();
+        (0..40).map(|_| (0..128).map(|_| centre_rng.random_range(0.0..1.0)).collect()).collect();
+    let mut rng = if seed == 11 { centre_rng } else { ChaCha8Rng::seed_from_u64(seed) };
     let mut ids = Vec::new();
-    for i in 0..N {
+    for i in range {
         let bytes = format!("OFF\n3 1 0\n0 0 0\n{i} 0 0\n0 1 0\n3 0 1 2\n").into_bytes();
         let hash = ContentHash::of(&bytes);
         store.put_mesh_blob(&hash, &bytes).unwrap();
@@ -189,4 +201,206 @@ fn concurrent_exact_searches_share_scans_and_answer_as_alone() {
             });
         }
     });
+}
+
+/// The files of the saved graphs (`DATA_DIR/graphs`), sorted: a new save has a new `.usearch`
+/// name, so an unchanged list means the graph was loaded, not built again.
+fn graph_files(dir: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir.join("graphs"))
+        .map(|r| r.map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect())
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// [`Engine::open`], waiting (up to 10 s) while the store is still held by the engine of the
+/// previous step, whose background graph thread may be returning.
+fn reopen(opts: &EngineOptions) -> Engine {
+    let start = Instant::now();
+    loop {
+        match Engine::open(opts) {
+            Ok(e) => return e,
+            Err(e)
+                if start.elapsed() < Duration::from_secs(10)
+                    && e.to_string().contains("in use") =>
+            {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+}
+
+/// The graph's answers (ids and distances) for `queries`.
+fn answers(engine: &Engine, queries: &[ShapeId]) -> Vec<Vec<(ShapeId, f32)>> {
+    queries
+        .iter()
+        .map(|q| {
+            let (_, a) = engine.similar_where(*q, 10, &HitFilter::default()).unwrap();
+            assert_eq!(a.path, SearchPath::Approximate);
+            a.hits.iter().map(|h| (h.id, h.distance)).collect()
+        })
+        .collect()
+}
+
+/// recall@10 of the graph against `exact=true` over `queries`.
+fn recall(engine: &Engine, queries: &[ShapeId]) -> f64 {
+    let (mut found, mut total) = (0usize, 0usize);
+    for q in queries {
+        let (_, approx) = engine.similar_where(*q, 10, &HitFilter::default()).unwrap();
+        assert_eq!(approx.path, SearchPath::Approximate);
+        let exact = HitFilter { exact: true, ..HitFilter::default() };
+        let (_, truth) = engine.similar_where(*q, 10, &exact).unwrap();
+        found += approx.hits.iter().filter(|h| truth.hits.iter().any(|t| t.id == h.id)).count();
+        total += truth.hits.len();
+    }
+    found as f64 / total as f64
+}
+
+/// A graph saved after its build is loaded at the next start (no rebuild: the same files, the
+/// same answers); deletes and inserts made after the save (through the engine, through the
+/// store while no engine ran, and while the saved graph loads) are reconciled: a deleted shape
+/// is never returned, a new one is found.
+#[test]
+fn the_saved_graph_is_loaded_at_restart_and_reconciled_with_the_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
+    let ids = seed(dir.path(), &opts.spec.id());
+    let opts =
+        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    let queries: Vec<ShapeId> = ids.iter().skip(1).step_by(37).copied().collect();
+    let before = {
+        let engine = reopen(&opts);
+        wait_for_graph(&engine);
+        answers(&engine, &queries)
+    };
+    let saved = graph_files(dir.path());
+    assert_eq!(saved.len(), 2, "one manifest and one graph file: {saved:?}");
+
+    // Restart, nothing changed: the saved graph answers, exactly as before.
+    let mut deleted: Vec<(ShapeId, Vec<f32>)> = Vec::new();
+    {
+        let engine = reopen(&opts);
+        wait_for_graph(&engine);
+        assert_eq!(answers(&engine, &queries), before);
+        assert_eq!(graph_files(dir.path()), saved, "the graph was built again");
+        // Deleted after the save, through the engine.
+        for id in ids.iter().skip(5).step_by(50) {
+            deleted.push((*id, engine.query_of(*id).unwrap().1));
+            assert!(engine.delete(*id).unwrap());
+        }
+    }
+    // Changed while no engine ran: deleted from the store, and new shapes.
+    {
+        let engine = reopen(&EngineOptions {
+            ann: AnnOptions { min_vectors: 0, ..opts.ann },
+            ..opts.clone()
+        });
+        for id in ids.iter().skip(7).step_by(50) {
+            deleted.push((*id, engine.query_of(*id).unwrap().1));
+        }
+    }
+    {
+        let store = Store::open(dir.path()).unwrap();
+        for (id, _) in deleted.iter().skip(40) {
+            assert!(store.delete_shape(*id).unwrap());
+        }
+        store.flush().unwrap();
+    }
+    let added = add_shapes(dir.path(), &opts.spec.id(), N..N + 30, 12);
+
+    let engine = reopen(&opts);
+    // Deleted while the saved graph loads (most likely): replayed from the log.
+    for id in ids.iter().skip(9).step_by(50) {
+        deleted.push((*id, engine.query_of(*id).unwrap().1));
+        assert!(engine.delete(*id).unwrap());
+    }
+    wait_for_graph(&engine);
+    let spec = engine.spec_id().to_owned();
+    let gone: std::collections::HashSet<ShapeId> = deleted.iter().map(|(id, _)| *id).collect();
+    assert_eq!(gone.len(), 120);
+    for (id, v) in &deleted {
+        // Its own vector as the query: it would be the nearest if the graph still held it.
+        let hits = engine.search(&spec, v, 10, None).unwrap();
+        assert_eq!(hits.len(), 10);
+        assert!(hits.iter().all(|h| !gone.contains(&h.id)), "deleted shape {id} was returned");
+    }
+    for id in &added {
+        let (_, v) = engine.query_of(*id).unwrap();
+        let hits = engine.search(&spec, &v, 10, None).unwrap();
+        assert_eq!((hits[0].id, hits[0].distance), (*id, 0.0), "a shape added after the save");
+    }
+    let live: Vec<ShapeId> = queries.iter().filter(|q| !gone.contains(q)).copied().collect();
+    let r = recall(&engine, &live);
+    eprintln!("recall@10 after reconciling: {r:.4}");
+    assert!(r >= 0.99, "recall@10 {r}");
+    // 150 changes, fewer than the 1,000 that make a reconciled graph worth saving again.
+    assert_eq!(graph_files(dir.path()), saved);
+}
+
+/// A saved graph that cannot be trusted (damaged, built with other parameters, or not a
+/// manifest at all) is never served: it is built again, answers with recall, and saved anew.
+#[test]
+fn a_damaged_or_mismatched_saved_graph_is_rebuilt() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
+    let ids = seed(dir.path(), &opts.spec.id());
+    let opts =
+        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    let queries: Vec<ShapeId> = ids.iter().step_by(23).copied().collect();
+    drop({
+        let engine = reopen(&opts);
+        wait_for_graph(&engine);
+        eprintln!("built: recall@10 {:.4}", recall(&engine, &queries));
+        engine
+    });
+    let graphs = dir.path().join("graphs");
+    let mut files = graph_files(dir.path());
+    type Damage<'a> = &'a dyn Fn(&[String]);
+    let damage: [Damage<'_>; 3] = [
+        // Bytes of the graph file flipped.
+        &|f: &[String]| {
+            let p = graphs.join(f.iter().find(|n| n.ends_with(".usearch")).unwrap());
+            let mut b = std::fs::read(&p).unwrap();
+            let mid = b.len() / 2;
+            b[mid..mid + 64].iter_mut().for_each(|x| *x ^= 0xa5);
+            std::fs::write(&p, b).unwrap();
+        },
+        // The manifest truncated.
+        &|f: &[String]| {
+            let p = graphs.join(f.iter().find(|n| n.ends_with(".meta")).unwrap());
+            let b = std::fs::read(&p).unwrap();
+            std::fs::write(&p, &b[..b.len() / 3]).unwrap();
+        },
+        // Not a manifest.
+        &|f: &[String]| {
+            let p = graphs.join(f.iter().find(|n| n.ends_with(".meta")).unwrap());
+            std::fs::write(&p, vec![7u8; 4096]).unwrap();
+        },
+    ];
+    for (i, damage) in damage.iter().enumerate() {
+        damage(&files);
+        let engine = reopen(&opts);
+        wait_for_graph(&engine);
+        let r = recall(&engine, &queries);
+        eprintln!("damage {i}: rebuilt, recall@10 {r:.4}");
+        // A graph built on two threads while other tests load the CPU varies (0.975 seen once
+        // here, 0.999-1.0 alone); a damaged file served would answer far worse, or crash.
+        assert!(r >= 0.95, "damage {i}: recall@10 {r}");
+        let now = graph_files(dir.path());
+        assert_ne!(now, files, "damage {i}: the damaged graph was not replaced");
+        assert_eq!(now.len(), 2, "{now:?}");
+        files = now;
+    }
+    // Other construction parameters than the saved graph's: rebuilt too.
+    let m8 = EngineOptions {
+        ann: AnnOptions {
+            params: tdsearch_index::HnswParams { connectivity: 8, ..opts.ann.params },
+            ..opts.ann
+        },
+        ..opts.clone()
+    };
+    let engine = reopen(&m8);
+    wait_for_graph(&engine);
+    assert_ne!(graph_files(dir.path()), files, "a graph of M = 16 was served as M = 8");
 }

@@ -42,18 +42,18 @@ impl Default for HnswParams {
 
 /// Search contexts usearch reserves: each concurrent call needs one ("Reserve capacity ahead
 /// of searches!" otherwise). More callers than this wait for one ([`Contexts`]).
-const CONTEXTS: usize = 64;
+pub(crate) const CONTEXTS: usize = 64;
 
 /// A counting semaphore of usearch thread contexts: a server's blocking pool can run far more
 /// searches at once than any fixed number of contexts.
 #[derive(Debug)]
-struct Contexts {
+pub(crate) struct Contexts {
     free: Mutex<usize>,
     freed: Condvar,
 }
 
 impl Contexts {
-    fn new(n: usize) -> Self {
+    pub(crate) fn new(n: usize) -> Self {
         Contexts { free: Mutex::new(n), freed: Condvar::new() }
     }
 
@@ -79,13 +79,13 @@ impl Contexts {
 
 /// An HNSW graph over `dim`-dimensional `f32` vectors.
 pub struct HnswIndex<K> {
-    dim: usize,
-    params: HnswParams,
-    index: Index,
-    contexts: Contexts,
-    slot_of: HashMap<K, u64>,
-    key_of: HashMap<u64, K>,
-    next_slot: u64,
+    pub(crate) dim: usize,
+    pub(crate) params: HnswParams,
+    pub(crate) index: Index,
+    pub(crate) contexts: Contexts,
+    pub(crate) slot_of: HashMap<K, u64>,
+    pub(crate) key_of: HashMap<u64, K>,
+    pub(crate) next_slot: u64,
 }
 
 impl<K> std::fmt::Debug for HnswIndex<K> {
@@ -98,8 +98,21 @@ impl<K> std::fmt::Debug for HnswIndex<K> {
     }
 }
 
-fn usearch_error(e: impl std::fmt::Display) -> IndexError {
+pub(crate) fn usearch_error(e: impl std::fmt::Display) -> IndexError {
     IndexError::Engine(e.to_string())
+}
+
+/// usearch's options for `dim`-dimensional f32 vectors under squared L2.
+pub(crate) fn options(dim: usize, params: HnswParams) -> IndexOptions {
+    IndexOptions {
+        dimensions: dim,
+        metric: MetricKind::L2sq,
+        quantization: ScalarKind::F32,
+        connectivity: params.connectivity,
+        expansion_add: params.expansion_add,
+        expansion_search: params.expansion_search,
+        multi: false,
+    }
 }
 
 impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
@@ -109,16 +122,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     /// [`IndexError::Engine`] if usearch cannot create the index.
     pub fn new(dim: usize, params: HnswParams) -> Result<Self, IndexError> {
         let dim = dim.max(1);
-        let opts = IndexOptions {
-            dimensions: dim,
-            metric: MetricKind::L2sq,
-            quantization: ScalarKind::F32,
-            connectivity: params.connectivity,
-            expansion_add: params.expansion_add,
-            expansion_search: params.expansion_search,
-            multi: false,
-        };
-        let index = Index::new(&opts).map_err(usearch_error)?;
+        let index = Index::new(&options(dim, params)).map_err(usearch_error)?;
         index.reserve_capacity_and_threads(1024, CONTEXTS).map_err(usearch_error)?;
         Ok(HnswIndex {
             dim,
@@ -146,19 +150,47 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     {
         let mut ix = Self::new(dim, params)?;
         let items: Vec<(K, &[f32])> = items.collect();
-        for (_, v) in &items {
-            check(ix.dim, v)?;
+        ix.insert_many(&items, threads)?;
+        Ok(ix)
+    }
+
+    /// Inserts or replaces many vectors on `threads` threads (a build, or the shapes a saved
+    /// graph is missing).
+    ///
+    /// # Errors
+    /// A vector of the wrong length or non-finite (nothing is inserted then), or a usearch
+    /// failure (some of `items` may then be absent: the caller must not serve this graph).
+    pub fn insert_many(&mut self, items: &[(K, &[f32])], threads: usize) -> Result<(), IndexError>
+    where
+        K: Send + Sync,
+    {
+        for (_, v) in items {
+            check(self.dim, v)?;
+        }
+        for (key, _) in items {
+            self.remove(*key);
         }
         let threads = threads.clamp(1, CONTEXTS);
-        ix.index
-            .reserve_capacity_and_threads(items.len().max(1024), CONTEXTS)
-            .map_err(usearch_error)?;
-        for (slot, (key, _)) in items.iter().enumerate() {
-            ix.slot_of.insert(*key, slot as u64);
-            ix.key_of.insert(slot as u64, *key);
+        let wanted = self.index.size() + items.len();
+        if wanted > self.index.capacity() {
+            self.index
+                .reserve_capacity_and_threads(wanted.max(1024), CONTEXTS)
+                .map_err(usearch_error)?;
         }
-        ix.next_slot = items.len() as u64;
-        let index = &ix.index;
+        let first = self.next_slot;
+        // A key given twice keeps its last vector: the earlier slot is forgotten at once and
+        // removed from the graph after the inserts.
+        let mut repeated = Vec::new();
+        for (i, (key, _)) in items.iter().enumerate() {
+            let slot = first + i as u64;
+            if let Some(earlier) = self.slot_of.insert(*key, slot) {
+                self.key_of.remove(&earlier);
+                repeated.push(earlier);
+            }
+            self.key_of.insert(slot, *key);
+        }
+        self.next_slot += items.len() as u64;
+        let index = &self.index;
         let chunk = items.len().div_ceil(threads).max(1);
         std::thread::scope(|s| -> Result<(), IndexError> {
             let handles: Vec<_> = items
@@ -167,7 +199,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
                 .map(|(c, part)| {
                     s.spawn(move || -> Result<(), IndexError> {
                         for (i, (_, v)) in part.iter().enumerate() {
-                            index.add((c * chunk + i) as u64, v).map_err(usearch_error)?;
+                            index.add(first + (c * chunk + i) as u64, v).map_err(usearch_error)?;
                         }
                         Ok(())
                     })
@@ -179,7 +211,28 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             }
             Ok(())
         })?;
-        Ok(ix)
+        for slot in repeated {
+            if let Err(e) = self.index.remove(slot) {
+                tracing_free_warn(&e.to_string());
+            }
+        }
+        Ok(())
+    }
+
+    /// The vector the graph holds for `key` (as usearch stores it: f32, so equal to the one
+    /// inserted).
+    pub fn vector(&self, key: K) -> Option<Vec<f32>> {
+        let slot = *self.slot_of.get(&key)?;
+        let mut v = vec![0.0f32; self.dim];
+        match self.index.get(slot, &mut v) {
+            Ok(1) => Some(v),
+            _ => None,
+        }
+    }
+
+    /// Every key, in no order.
+    pub fn keys(&self) -> impl Iterator<Item = K> + '_ {
+        self.slot_of.keys().copied()
     }
 
     /// The parameters.

@@ -1,5 +1,8 @@
-//! Top-k L2 nearest neighbours over fixed-length f32 vectors, in memory, with no I/O: an exact
-//! scan ([`FlatIndex`]) and an approximate HNSW graph ([`HnswIndex`], usearch).
+//! Top-k L2 nearest neighbours over fixed-length f32 vectors, in memory: an exact scan
+//! ([`FlatIndex`]) and an approximate HNSW graph ([`HnswIndex`], usearch). The one piece of
+//! file I/O is a graph's save and load ([`HnswIndex::save`], [`HnswIndex::load`], crash-safe
+//! and verified, `persist.rs`), with [`HnswIndex::reconcile`] to bring a loaded graph up to date
+//! with the exact index's vectors.
 //!
 //! [`VectorIndex`] is what a caller needs of an index (insert, remove, top-k search with an
 //! exclusion and a filter predicate, length, memory); [`AnyIndex`] holds one implementation
@@ -26,11 +29,13 @@ mod distance;
 mod flat;
 mod gemm;
 mod hnsw;
+mod persist;
 mod vector_index;
 
 pub use crate::{
     distance::l2_squared,
     flat::{Answers, BatchStats, FlatIndex, IndexError, Neighbor},
     hnsw::{HnswIndex, HnswParams},
+    persist::{remove_saved, stem_of, PersistError, Reconciled, Saved},
     vector_index::{AnyIndex, VectorIndex},
 };
