@@ -34,6 +34,11 @@ const RESULT_BATCH: usize = 64;
 const CLAIM_WAIT: Duration = Duration::from_millis(100);
 /// How often an empty result consumer is asked again while waiting.
 const RESULT_POLL: Duration = Duration::from_millis(50);
+/// How long a bucket object read may wait for its first answer, and then for its bytes beyond
+/// one second per [`OBJECT_READ_RATE`] (a timeout is a transport error: the job is given back).
+const OBJECT_READ_TIMEOUT: Duration = Duration::from_secs(30);
+/// The slowest transfer rate (bytes a second) an object read is allowed before it times out.
+const OBJECT_READ_RATE: usize = 4 << 20;
 /// Pending jobs read per page when reconciling the records with the streams.
 const RECONCILE_PAGE: usize = 256;
 /// Deliveries, as a multiple of `max_attempts`, after which a job is failed although no crash
@@ -60,11 +65,14 @@ pub struct NatsOptions {
     pub max_attempts: u32,
     /// Connection timeout.
     pub connect_timeout: Duration,
+    /// How long a worker keeps trying to read a job's mesh, or to publish its result, through
+    /// transport errors (a leader election takes seconds) before it gives the job back.
+    pub patience: Duration,
 }
 
 impl NatsOptions {
     /// Defaults for `urls`: prefix `tdsearch`, 30 s ack wait, 1 replica, the queue crate's
-    /// [`DEFAULT_MAX_ATTEMPTS`].
+    /// [`DEFAULT_MAX_ATTEMPTS`], 60 s patience.
     pub fn new(urls: Vec<String>) -> NatsOptions {
         NatsOptions {
             urls,
@@ -73,6 +81,7 @@ impl NatsOptions {
             replicas: 1,
             max_attempts: DEFAULT_MAX_ATTEMPTS,
             connect_timeout: Duration::from_secs(5),
+            patience: Duration::from_secs(60),
         }
     }
 
@@ -397,6 +406,33 @@ impl NatsQueue {
         .map_err(tr("publishing a job"))
     }
 
+    /// [`NatsQueue::publish_result`], tried again through transport errors: a computed result
+    /// is worth keeping through a leader election rather than computing the job again.
+    fn publish_result_patiently(&self, result: &ResultMsg) -> Result<(), QueueError> {
+        self.patiently("publishing a result", || self.publish_result(result))
+    }
+
+    /// `op`, tried again while it fails on the transport ([`QueueError::is_transient`]) for up
+    /// to [`NatsOptions::patience`], with pauses from 0.1 s doubling to 2 s.
+    fn patiently<T>(
+        &self,
+        what: &str,
+        mut op: impl FnMut() -> Result<T, QueueError>,
+    ) -> Result<T, QueueError> {
+        let deadline = Instant::now() + self.inner.opts.patience;
+        let mut pause = Duration::from_millis(100);
+        loop {
+            match op() {
+                Err(e) if e.is_transient() && Instant::now() + pause < deadline => {
+                    tracing::warn!(error = %e, "{what}; trying again");
+                    std::thread::sleep(pause);
+                    pause = (pause * 2).min(Duration::from_secs(2));
+                }
+                other => return other,
+            }
+        }
+    }
+
     /// Publishes a worker's result and waits until it is stored; results larger than one
     /// message go to the bucket first.
     fn publish_result(&self, result: &ResultMsg) -> Result<(), QueueError> {
@@ -468,11 +504,27 @@ impl NatsQueue {
             }
             f
         } else {
-            let Some(h) = &held else { return Ok(Finish::Dropped) };
+            let Some(h) = held else { return Ok(Finish::Dropped) };
             let descriptor_id = h.job.descriptor_id.clone();
-            let attempts = h.attempts;
-            self.publish_result(&ResultMsg { job, shape, descriptor_id, outcome, attempts })?;
-            Finish::Applied { shape_updated: false }
+            let result = ResultMsg { job, shape, descriptor_id, outcome, attempts: h.attempts };
+            // Held again while the result is published, so its progress signs go on and a
+            // publish retried through a leader election does not make JetStream hand the job
+            // to another worker meanwhile.
+            self.held().insert(job, h);
+            let published = self.publish_result_patiently(&result);
+            let held = self.held().remove(&job);
+            if let Err(e) = published {
+                // Asked to redeliver now rather than after ack_wait (if the transport still
+                // fails, it is redelivered then anyway).
+                if let Some(h) = held {
+                    self.ack(&h.msg, AckKind::Nak(None));
+                }
+                return Err(e);
+            }
+            if let Some(h) = held {
+                self.ack(&h.msg, AckKind::Ack);
+            }
+            return Ok(Finish::Applied { shape_updated: false });
         };
         if let Some(h) = held {
             self.ack(&h.msg, AckKind::Ack);
@@ -545,12 +597,23 @@ impl NatsQueue {
         }
     }
 
-    /// An object of the bucket, whole.
+    /// An object of the bucket, whole, or an error within [`OBJECT_READ_TIMEOUT`] plus a
+    /// second per [`OBJECT_READ_RATE`] bytes. The bound matters: an object read is a consumer
+    /// on the bucket's stream, and one whose server died mid-read could wait for chunks that
+    /// never come while the held job's progress signs keep JetStream from redelivering it.
     fn read_object(&self, name: &str) -> Result<Vec<u8>, async_nats::Error> {
+        use tokio::time::timeout;
         self.run(async {
-            let mut o = self.inner.jet.meshes.get(name).await?;
-            let mut buf = Vec::with_capacity(o.info.size);
-            o.read_to_end(&mut buf).await?;
+            let mut o = timeout(OBJECT_READ_TIMEOUT, self.inner.jet.meshes.get(name))
+                .await
+                .map_err(|_| format!("no answer for {name} within {OBJECT_READ_TIMEOUT:?}"))??;
+            let size = o.info.size;
+            let allowed =
+                OBJECT_READ_TIMEOUT + Duration::from_secs((size / OBJECT_READ_RATE) as u64);
+            let mut buf = Vec::with_capacity(size);
+            timeout(allowed, o.read_to_end(&mut buf))
+                .await
+                .map_err(|_| format!("{name} ({size} bytes) not read within {allowed:?}"))??;
             Ok(buf)
         })
     }
@@ -688,15 +751,19 @@ impl JobQueue for NatsQueue {
             return local.mesh_bytes(shape);
         }
         use async_nats::jetstream::object_store::{GetError, GetErrorKind};
-        self.read_object(&mesh_object(&shape.mesh_hash)).map_err(|e| {
-            match e.downcast_ref::<GetError>().map(GetError::kind) {
-                // Deleted with its shape (the bucket sweep) or never put: not worth a retry.
-                Some(GetErrorKind::NotFound) => QueueError::MeshMissing(format!(
-                    "mesh {} is not in the bucket {}-meshes",
-                    shape.mesh_hash, self.inner.opts.prefix
-                )),
-                _ => QueueError::Transport(format!("reading the mesh from the bucket: {e}")),
-            }
+        // Tried again through transport errors (the claim is held meanwhile, its progress
+        // signs going on), so a leader election costs a pause, not a redelivery.
+        self.patiently("reading a mesh", || {
+            self.read_object(&mesh_object(&shape.mesh_hash)).map_err(|e| {
+                match e.downcast_ref::<GetError>().map(GetError::kind) {
+                    // Deleted with its shape (the bucket sweep) or never put: not worth a retry.
+                    Some(GetErrorKind::NotFound) => QueueError::MeshMissing(format!(
+                        "mesh {} is not in the bucket {}-meshes",
+                        shape.mesh_hash, self.inner.opts.prefix
+                    )),
+                    _ => QueueError::Transport(format!("reading the mesh from the bucket: {e}")),
+                }
+            })
         })
     }
 

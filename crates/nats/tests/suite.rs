@@ -169,7 +169,8 @@ fn nats_a_mesh_read_that_fails_on_the_transport_requeues_the_job() {
     let mut server = NatsServer::start();
     let dir = tempfile::tempdir().expect("tempdir");
     let store = Store::open(dir.path()).expect("open");
-    let o = options(&server, "blip".into());
+    let mut o = options(&server, "blip".into());
+    o.patience = Duration::from_secs(2);
     let primary = NatsQueue::primary(&store, o.clone()).expect("primary");
     let (shape, job) = enqueue(&primary, 7);
     let worker = NatsQueue::worker(o.clone()).expect("worker");
