@@ -1431,11 +1431,6 @@ impl Engine {
         g.collections.insert(record.name.clone(), record);
     }
 
-    /// Waits (on the feed thread) for a write that queues work, or `timeout`.
-    pub(crate) fn wait_for_change(&self, timeout: Duration) {
-        self.inner.wake.wait(timeout);
-    }
-
     /// Waits (on a worker thread) for work or the polling interval.
     pub(crate) fn wait_for_work(&self, timeout: Duration) {
         self.inner.wake.wait(timeout);

@@ -20,7 +20,8 @@ use crate::replica::FeedRole;
 
 /// How long an idle worker sleeps before polling the queue again (it is also woken on submit).
 const POLL_INTERVAL: Duration = Duration::from_millis(500);
-/// How often the feed publisher looks at an empty change log (it is also woken by writes).
+/// How often the feed publisher looks at an empty change log (it is woken by every entry
+/// logged; this is the fallback).
 const FEED_POLL: Duration = Duration::from_millis(50);
 /// How long a stopping primary keeps publishing what its change log still holds.
 const FEED_FINAL_DRAIN: Duration = Duration::from_secs(2);
@@ -164,8 +165,10 @@ fn record_remote_results(engine: &Engine) {
 /// more (for at most [`FEED_FINAL_DRAIN`]) so a graceful stop leaves nothing unpublished.
 fn publish_feed(engine: &Engine) {
     while !engine.stopping() {
+        // Read before the round: a change logged during it does not wait for the poll.
+        let generation = engine.store().log_generation();
         if feed_round("publishing the feed", || engine.publish_changes()) == Some(0) {
-            engine.wait_for_change(FEED_POLL);
+            engine.store().wait_for_logged_change(generation, FEED_POLL);
         }
     }
     let deadline = Instant::now() + FEED_FINAL_DRAIN;

@@ -82,6 +82,20 @@ pub(crate) struct Noted<'a> {
     what: Option<Changed>,
 }
 
+/// The change log's doorbell: a count of entries written and a condition variable.
+#[derive(Debug, Default)]
+pub(crate) struct LogSignal {
+    count: std::sync::Mutex<u64>,
+    changed: std::sync::Condvar,
+}
+
+impl LogSignal {
+    fn bump(&self) {
+        *self.count.lock().unwrap_or_else(|e| e.into_inner()) += 1;
+        self.changed.notify_all();
+    }
+}
+
 impl Drop for Noted<'_> {
     fn drop(&mut self) {
         if let Some(w) = self.what.take() {
@@ -265,7 +279,23 @@ impl Store {
         }
         let seq = i.db.generate_id()?;
         i.replication.insert([LOG, &seq.to_be_bytes()[..]].concat(), what.key())?;
+        i.logged.bump();
         Ok(())
+    }
+
+    /// A counter of the change-log entries written by this process: read it before draining
+    /// the log, then [`Store::wait_for_logged_change`] after that value.
+    pub fn log_generation(&self) -> u64 {
+        *self.inner.logged.count.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Waits until an entry is logged after `generation` (as [`Store::log_generation`] read
+    /// it), or `timeout`: how the feed publisher wakes for a change at once instead of
+    /// polling. Returns at once if one was logged since.
+    pub fn wait_for_logged_change(&self, generation: u64, timeout: std::time::Duration) {
+        let s = &self.inner.logged;
+        let g = s.count.lock().unwrap_or_else(|e| e.into_inner());
+        let _ = s.changed.wait_timeout_while(g, timeout, |now| *now == generation);
     }
 
     /// Logs `what` now and again when the returned guard is dropped (after the change's

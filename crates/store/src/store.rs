@@ -47,6 +47,8 @@ pub(crate) struct Inner {
     pub(crate) replication: sled::Tree,
     /// Whether writers log their changes (`crate::replication`).
     pub(crate) change_log: AtomicBool,
+    /// Bumped (and waiters woken) whenever a change-log entry is written.
+    pub(crate) logged: crate::replication::LogSignal,
     pub(crate) blobs: Blobs,
     /// Number of entries in `pending`, kept in memory (sled's `Tree::len` is O(n)): counted once at
     /// open, then moved by the delta each committed transaction reports.
@@ -109,6 +111,7 @@ impl Store {
             inflight: t(tree::INFLIGHT)?,
             replication: t(tree::REPLICATION)?,
             change_log: AtomicBool::new(false),
+            logged: Default::default(),
             blobs: Blobs::open(dir.join("meshes"))?,
             pending_count: AtomicI64::new(0),
             shape_count: AtomicI64::new(0),

@@ -188,3 +188,31 @@ fn a_state_import_needs_its_mesh_and_refuses_damaged_bytes() {
     replica.import_shape(&ShapeState::decode(&bytes).unwrap()).unwrap();
     assert_eq!(replica.shape(a).unwrap(), primary.shape(a).unwrap());
 }
+
+/// A waiter on the change log is woken by the next logged change (the feed publisher waits so
+/// instead of polling), and returns at once when one was logged after the generation it read.
+#[test]
+fn a_logged_change_wakes_the_waiting_publisher() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    store.enable_change_log().unwrap();
+    let (id, _) = enqueue(&store, 1, None);
+    let before = store.log_generation();
+    let waiter = {
+        let store = store.clone();
+        std::thread::spawn(move || {
+            let t0 = std::time::Instant::now();
+            store.wait_for_logged_change(before, std::time::Duration::from_secs(60));
+            t0.elapsed()
+        })
+    };
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    let edit = ShapeEdit { label: Some(Some("woken".into())), ..Default::default() };
+    store.edit_shape(id, &edit).unwrap();
+    let waited = waiter.join().unwrap();
+    assert!(waited < std::time::Duration::from_secs(30), "woken by the edit, not the timeout");
+    assert!(store.log_generation() > before);
+    let t0 = std::time::Instant::now();
+    store.wait_for_logged_change(before, std::time::Duration::from_secs(60));
+    assert!(t0.elapsed() < std::time::Duration::from_secs(30), "a change since: no wait");
+}
