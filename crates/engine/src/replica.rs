@@ -240,7 +240,20 @@ impl Engine {
                 if !store.has_mesh_blob(&hash).map_err(store_err("checking a mesh"))? {
                     let mesh = match &e.mesh {
                         Some(m) => m.clone(),
-                        None => feed.mesh(&hash).map_err(feed_err("copying a mesh"))?,
+                        None => match feed.mesh(&hash) {
+                            Ok(m) => m,
+                            // A stale state: the shape changed or was deleted since (its mesh
+                            // then swept from the bucket); the newer message comes later in
+                            // the feed, so this one is skipped rather than retried for ever.
+                            Err(err) => match feed.latest_seq(&e.subject) {
+                                Ok(Some(newer)) if newer > e.seq => {
+                                    tracing::info!(seq = e.seq, newer, shape = %id,
+                                        "a superseded feed state whose mesh is gone skipped");
+                                    return Ok(());
+                                }
+                                _ => return Err(feed_err("copying a mesh")(err)),
+                            },
+                        },
                     };
                     if ContentHash::of(&mesh) != hash {
                         return Err(EngineError::Config(format!(

@@ -285,6 +285,22 @@ impl Feed {
         }
     }
 
+    /// The sequence of the latest message on one subject, if any: a reader holding an older
+    /// one knows a newer state (or a tombstone) of that entity follows in the feed.
+    ///
+    /// # Errors
+    /// [`QueueError::Transport`].
+    pub fn latest_seq(&self, about: &FeedSubject) -> Result<Option<u64>, QueueError> {
+        let subject = self.subject(about);
+        match self.run(self.inner.stream.get_last_raw_message_by_subject(&subject)) {
+            Ok(m) => Ok(Some(m.sequence)),
+            Err(e) if e.kind() == jetstream::stream::LastRawMessageErrorKind::NoMessageFound => {
+                Ok(None)
+            }
+            Err(e) => Err(QueueError::Transport(format!("reading the feed's {subject}: {e}"))),
+        }
+    }
+
     /// Up to `max` messages after sequence `after`, in stream order, waiting up to `wait` for
     /// the first. Consecutive calls continue one ordered consumer; a call with another
     /// `after` starts a new one there.

@@ -257,3 +257,24 @@ fn nats_the_mesh_sweep_deletes_the_meshes_of_deleted_shapes_only() {
     }
     assert_eq!(store.descriptor(kept, "suite").unwrap().unwrap(), descriptor());
 }
+
+/// The feed says when a state was superseded: `latest_seq` of an entity is its newest
+/// message's sequence (a tombstone included), so a replica holding an older state whose mesh
+/// was swept since skips it instead of retrying it for ever.
+#[test]
+#[ignore = "needs nats-server (scripts/test.sh runs it)"]
+fn nats_the_feed_tells_a_superseded_state_from_the_latest() {
+    use tdsearch_nats::{Feed, FeedSubject};
+    let server = NatsServer::start();
+    let feed = Feed::connect(options(&server, "stale".into())).expect("feed");
+    let shape = FeedSubject::Shape(tdsearch_queue::ShapeId::random());
+    assert_eq!(feed.latest_seq(&shape).unwrap(), None, "nothing published yet");
+    let first = feed.publish(&shape, Some(b"state one"), None).unwrap();
+    assert_eq!(feed.latest_seq(&shape).unwrap(), Some(first));
+    let other = FeedSubject::Shape(tdsearch_queue::ShapeId::random());
+    let unrelated = feed.publish(&other, Some(b"another shape"), None).unwrap();
+    assert_eq!(feed.latest_seq(&shape).unwrap(), Some(first), "another entity's message");
+    let tombstone = feed.publish(&shape, None, None).unwrap();
+    assert!(tombstone > unrelated && unrelated > first);
+    assert_eq!(feed.latest_seq(&shape).unwrap(), Some(tombstone), "the tombstone supersedes");
+}
