@@ -660,7 +660,7 @@ impl Engine {
                     replayed,
                     loaded = matches!(source, GraphSource::Loaded(_)),
                     secs = start.elapsed().as_secs_f64(),
-                    "approximate index built"
+                    "approximate index answering"
                 ),
                 Err(e) => {
                     t.building = None;
