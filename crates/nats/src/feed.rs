@@ -250,13 +250,8 @@ impl Feed {
     /// [`QueueError::Transport`] (a missing mesh too).
     pub fn mesh(&self, hash: &ContentHash) -> Result<Vec<u8>, QueueError> {
         let name = crate::queue::mesh_object(hash);
-        self.run(async {
-            let mut o = self.inner.meshes.get(name.as_str()).await.map_err(|e| e.to_string())?;
-            let mut buf = Vec::with_capacity(o.info.size);
-            o.read_to_end(&mut buf).await.map_err(|e| e.to_string())?;
-            Ok::<_, String>(buf)
-        })
-        .map_err(|e| QueueError::Transport(format!("reading mesh {hash} from the bucket: {e}")))
+        self.run(crate::queue::read_whole(&self.inner.meshes, &name))
+            .map_err(|e| QueueError::Transport(format!("reading mesh {hash} from the bucket: {e}")))
     }
 
     /// The last sequence the stream holds (0 when empty): where a replica is caught up.
@@ -275,14 +270,7 @@ impl Feed {
     /// # Errors
     /// [`QueueError::Transport`].
     pub fn latest(&self, about: &FeedSubject) -> Result<Option<Vec<u8>>, QueueError> {
-        let subject = self.subject(about);
-        match self.run(self.inner.stream.get_last_raw_message_by_subject(&subject)) {
-            Ok(m) => Ok(Some(m.payload.to_vec())),
-            Err(e) if e.kind() == jetstream::stream::LastRawMessageErrorKind::NoMessageFound => {
-                Ok(None)
-            }
-            Err(e) => Err(QueueError::Transport(format!("reading the feed's {subject}: {e}"))),
-        }
+        Ok(self.last_message(about)?.map(|m| m.payload.to_vec()))
     }
 
     /// The sequence of the latest message on one subject, if any: a reader holding an older
@@ -291,9 +279,16 @@ impl Feed {
     /// # Errors
     /// [`QueueError::Transport`].
     pub fn latest_seq(&self, about: &FeedSubject) -> Result<Option<u64>, QueueError> {
+        Ok(self.last_message(about)?.map(|m| m.sequence))
+    }
+
+    fn last_message(
+        &self,
+        about: &FeedSubject,
+    ) -> Result<Option<jetstream::message::StreamMessage>, QueueError> {
         let subject = self.subject(about);
         match self.run(self.inner.stream.get_last_raw_message_by_subject(&subject)) {
-            Ok(m) => Ok(Some(m.sequence)),
+            Ok(m) => Ok(Some(m)),
             Err(e) if e.kind() == jetstream::stream::LastRawMessageErrorKind::NoMessageFound => {
                 Ok(None)
             }

@@ -167,6 +167,28 @@ pub(crate) async fn mesh_bucket(
     }
 }
 
+/// An object of `bucket`, whole, or an error within [`OBJECT_READ_TIMEOUT`] plus a second per
+/// [`OBJECT_READ_RATE`] bytes: every reader of the bucket (workers, the primary's results, a
+/// replica's meshes). The bound matters: an object read is a consumer on the bucket's stream,
+/// and one whose server died mid-read could wait for chunks that never come, while a held
+/// job's progress signs keep JetStream from redelivering it.
+pub(crate) async fn read_whole(
+    bucket: &ObjectStore,
+    name: &str,
+) -> Result<Vec<u8>, async_nats::Error> {
+    use tokio::time::timeout;
+    let mut o = timeout(OBJECT_READ_TIMEOUT, bucket.get(name))
+        .await
+        .map_err(|_| format!("no answer for {name} within {OBJECT_READ_TIMEOUT:?}"))??;
+    let size = o.info.size;
+    let allowed = OBJECT_READ_TIMEOUT + Duration::from_secs((size / OBJECT_READ_RATE) as u64);
+    let mut buf = Vec::with_capacity(size);
+    timeout(allowed, o.read_to_end(&mut buf))
+        .await
+        .map_err(|_| format!("{name} ({size} bytes) not read within {allowed:?}"))??;
+    Ok(buf)
+}
+
 /// The name of a mesh's object in the bucket.
 pub(crate) fn mesh_object(hash: &ContentHash) -> String {
     hash.to_string()
@@ -597,25 +619,9 @@ impl NatsQueue {
         }
     }
 
-    /// An object of the bucket, whole, or an error within [`OBJECT_READ_TIMEOUT`] plus a
-    /// second per [`OBJECT_READ_RATE`] bytes. The bound matters: an object read is a consumer
-    /// on the bucket's stream, and one whose server died mid-read could wait for chunks that
-    /// never come while the held job's progress signs keep JetStream from redelivering it.
+    /// An object of the bucket, whole ([`read_whole`]).
     fn read_object(&self, name: &str) -> Result<Vec<u8>, async_nats::Error> {
-        use tokio::time::timeout;
-        self.run(async {
-            let mut o = timeout(OBJECT_READ_TIMEOUT, self.inner.jet.meshes.get(name))
-                .await
-                .map_err(|_| format!("no answer for {name} within {OBJECT_READ_TIMEOUT:?}"))??;
-            let size = o.info.size;
-            let allowed =
-                OBJECT_READ_TIMEOUT + Duration::from_secs((size / OBJECT_READ_RATE) as u64);
-            let mut buf = Vec::with_capacity(size);
-            timeout(allowed, o.read_to_end(&mut buf))
-                .await
-                .map_err(|_| format!("{name} ({size} bytes) not read within {allowed:?}"))??;
-            Ok(buf)
-        })
+        self.run(read_whole(&self.inner.jet.meshes, name))
     }
 
     /// One result message: decoded (from the bucket when it was too large) and recorded.

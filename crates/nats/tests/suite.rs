@@ -154,6 +154,15 @@ fn enqueue(q: &NatsQueue, n: u64) -> (tdsearch_queue::ShapeId, tdsearch_queue::J
     }
 }
 
+/// Records the primary's remote results until `job` is done (30 s at most).
+fn wait_until_done(primary: &NatsQueue, job: tdsearch_queue::JobId) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while primary.job(job).unwrap().unwrap().state != tdsearch_queue::JobState::Done {
+        assert!(std::time::Instant::now() < deadline, "the result never reached the primary");
+        let _ = primary.apply_remote_results(Duration::from_millis(500));
+    }
+}
+
 fn descriptor() -> tdsearch_queue::StoredDescriptor {
     tdsearch_queue::StoredDescriptor { values: vec![0.5], field: None, compute_ms: 1.0 }
 }
@@ -203,11 +212,7 @@ fn nats_a_mesh_read_that_fails_on_the_transport_requeues_the_job() {
         matches!(outcome, tdsearch_queue::Outcome::Completed { job: j, .. } if j == job),
         "{outcome:?}"
     );
-    let deadline = std::time::Instant::now() + Duration::from_secs(30);
-    while primary.job(job).unwrap().unwrap().state != tdsearch_queue::JobState::Done {
-        assert!(std::time::Instant::now() < deadline, "the result never reached the primary");
-        let _ = primary.apply_remote_results(Duration::from_millis(500));
-    }
+    wait_until_done(&primary, job);
     assert_eq!(store.descriptor(shape, "suite").unwrap().unwrap(), descriptor());
 }
 
@@ -250,11 +255,7 @@ fn nats_the_mesh_sweep_deletes_the_meshes_of_deleted_shapes_only() {
     assert_eq!(outcomes[&kept_job], "completed");
     let reason = &outcomes[&gone_job];
     assert!(reason.contains("mesh is missing") && reason.contains("not in the bucket"), "{reason}");
-    let deadline = std::time::Instant::now() + Duration::from_secs(30);
-    while primary.job(kept_job).unwrap().unwrap().state != tdsearch_queue::JobState::Done {
-        assert!(std::time::Instant::now() < deadline, "the result never reached the primary");
-        let _ = primary.apply_remote_results(Duration::from_millis(500));
-    }
+    wait_until_done(&primary, kept_job);
     assert_eq!(store.descriptor(kept, "suite").unwrap().unwrap(), descriptor());
 }
 
