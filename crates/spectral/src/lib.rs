@@ -43,6 +43,7 @@ mod laplacian;
 mod robust;
 mod shift_invert;
 mod sparse;
+mod supernodal;
 mod td;
 
 pub use crate::{

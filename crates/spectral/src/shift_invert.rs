@@ -1,9 +1,13 @@
 //! The shift-invert operator `Op = M^{1/2} (W - sigma M)^{-1} M^{1/2}` over faer's sparse
 //! Cholesky factorization (AMD ordering, supernodal, analysed once).
+//!
+//! The solves run through our row-major block solve ([`crate::supernodal`]) at the AVX2 and
+//! AVX-512 levels when the factor is supernodal, and through faer's solve otherwise
+//! ([`SimdLevel::Portable`], small simplicial factors).
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
-use faer::reborrow::ReborrowMut;
+use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
@@ -13,7 +17,14 @@ use faer::sparse::SparseColMat;
 use faer::{Conj, MatMut, Par, Side};
 
 use crate::error::SpectralError;
+use crate::kernels::{simd_level, Kernel};
 use crate::sparse;
+use crate::supernodal::{self, BlockFactor};
+
+/// From this many columns a block is split into two halves solved on two threads (when the
+/// caller allows it). The block solve rounds every column the same whichever columns share
+/// its half, so the split never changes a result.
+const SPLIT_MIN_COLS: usize = 4;
 
 /// A factorized `K = W - sigma M` and `sqrt(M)`, applied to blocks of vectors.
 pub(crate) struct ShiftInvert {
@@ -24,6 +35,10 @@ pub(crate) struct ShiftInvert {
     pub(crate) factor_nnz: usize,
     /// Whether the supernodal variant was selected.
     pub(crate) _supernodal: bool,
+    /// `1 / L[j, j]` of a supernodal factor (for [`supernodal::solve`]); empty otherwise.
+    rdiag: Vec<f64>,
+    /// The fill-reducing permutation: row `i` of the factor is row `perm[i]` of `K`.
+    perm: Vec<usize>,
 }
 
 impl ShiftInvert {
@@ -76,17 +91,104 @@ impl ShiftInvert {
             )
             .map_err(|e| SpectralError::Factorization(format!("{e:?}")))?;
         let supernodal = matches!(symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_));
+        let rdiag = match symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(sym) => supernodal::reciprocal_diagonal(sym, &values),
+            SymbolicCholeskyRaw::Simplicial(_) => Vec::new(),
+        };
+        let perm = match symbolic.perm() {
+            Some(p) => p.arrays().0.to_vec(),
+            None => (0..n).collect(),
+        };
         let factor_nnz = values.len();
+        if std::env::var("TDSEARCH_SN_STATS").is_ok() {
+            if let SymbolicCholeskyRaw::Supernodal(sym) = symbolic.raw() {
+                let ns = sym.n_supernodes();
+                let mut hist = [0usize; 8];
+                let mut nnz_by = [0usize; 8];
+                let (mut tri, mut bot) = (0usize, 0usize);
+                for s in 0..ns {
+                    let w = sym.supernode_end()[s] - sym.supernode_begin()[s];
+                    let p = sym.supernode(s).pattern().len();
+                    let bucket = (usize::BITS - w.leading_zeros()) as usize;
+                    hist[bucket.min(7)] += 1;
+                    nnz_by[bucket.min(7)] += w * (w + 1) / 2 + w * p;
+                    tri += w * (w + 1) / 2;
+                    bot += w * p;
+                }
+                eprintln!("n {n} supernodes {ns} tri {tri} bot {bot} widths(log2 buckets) {hist:?} nnz {nnz_by:?}");
+            }
+        }
         Ok(Self {
             symbolic,
             values,
             sqrt_m: mass.iter().map(|m| m.sqrt()).collect(),
             factor_nnz,
             _supernodal: supernodal,
+            rdiag,
+            perm,
         })
     }
 
-    /// `x <- M^{1/2} K^{-1} M^{1/2} x`, in place, sequentially.
+    /// The factor for our block solve, when it is supernodal.
+    pub(crate) fn block_factor(&self) -> Option<BlockFactor<'_>> {
+        match self.symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(sym) => {
+                Some(BlockFactor::new(sym, &self.values, &self.rdiag))
+            }
+            SymbolicCholeskyRaw::Simplicial(_) => None,
+        }
+    }
+
+    /// `x <- M^{1/2} K^{-1} M^{1/2} x` through [`supernodal::solve`], sequentially, in
+    /// chunks of at most [`supernodal::MAX_COLS`] columns (split evenly). Each chunk is
+    /// gathered into a row-major block in the factor's order (scaled by `M^{1/2}`), solved,
+    /// and scattered back (scaled again).
+    pub(crate) fn apply_block(
+        &self,
+        kernel: Kernel,
+        factor: &BlockFactor<'_>,
+        mut x: MatMut<'_, f64>,
+    ) {
+        let (n, b) = (x.nrows(), x.ncols());
+        if b == 0 {
+            return;
+        }
+        let chunks = b.div_ceil(supernodal::MAX_COLS);
+        let per = b.div_ceil(chunks);
+        let mut j0 = 0;
+        while j0 < b {
+            let c = per.min(b - j0);
+            let width = supernodal::padded_width(kernel, c);
+            let mut buf = vec![0.0f64; n * width];
+            for j in 0..c {
+                let col = x.rb().col(j0 + j).try_as_col_major().expect("contiguous column");
+                let col = col.as_slice();
+                for (i, &r) in self.perm.iter().enumerate() {
+                    buf[i * width + j] = col[r] * self.sqrt_m[r];
+                }
+            }
+            supernodal::solve(kernel, factor, &mut buf, width);
+            for j in 0..c {
+                let col = x.rb_mut().col_mut(j0 + j).try_as_col_major_mut().expect("contiguous");
+                let col = col.as_slice_mut();
+                for (i, &r) in self.perm.iter().enumerate() {
+                    col[r] = buf[i * width + j] * self.sqrt_m[r];
+                }
+            }
+            j0 += c;
+        }
+    }
+
+    /// `x <- M^{1/2} K^{-1} M^{1/2} x` on the calling thread: our block solve at the AVX2 and
+    /// AVX-512 levels, faer's otherwise.
+    fn apply_seq(&self, x: MatMut<'_, f64>) {
+        match (Kernel::new(simd_level()), self.block_factor()) {
+            (Some(kernel), Some(factor)) => self.apply_block(kernel, &factor, x),
+            _ => self.apply_in_place(x),
+        }
+    }
+
+    /// `x <- M^{1/2} K^{-1} M^{1/2} x`, in place, sequentially, through faer's solve.
     pub(crate) fn apply_in_place(&self, mut x: MatMut<'_, f64>) {
         let ncols = x.ncols();
         if ncols == 0 {
@@ -115,18 +217,29 @@ impl ShiftInvert {
         }
     }
 
-    /// As [`Self::apply_in_place`], the columns split into two fixed halves solved on two
-    /// threads when `parallel` (the split depends only on the block width, never on the
-    /// thread count, so the result is the same either way).
+    /// `x <- M^{1/2} K^{-1} M^{1/2} x`, the columns split into two fixed halves solved on
+    /// two threads when `parallel`. Our block solve rounds each column independently of the
+    /// others; faer's (the portable level) splits only from 8 columns, a boundary that
+    /// depends on the block width alone. Either way the result does not depend on the thread
+    /// count.
     pub(crate) fn apply(&self, x: MatMut<'_, f64>, parallel: bool) {
         let ncols = x.ncols();
-        if parallel && ncols >= 8 {
+        let ours = Kernel::new(simd_level()).is_some() && self.block_factor().is_some();
+        let split_min = if ours { split_min_cols() } else { 8 };
+        if parallel && ncols >= split_min {
             let (a, b) = x.split_at_col_mut(ncols / 2);
-            rayon::join(|| self.apply_in_place(a), || self.apply_in_place(b));
+            rayon::join(|| self.apply_seq(a), || self.apply_seq(b));
         } else {
-            self.apply_in_place(x);
+            self.apply_seq(x);
         }
     }
+}
+
+fn split_min_cols() -> usize {
+    std::env::var("TDSEARCH_SOLVE_SPLIT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(SPLIT_MIN_COLS)
 }
 
 fn fe(e: faer::sparse::FaerError) -> SpectralError {

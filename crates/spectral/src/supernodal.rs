@@ -1,0 +1,348 @@
+//! A supernodal triangular solve `L L^T x = y` for a block of right-hand sides, over faer's
+//! numeric supernodal Cholesky factor, with the block stored **row-major**.
+//!
+//! faer's own solve (`SupernodalLltRef::solve_in_place_with_conj`) works column-major: per
+//! supernode a small dense triangular solve and a small GEMM on `b` columns, then a
+//! scatter. On the cotangent Laplacians of 5k-50k-vertex meshes most supernodes are a few
+//! columns wide, so those calls are dominated by their overhead (0.8-1.6 GFLOP/s on the AVX2
+//! EPYC at 3-6 columns). Here the right-hand sides of one row are one contiguous vector of
+//! `width` lanes (`width` = `b` rounded up to whole SIMD registers, the padding lanes zero),
+//! so every factor entry multiplies a register-resident row with one FMA per register, and
+//! the gathered rows of a supernode's off-diagonal pattern are single loads.
+//!
+//! Layout read from faer 0.24 (`sparse::linalg::cholesky::supernodal`): supernode `s` owns
+//! the factor's columns `begin[s]..begin[s + 1]` (`w` of them) and its values are a
+//! column-major `(w + p) x w` block at `col_ptr_for_val[s]`, whose top `w x w` is the dense
+//! lower triangle (diagonal included) and whose bottom `p` rows belong to the factor rows
+//! `supernode(s).pattern()` (all past the supernode's last column), in that order.
+//!
+//! Determinism: every operation is lane-wise (a multiply, a fused multiply-add, a
+//! subtraction) in an order fixed by the factor's structure alone, so the result of a column
+//! does not depend on which other columns share its block, on its lane, or on how a block is
+//! split between threads; it is the same at AVX2 and AVX-512 (both fuse the multiply-add).
+//! Compared with faer's solve it rounds differently (about 1e-15 relative).
+
+use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
+use pulp::{Simd, WithSimd};
+
+use crate::kernels::Kernel;
+
+/// Most columns one solve takes at once (4 AVX2 or 2 AVX-512 registers a row, so a 4 x 2 or
+/// 2 x 4 register tile of accumulators plus the loaded rows fit in 16 registers).
+pub(crate) const MAX_COLS: usize = 16;
+
+/// The factor of one supernodal Cholesky `L` (`n x n`, in faer's permuted order), ready for
+/// [`solve`].
+pub(crate) struct BlockFactor<'a> {
+    symbolic: &'a SymbolicSupernodalCholesky<usize>,
+    values: &'a [f64],
+    /// `1 / L[j, j]`, one per column of `L`.
+    rdiag: &'a [f64],
+}
+
+impl<'a> BlockFactor<'a> {
+    /// `values` and `rdiag` as [`reciprocal_diagonal`] computed them, for this `symbolic`.
+    pub(crate) fn new(
+        symbolic: &'a SymbolicSupernodalCholesky<usize>,
+        values: &'a [f64],
+        rdiag: &'a [f64],
+    ) -> Self {
+        assert_eq!(values.len(), symbolic.len_val());
+        assert_eq!(rdiag.len(), symbolic.nrows());
+        Self { symbolic, values, rdiag }
+    }
+}
+
+/// `1 / L[j, j]` for every column `j` of the factor.
+pub(crate) fn reciprocal_diagonal(
+    symbolic: &SymbolicSupernodalCholesky<usize>,
+    values: &[f64],
+) -> Vec<f64> {
+    let mut rdiag = vec![0.0; symbolic.nrows()];
+    for s in 0..symbolic.n_supernodes() {
+        let (c0, w, ld, l) = supernode(symbolic, values, s);
+        for k in 0..w {
+            rdiag[c0 + k] = 1.0 / l[k * ld + k];
+        }
+    }
+    rdiag
+}
+
+/// Supernode `s`: its first column, width, leading dimension and column-major values.
+#[inline(always)]
+fn supernode<'v>(
+    symbolic: &SymbolicSupernodalCholesky<usize>,
+    values: &'v [f64],
+    s: usize,
+) -> (usize, usize, usize, &'v [f64]) {
+    let c0 = symbolic.supernode_begin()[s];
+    let w = symbolic.supernode_end()[s] - c0;
+    let ptr = symbolic.col_ptr_for_val();
+    let l = &values[ptr[s]..ptr[s + 1]];
+    (c0, w, l.len() / w, l)
+}
+
+/// The lanes of a row of a block of `ncols` right-hand sides at this kernel's level: `ncols`
+/// rounded up to whole registers.
+pub(crate) fn padded_width(kernel: Kernel, ncols: usize) -> usize {
+    let lanes = match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::V4(_) => 8,
+        #[cfg(target_arch = "x86_64")]
+        Kernel::V3(_) => 4,
+    };
+    ncols.div_ceil(lanes) * lanes
+}
+
+/// `x <- L^{-T} L^{-1} x` for `x` row-major `n x width` (`width` from [`padded_width`], at
+/// most [`MAX_COLS`] rounded up), in place, on the calling thread.
+pub(crate) fn solve(kernel: Kernel, factor: &BlockFactor<'_>, x: &mut [f64], width: usize) {
+    assert_eq!(x.len(), factor.symbolic.nrows() * width);
+    let op = Solve { factor, x, width };
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::V4(simd) => Simd::vectorize(simd, op),
+        #[cfg(target_arch = "x86_64")]
+        Kernel::V3(simd) => Simd::vectorize(simd, op),
+    }
+}
+
+struct Solve<'a, 'f> {
+    factor: &'a BlockFactor<'f>,
+    x: &'a mut [f64],
+    width: usize,
+}
+
+impl WithSimd for Solve<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        let Solve { factor, x, width } = self;
+        let (xs, tail) = S::as_mut_simd_f64s(x);
+        assert!(tail.is_empty() && width % S::F64_LANES == 0);
+        // Registers a row, and rows (forward) or columns (backward) of a register tile.
+        match width / S::F64_LANES {
+            1 => solve_nv::<S, 1, 4>(simd, factor, xs),
+            2 => solve_nv::<S, 2, 4>(simd, factor, xs),
+            3 => solve_nv::<S, 3, 2>(simd, factor, xs),
+            4 => solve_nv::<S, 4, 2>(simd, factor, xs),
+            nv => panic!("a block of {nv} registers a row is wider than MAX_COLS"),
+        }
+    }
+}
+
+/// Row `i` of the block (`NV` registers).
+#[inline(always)]
+fn row<S: Simd, const NV: usize>(xs: &[S::f64s], i: usize) -> [S::f64s; NV] {
+    let r: &[S::f64s; NV] = xs[i * NV..i * NV + NV].try_into().expect("NV registers");
+    *r
+}
+
+#[inline(always)]
+fn row_mut<S: Simd, const NV: usize>(xs: &mut [S::f64s], i: usize) -> &mut [S::f64s; NV] {
+    (&mut xs[i * NV..i * NV + NV]).try_into().expect("NV registers")
+}
+
+/// Forward then backward substitution, `NV` registers a row, tiles of `R` rows/columns.
+#[inline(always)]
+fn solve_nv<S: Simd, const NV: usize, const R: usize>(
+    simd: S,
+    factor: &BlockFactor<'_>,
+    xs: &mut [S::f64s],
+) {
+    let sym = factor.symbolic;
+    let ns = sym.n_supernodes();
+    // L y = x: per supernode, the diagonal triangle, then its off-diagonal rows.
+    for s in 0..ns {
+        let (c0, w, ld, l) = supernode(sym, factor.values, s);
+        let pattern = sym.supernode(s).pattern();
+        for k in 0..w {
+            let col = &l[k * ld..k * ld + w];
+            let d = simd.splat_f64s(factor.rdiag[c0 + k]);
+            let xk = row_mut::<S, NV>(xs, c0 + k);
+            for v in xk.iter_mut() {
+                *v = simd.mul_f64s(*v, d);
+            }
+            let xk = *xk;
+            for r in k + 1..w {
+                let m = simd.splat_f64s(-col[r]);
+                let xr = row_mut::<S, NV>(xs, c0 + r);
+                for v in 0..NV {
+                    xr[v] = simd.mul_add_e_f64s(m, xk[v], xr[v]);
+                }
+            }
+        }
+        let mut i = 0;
+        while i + R <= pattern.len() {
+            forward_rows::<S, NV, R>(simd, xs, l, ld, c0, w, i, &pattern[i..i + R]);
+            i += R;
+        }
+        while i < pattern.len() {
+            forward_rows::<S, NV, 1>(simd, xs, l, ld, c0, w, i, &pattern[i..i + 1]);
+            i += 1;
+        }
+    }
+    // L^T x = y: per supernode, last first, the off-diagonal rows, then the triangle.
+    for s in (0..ns).rev() {
+        let (c0, w, ld, l) = supernode(sym, factor.values, s);
+        let pattern = sym.supernode(s).pattern();
+        if !pattern.is_empty() {
+            let mut k = 0;
+            while k + R <= w {
+                backward_cols::<S, NV, R>(simd, xs, l, ld, c0, w, k, pattern);
+                k += R;
+            }
+            while k < w {
+                backward_cols::<S, NV, 1>(simd, xs, l, ld, c0, w, k, pattern);
+                k += 1;
+            }
+        }
+        for k in (0..w).rev() {
+            let col = &l[k * ld..k * ld + w];
+            let mut acc = row::<S, NV>(xs, c0 + k);
+            for j in k + 1..w {
+                let m = simd.splat_f64s(-col[j]);
+                let xj = row::<S, NV>(xs, c0 + j);
+                for v in 0..NV {
+                    acc[v] = simd.mul_add_e_f64s(m, xj[v], acc[v]);
+                }
+            }
+            let d = simd.splat_f64s(factor.rdiag[c0 + k]);
+            let xk = row_mut::<S, NV>(xs, c0 + k);
+            for v in 0..NV {
+                xk[v] = simd.mul_f64s(acc[v], d);
+            }
+        }
+    }
+}
+
+/// Forward step for the `R` off-diagonal rows `i..i + R` of a supernode (factor rows
+/// `rows`): `x[rows] -= L[w + i.., 0..w] x[c0..c0 + w]`, the sum over the supernode's
+/// columns in order.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn forward_rows<S: Simd, const NV: usize, const R: usize>(
+    simd: S,
+    xs: &mut [S::f64s],
+    l: &[f64],
+    ld: usize,
+    c0: usize,
+    w: usize,
+    i: usize,
+    rows: &[usize],
+) {
+    let mut acc = [[simd.splat_f64s(0.0); NV]; R];
+    for k in 0..w {
+        let xk = row::<S, NV>(xs, c0 + k);
+        let lk: &[f64; R] = l[k * ld + w + i..k * ld + w + i + R].try_into().expect("R rows");
+        for r in 0..R {
+            let m = simd.splat_f64s(lk[r]);
+            for v in 0..NV {
+                acc[r][v] = simd.mul_add_e_f64s(m, xk[v], acc[r][v]);
+            }
+        }
+    }
+    for r in 0..R {
+        let xr = row_mut::<S, NV>(xs, rows[r]);
+        for v in 0..NV {
+            xr[v] = simd.sub_f64s(xr[v], acc[r][v]);
+        }
+    }
+}
+
+/// Backward step for the `R` columns `k..k + R` of a supernode:
+/// `x[c0 + k..] -= L[w.., k..k + R]^T x[pattern]`, the sum over the pattern in order.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn backward_cols<S: Simd, const NV: usize, const R: usize>(
+    simd: S,
+    xs: &mut [S::f64s],
+    l: &[f64],
+    ld: usize,
+    c0: usize,
+    w: usize,
+    k: usize,
+    pattern: &[usize],
+) {
+    let p = pattern.len();
+    let cols: [&[f64]; R] = core::array::from_fn(|r| &l[(k + r) * ld + w..(k + r) * ld + w + p]);
+    let mut acc = [[simd.splat_f64s(0.0); NV]; R];
+    for (idx, &i) in pattern.iter().enumerate() {
+        let xi = row::<S, NV>(xs, i);
+        for r in 0..R {
+            let m = simd.splat_f64s(cols[r][idx]);
+            for v in 0..NV {
+                acc[r][v] = simd.mul_add_e_f64s(m, xi[v], acc[r][v]);
+            }
+        }
+    }
+    for r in 0..R {
+        let xr = row_mut::<S, NV>(xs, c0 + k + r);
+        for v in 0..NV {
+            xr[v] = simd.sub_f64s(xr[v], acc[r][v]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use faer::Mat;
+    use tdsearch_mesh::primitives::{geodesic_sphere, torus};
+
+    use crate::kernels::{Kernel, SimdLevel};
+    use crate::laplacian::{cotan_laplacian, vertex_lumped_mass, MassKind};
+    use crate::shift_invert::ShiftInvert;
+
+    fn operator(mesh: &tdsearch_mesh::TriMesh) -> ShiftInvert {
+        let w = cotan_laplacian(mesh);
+        let m = vertex_lumped_mass(mesh, MassKind::Voronoi);
+        ShiftInvert::new(&w, &m, -1e-3).expect("positive definite")
+    }
+
+    fn block(n: usize, b: usize) -> Mat<f64> {
+        Mat::from_fn(n, b, |i, j| ((i * 7919 + j * 104_729) % 1000) as f64 / 500.0 - 1.0)
+    }
+
+    /// Our block solve equals faer's to rounding, at every kernel level this CPU has and
+    /// every width from 1 to past one chunk; each column's bits do not depend on the other
+    /// columns of its block (solved alone, or split over two threads).
+    #[test]
+    fn block_solve_matches_faer_and_rounds_each_column_alone() {
+        // A torus (no boundary) and a sphere large enough for supernodes of many widths.
+        for mesh in [torus(64, 40), geodesic_sphere(24)] {
+            let op = operator(&mesh);
+            let factor = op.block_factor().expect("supernodal from 2000 vertices");
+            let n = mesh.positions().len();
+            for level in [SimdLevel::Avx2, SimdLevel::Avx512] {
+                let Some(kernel) = Kernel::new(level) else { continue };
+                for b in [1, 3, 4, 5, 6, 8, 11, 16, 17, 23, 40] {
+                    let x0 = block(n, b);
+                    let mut want = x0.clone();
+                    op.apply_in_place(want.as_mut());
+                    let mut got = x0.clone();
+                    op.apply_block(kernel, &factor, got.as_mut());
+                    let scale = want.norm_max();
+                    let diff = (&got - &want).norm_max();
+                    assert!(diff <= 1e-13 * scale, "{level:?} b {b}: {diff:e} of {scale:e}");
+                    for j in 0..b {
+                        let mut one = x0.subcols(j, 1).to_owned();
+                        op.apply_block(kernel, &factor, one.as_mut());
+                        for i in 0..n {
+                            assert_eq!(
+                                one[(i, 0)].to_bits(),
+                                got[(i, j)].to_bits(),
+                                "b {b} col {j}"
+                            );
+                        }
+                    }
+                    let mut par = x0.clone();
+                    op.apply(par.as_mut(), true);
+                    let mut seq = x0.clone();
+                    op.apply(seq.as_mut(), false);
+                    assert!(par == seq, "{level:?} b {b}: the two-thread split changed a bit");
+                }
+            }
+        }
+    }
+}
