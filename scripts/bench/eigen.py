@@ -88,9 +88,14 @@ def main():
     ref = os.path.join(a.shared, "reference", "ref_td.py")
     meshes = []
     perf = os.path.join(a.shared, "data", "perf")
+    # The 5k-vertex TOSCA remeshes (data/tosca5k, e.g. cat0) are looked up after the perf set.
+    small = os.path.join(a.shared, "data", "tosca5k", "meshes")
     if os.path.isdir(perf):
-        meshes += [(m, os.path.join(perf, m + ".off"), False) for m in tosca
-                   if os.path.exists(os.path.join(perf, m + ".off"))]
+        for m in tosca:
+            for d in (perf, small):
+                if os.path.exists(os.path.join(d, m + ".off")):
+                    meshes.append((m, os.path.join(d, m + ".off"), False))
+                    break
     else:
         print(f"note: {perf} is absent; TOSCA meshes skipped", file=sys.stderr)
     if spheres and spheres != [""]:

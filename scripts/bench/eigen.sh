@@ -19,7 +19,8 @@
 #   REPEAT=3 SIMD_LEVELS="avx2 avx512" \
 #     RUNS="michael11:200 victoria21:200 cat1:64 horse6:64" scripts/bench/eigen.sh
 #
-# Meshes: ../shared/data/perf/*.off (academic-use TOSCA data, read in place, never copied;
+# Meshes: ../shared/data/perf/*.off, then ../shared/data/tosca5k/meshes/*.off (e.g. cat0)
+# (academic-use TOSCA data, read in place, never copied;
 # skipped with a note when absent) and the perf spheres of make_meshes.py, generated into
 # bench-out/eigen/meshes (gitignored). Results: bench-out/eigen/results.jsonl + the table.
 set -euo pipefail

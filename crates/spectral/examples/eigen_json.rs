@@ -2,7 +2,8 @@
 //! reads, the shape of `tdsearch eigen --json`), plus the vector level that ran and the
 //! eigenvalues' bit patterns (to compare runs bitwise).
 //!
-//! `cargo run --profile ci -p tdsearch-spectral --example eigen_json -- MESH --k K [--seq]`
+//! `cargo run --profile ci -p tdsearch-spectral --example eigen_json -- MESH --k K [--seq]
+//! [--block B] [--basis M]` (`--block`, `--basis`: `EigenConfig::block_size`, `max_basis`)
 //!
 //! The level is the one `TDSEARCH_SIMD` (`avx512`, `avx2`, `portable`) selects, or the best
 //! the CPU has.
@@ -21,6 +22,8 @@ fn main() {
         match a.as_str() {
             "--k" => cfg.k = it.next().and_then(|s| s.parse().ok()).expect("--k N"),
             "--seq" => cfg.parallel = false,
+            "--block" => cfg.block_size = it.next().and_then(|s| s.parse().ok()),
+            "--basis" => cfg.max_basis = it.next().and_then(|s| s.parse().ok()),
             other => panic!("unknown argument {other}"),
         }
     }

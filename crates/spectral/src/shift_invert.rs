@@ -100,24 +100,6 @@ impl ShiftInvert {
             None => (0..n).collect(),
         };
         let factor_nnz = values.len();
-        if std::env::var("TDSEARCH_SN_STATS").is_ok() {
-            if let SymbolicCholeskyRaw::Supernodal(sym) = symbolic.raw() {
-                let ns = sym.n_supernodes();
-                let mut hist = [0usize; 8];
-                let mut nnz_by = [0usize; 8];
-                let (mut tri, mut bot) = (0usize, 0usize);
-                for s in 0..ns {
-                    let w = sym.supernode_end()[s] - sym.supernode_begin()[s];
-                    let p = sym.supernode(s).pattern().len();
-                    let bucket = (usize::BITS - w.leading_zeros()) as usize;
-                    hist[bucket.min(7)] += 1;
-                    nnz_by[bucket.min(7)] += w * (w + 1) / 2 + w * p;
-                    tri += w * (w + 1) / 2;
-                    bot += w * p;
-                }
-                eprintln!("n {n} supernodes {ns} tri {tri} bot {bot} widths(log2 buckets) {hist:?} nnz {nnz_by:?}");
-            }
-        }
         Ok(Self {
             symbolic,
             values,

@@ -122,8 +122,10 @@ impl WithSimd for Solve<'_, '_> {
         let (xs, tail) = S::as_mut_simd_f64s(x);
         assert!(tail.is_empty() && width % S::F64_LANES == 0);
         // Registers a row, and rows (forward) or columns (backward) of a register tile.
+        // `R * NV` independent accumulators (6 to 8) cover the FMA latency (5 cycles on Zen 1,
+        // 4 on later cores) and fit in 16 registers with the loaded row and a broadcast.
         match width / S::F64_LANES {
-            1 => solve_nv::<S, 1, 4>(simd, factor, xs),
+            1 => solve_nv::<S, 1, 8>(simd, factor, xs),
             2 => solve_nv::<S, 2, 4>(simd, factor, xs),
             3 => solve_nv::<S, 3, 2>(simd, factor, xs),
             4 => solve_nv::<S, 4, 2>(simd, factor, xs),
@@ -173,12 +175,22 @@ fn solve_nv<S: Simd, const NV: usize, const R: usize>(
                 }
             }
         }
+        // Tiles of R rows, then of 4, 2 and 1 (at most R) for the last few.
+        let p = pattern.len();
         let mut i = 0;
-        while i + R <= pattern.len() {
+        while i + R <= p {
             forward_rows::<S, NV, R>(simd, xs, l, ld, c0, w, i, &pattern[i..i + R]);
             i += R;
         }
-        while i < pattern.len() {
+        if R > 4 && i + 4 <= p {
+            forward_rows::<S, NV, 4>(simd, xs, l, ld, c0, w, i, &pattern[i..i + 4]);
+            i += 4;
+        }
+        if R > 2 && i + 2 <= p {
+            forward_rows::<S, NV, 2>(simd, xs, l, ld, c0, w, i, &pattern[i..i + 2]);
+            i += 2;
+        }
+        while i < p {
             forward_rows::<S, NV, 1>(simd, xs, l, ld, c0, w, i, &pattern[i..i + 1]);
             i += 1;
         }
@@ -188,30 +200,43 @@ fn solve_nv<S: Simd, const NV: usize, const R: usize>(
         let (c0, w, ld, l) = supernode(sym, factor.values, s);
         let pattern = sym.supernode(s).pattern();
         if !pattern.is_empty() {
+            // Tiles of R columns, then of 4, 2 and 1 (at most R) for the last few. Every
+            // column's sum runs over the pattern in order whatever its tile, so a column
+            // rounds the same at every width.
             let mut k = 0;
             while k + R <= w {
                 backward_cols::<S, NV, R>(simd, xs, l, ld, c0, w, k, pattern);
                 k += R;
+            }
+            if R > 4 && k + 4 <= w {
+                backward_cols::<S, NV, 4>(simd, xs, l, ld, c0, w, k, pattern);
+                k += 4;
+            }
+            if R > 2 && k + 2 <= w {
+                backward_cols::<S, NV, 2>(simd, xs, l, ld, c0, w, k, pattern);
+                k += 2;
             }
             while k < w {
                 backward_cols::<S, NV, 1>(simd, xs, l, ld, c0, w, k, pattern);
                 k += 1;
             }
         }
-        for k in (0..w).rev() {
-            let col = &l[k * ld..k * ld + w];
-            let mut acc = row::<S, NV>(xs, c0 + k);
-            for j in k + 1..w {
-                let m = simd.splat_f64s(-col[j]);
-                let xj = row::<S, NV>(xs, c0 + j);
-                for v in 0..NV {
-                    acc[v] = simd.mul_add_e_f64s(m, xj[v], acc[v]);
-                }
+        // The triangle by columns from the last: x_j is final once scaled, then removed from
+        // every earlier row (independent updates, where a dot product per row would be one
+        // chain of dependent FMAs).
+        for j in (0..w).rev() {
+            let d = simd.splat_f64s(factor.rdiag[c0 + j]);
+            let xj = row_mut::<S, NV>(xs, c0 + j);
+            for v in xj.iter_mut() {
+                *v = simd.mul_f64s(*v, d);
             }
-            let d = simd.splat_f64s(factor.rdiag[c0 + k]);
-            let xk = row_mut::<S, NV>(xs, c0 + k);
-            for v in 0..NV {
-                xk[v] = simd.mul_f64s(acc[v], d);
+            let xj = *xj;
+            for k in 0..j {
+                let m = simd.splat_f64s(-l[k * ld + j]);
+                let xk = row_mut::<S, NV>(xs, c0 + k);
+                for v in 0..NV {
+                    xk[v] = simd.mul_add_e_f64s(m, xj[v], xk[v]);
+                }
             }
         }
     }
@@ -343,6 +368,49 @@ mod tests {
                     assert!(par == seq, "{level:?} b {b}: the two-thread split changed a bit");
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use tdsearch_mesh::primitives::geodesic_sphere;
+
+    use crate::kernels::{Kernel, SimdLevel};
+    use crate::laplacian::{cotan_laplacian, vertex_lumped_mass, MassKind};
+    use crate::shift_invert::ShiftInvert;
+
+    /// Times one block solve per width (`cargo test --profile ci -p tdsearch-spectral --lib
+    /// -- --ignored --nocapture solve_widths`).
+    #[test]
+    #[ignore]
+    fn solve_widths() {
+        let sub: usize = std::env::var("SPHERE").ok().and_then(|v| v.parse().ok()).unwrap_or(50);
+        let mesh = geodesic_sphere(sub);
+        let w = cotan_laplacian(&mesh);
+        let m = vertex_lumped_mass(&mesh, MassKind::Voronoi);
+        let op = ShiftInvert::new(&w, &m, -1e-3).unwrap();
+        let f = op.block_factor().unwrap();
+        let n = m.len();
+        let kernel = Kernel::new(SimdLevel::Avx2).unwrap();
+        let mut best = f64::MAX;
+        let mut sum = 0.0;
+        for _ in 0..15 {
+            let t = std::time::Instant::now();
+            sum += f.values.iter().map(|v| v.abs()).sum::<f64>();
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        eprintln!("one read of the values: {:.2} ms ({sum:e})", best * 1e3);
+        for width in [4, 8, 12, 16] {
+            let mut x = vec![1.0; n * width];
+            let mut best = f64::MAX;
+            for _ in 0..15 {
+                let t = std::time::Instant::now();
+                super::solve(kernel, &f, &mut x, width);
+                best = best.min(t.elapsed().as_secs_f64());
+                x.iter_mut().for_each(|v| *v = v.clamp(-1.0, 1.0));
+            }
+            eprintln!("n {n} nnz {} width {width}: {:.2} ms", op.factor_nnz, best * 1e3);
         }
     }
 }
