@@ -65,9 +65,9 @@ pub struct EigenConfig {
     /// Seed of the ChaCha start block (the output is a deterministic function of the input
     /// and this seed).
     pub seed: u64,
-    /// Initial block size of the Krylov solver; `None` chooses `ceil(0.7 sqrt(k))` clamped
+    /// Initial block size of the Krylov solver; `None` chooses `ceil(0.5 sqrt(k))` clamped
     /// to `[4, 16]` (small blocks converge in fewer solves, and each solve costs a pass of
-    /// orthogonalisation over the basis: 4 at k = 32, 6 at k = 64, 10 at k = 200). The block grows when a converged
+    /// orthogonalisation over the basis: 4 at k = 32 and 64, 5 at k = 100, 8 at k = 200). The block grows when a converged
     /// cluster of equal eigenvalues fills it (a sphere has `2l + 1` copies of `l(l+1)`,
     /// about `2 sqrt(k)` at the k-th eigenvalue), up to `max_block_size`.
     pub block_size: Option<usize>,
@@ -442,13 +442,14 @@ pub fn laplace_beltrami_spectrum(
     Ok(s)
 }
 
-/// The default block size, `ceil(0.7 sqrt(k))` in `[4, 16]`. Measured (AMD EPYC, AVX2,
-/// one thread, tol 1e-6, best of 3; crates/spectral/README.md): against the earlier
-/// `ceil(sqrt(k))` in `[8, 16]` it solves 40 % fewer columns at k = 32 and takes 11-32 %
-/// less time on 5k-19k meshes, 8-21 % less at k = 64, and at k = 200 on michael11 690
-/// instead of 870 column solves.
+/// The default block size, `ceil(0.5 sqrt(k))` in `[4, 16]`. Measured (AMD EPYC, AVX2;
+/// crates/spectral/README.md): session 10 moved it from `ceil(sqrt(k))` in `[8, 16]` to
+/// `ceil(0.7 sqrt(k))` (40 % fewer column solves at k = 32, 8-21 % less time at k = 64);
+/// session 13, with the cheaper block solve, to `0.5`: at k = 64 block 4 instead of 6 solves
+/// 220-228 columns instead of 258-282 (cat0, horse6, cat1; 7-19 % less time), at k = 100
+/// block 5 beat 7 (centaur4, 0.96 s against 0.99 s), at k = 200 block 8 ties 10 (michael11).
 fn auto_block(k: usize) -> usize {
-    let r = (0.7 * (k as f64).sqrt()).ceil() as usize;
+    let r = (0.5 * (k as f64).sqrt()).ceil() as usize;
     r.clamp(4, 16)
 }
 

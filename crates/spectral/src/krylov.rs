@@ -89,6 +89,11 @@ const RESIDUAL_FLOOR: f64 = 1e-13;
 /// [`SpectralError::NotConverged`] instead of exhausting its restart budget.
 const STALL_RESTARTS: usize = 12;
 
+/// From this many rows the restart's `V S` runs its two row halves on two threads (each row
+/// depends only on itself, so the split never changes a result). 8192 until session 13; at
+/// 4096 the restarts of cat0 (5,031 vertices, k = 64) took 14 ms instead of 20 ms.
+const RESTART_SPLIT_MIN: usize = 4096;
+
 /// Checks in the middle of a cycle start this many times above the tolerance on the
 /// extrapolated residual: at the rate per block the last cycle achieved (the rate grows
 /// from cycle to cycle, so the extrapolation is pessimistic and the first check comes a
@@ -442,7 +447,7 @@ impl<'a> BlockKrylov<'a> {
         blas::a_b(es.as_mut(), self.h.as_ref().submatrix(j, 0, b, j), sp);
         // V[:, 0..p] = V[:, 0..j] S_p, in place by row chunks (each row depends only on
         // itself), the two halves of the rows on two threads.
-        let parallel = self.p.parallel && n >= 8192;
+        let parallel = self.p.parallel && n >= RESTART_SPLIT_MIN;
         let vj = self.v.as_mut().submatrix_mut(0, 0, n, j);
         let chunked = |mut part: MatMut<'_, f64>| {
             const CHUNK: usize = 512;

@@ -19,11 +19,11 @@ use faer::{Conj, MatMut, Par, Side};
 use crate::error::SpectralError;
 use crate::kernels::{simd_level, Kernel};
 use crate::sparse;
-use crate::supernodal::{self, BlockFactor};
+use crate::supernodal::{self, BlockFactor, TreeSplit};
 
-/// From this many columns a block is split into two halves solved on two threads (when the
-/// caller allows it). The block solve rounds every column the same whichever columns share
-/// its half, so the split never changes a result.
+/// Without a [`TreeSplit`], from this many columns a block is split into two halves solved
+/// on two threads (when the caller allows it). The block solve rounds every column the same
+/// whichever columns share its half, so the split never changes a result.
 const SPLIT_MIN_COLS: usize = 4;
 
 /// A factorized `K = W - sigma M` and `sqrt(M)`, applied to blocks of vectors.
@@ -39,6 +39,8 @@ pub(crate) struct ShiftInvert {
     rdiag: Vec<f64>,
     /// The fill-reducing permutation: row `i` of the factor is row `perm[i]` of `K`.
     perm: Vec<usize>,
+    /// The two-thread split of the supernodal tree, when it has one.
+    split: Option<TreeSplit>,
 }
 
 impl ShiftInvert {
@@ -91,6 +93,10 @@ impl ShiftInvert {
             )
             .map_err(|e| SpectralError::Factorization(format!("{e:?}")))?;
         let supernodal = matches!(symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_));
+        let split = match symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(sym) => TreeSplit::new(sym),
+            SymbolicCholeskyRaw::Simplicial(_) => None,
+        };
         let rdiag = match symbolic.raw() {
             SymbolicCholeskyRaw::Supernodal(sym) => supernodal::reciprocal_diagonal(sym, &values),
             SymbolicCholeskyRaw::Simplicial(_) => Vec::new(),
@@ -108,7 +114,20 @@ impl ShiftInvert {
             _supernodal: supernodal,
             rdiag,
             perm,
+            split,
         })
+    }
+
+    /// The two-thread split of the supernodal tree, if any.
+    #[cfg(test)]
+    pub(crate) fn tree_split(&self) -> Option<&TreeSplit> {
+        self.split.as_ref()
+    }
+
+    /// Forgets the tree split (tests of the unsplit solve and of the column split).
+    #[cfg(test)]
+    pub(crate) fn drop_tree_split(&mut self) {
+        self.split = None;
     }
 
     /// The factor for our block solve, when it is supernodal.
@@ -121,15 +140,18 @@ impl ShiftInvert {
         }
     }
 
-    /// `x <- M^{1/2} K^{-1} M^{1/2} x` through [`supernodal::solve`], sequentially, in
-    /// chunks of at most [`supernodal::MAX_COLS`] columns (split evenly). Each chunk is
-    /// gathered into a row-major block in the factor's order (scaled by `M^{1/2}`), solved,
-    /// and scattered back (scaled again).
+    /// `x <- M^{1/2} K^{-1} M^{1/2} x` (`x`: n x b, column-major) through our block solve,
+    /// in chunks of at most [`supernodal::MAX_COLS`] columns (split evenly). Each chunk is
+    /// gathered into a row-major `n x width` block in the factor's order (scaled by
+    /// `M^{1/2}`), solved ([`supernodal::solve_split`] through the tree split, its two parts
+    /// on two threads when `parallel`; else [`supernodal::solve`]), and scattered back
+    /// (scaled again).
     pub(crate) fn apply_block(
         &self,
         kernel: Kernel,
         factor: &BlockFactor<'_>,
         mut x: MatMut<'_, f64>,
+        parallel: bool,
     ) {
         let (n, b) = (x.nrows(), x.ncols());
         if b == 0 {
@@ -149,7 +171,15 @@ impl ShiftInvert {
                     buf[i * width + j] = col[r] * self.sqrt_m[r];
                 }
             }
-            supernodal::solve(kernel, factor, &mut buf, width);
+            match &self.split {
+                Some(split) => {
+                    let mut spare = vec![0.0f64; n * width];
+                    supernodal::solve_split(
+                        kernel, factor, split, &mut buf, &mut spare, width, parallel,
+                    );
+                }
+                None => supernodal::solve(kernel, factor, &mut buf, width),
+            }
             for j in 0..c {
                 let col = x.rb_mut().col_mut(j0 + j).try_as_col_major_mut().expect("contiguous");
                 let col = col.as_slice_mut();
@@ -158,15 +188,6 @@ impl ShiftInvert {
                 }
             }
             j0 += c;
-        }
-    }
-
-    /// `x <- M^{1/2} K^{-1} M^{1/2} x` on the calling thread: our block solve at the AVX2 and
-    /// AVX-512 levels, faer's otherwise.
-    fn apply_seq(&self, x: MatMut<'_, f64>) {
-        match (Kernel::new(simd_level()), self.block_factor()) {
-            (Some(kernel), Some(factor)) => self.apply_block(kernel, &factor, x),
-            _ => self.apply_in_place(x),
         }
     }
 
@@ -199,29 +220,33 @@ impl ShiftInvert {
         }
     }
 
-    /// `x <- M^{1/2} K^{-1} M^{1/2} x`, the columns split into two fixed halves solved on
-    /// two threads when `parallel`. Our block solve rounds each column independently of the
-    /// others; faer's (the portable level) splits only from 8 columns, a boundary that
-    /// depends on the block width alone. Either way the result does not depend on the thread
-    /// count.
+    /// `x <- M^{1/2} K^{-1} M^{1/2} x`, on two threads when `parallel`. Our block solve
+    /// splits the supernodal tree ([`TreeSplit`]: each thread streams half of the factor)
+    /// or, without a split, the columns into two halves (each column rounds the same
+    /// whichever columns share its block); faer's (the portable level) splits the columns
+    /// from 8 on, a boundary that depends on the block width alone. Either way the result
+    /// does not depend on the thread count.
     pub(crate) fn apply(&self, x: MatMut<'_, f64>, parallel: bool) {
         let ncols = x.ncols();
-        let ours = Kernel::new(simd_level()).is_some() && self.block_factor().is_some();
-        let split_min = if ours { split_min_cols() } else { 8 };
-        if parallel && ncols >= split_min {
-            let (a, b) = x.split_at_col_mut(ncols / 2);
-            rayon::join(|| self.apply_seq(a), || self.apply_seq(b));
-        } else {
-            self.apply_seq(x);
+        match (Kernel::new(simd_level()), self.block_factor()) {
+            (Some(kernel), Some(factor)) => {
+                if parallel && self.split.is_none() && ncols >= SPLIT_MIN_COLS {
+                    let (a, b) = x.split_at_col_mut(ncols / 2);
+                    rayon::join(
+                        || self.apply_block(kernel, &factor, a, false),
+                        || self.apply_block(kernel, &factor, b, false),
+                    );
+                } else {
+                    self.apply_block(kernel, &factor, x, parallel);
+                }
+            }
+            _ if parallel && ncols >= 8 => {
+                let (a, b) = x.split_at_col_mut(ncols / 2);
+                rayon::join(|| self.apply_in_place(a), || self.apply_in_place(b));
+            }
+            _ => self.apply_in_place(x),
         }
     }
-}
-
-fn split_min_cols() -> usize {
-    std::env::var("TDSEARCH_SOLVE_SPLIT")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(SPLIT_MIN_COLS)
 }
 
 fn fe(e: faer::sparse::FaerError) -> SpectralError {

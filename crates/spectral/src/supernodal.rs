@@ -22,6 +22,8 @@
 //! split between threads; it is the same at AVX2 and AVX-512 (both fuse the multiply-add).
 //! Compared with faer's solve it rounds differently (about 1e-15 relative).
 
+use std::ops::Range;
+
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 use pulp::{Simd, WithSimd};
 
@@ -97,8 +99,34 @@ pub(crate) fn padded_width(kernel: Kernel, ncols: usize) -> usize {
 /// `x <- L^{-T} L^{-1} x` for `x` row-major `n x width` (`width` from [`padded_width`], at
 /// most [`MAX_COLS`] rounded up), in place, on the calling thread.
 pub(crate) fn solve(kernel: Kernel, factor: &BlockFactor<'_>, x: &mut [f64], width: usize) {
+    let all = 0..factor.symbolic.n_supernodes();
+    sweep(kernel, factor, x, width, Sweep::Forward, std::slice::from_ref(&all));
+    sweep(kernel, factor, x, width, Sweep::Backward, std::slice::from_ref(&all));
+}
+
+/// One direction of the substitution.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(crate) enum Sweep {
+    /// `L y = x`: supernodes in increasing order.
+    Forward,
+    /// `L^T x = y`: supernodes in decreasing order.
+    Backward,
+}
+
+/// One direction of the substitution restricted to the supernodes of `ranges` (increasing,
+/// disjoint): forward visits them in increasing order, backward in decreasing order. With
+/// every supernode, in one call per direction, this is the whole solve; [`TreeSplit`]
+/// splits it into independent subtrees.
+pub(crate) fn sweep(
+    kernel: Kernel,
+    factor: &BlockFactor<'_>,
+    x: &mut [f64],
+    width: usize,
+    dir: Sweep,
+    ranges: &[Range<usize>],
+) {
     assert_eq!(x.len(), factor.symbolic.nrows() * width);
-    let op = Solve { factor, x, width };
+    let op = SweepOp { factor, x, width, dir, ranges };
     match kernel {
         #[cfg(target_arch = "x86_64")]
         Kernel::V4(simd) => Simd::vectorize(simd, op),
@@ -107,30 +135,199 @@ pub(crate) fn solve(kernel: Kernel, factor: &BlockFactor<'_>, x: &mut [f64], wid
     }
 }
 
-struct Solve<'a, 'f> {
+struct SweepOp<'a, 'f> {
     factor: &'a BlockFactor<'f>,
     x: &'a mut [f64],
     width: usize,
+    dir: Sweep,
+    ranges: &'a [Range<usize>],
 }
 
-impl WithSimd for Solve<'_, '_> {
+impl WithSimd for SweepOp<'_, '_> {
     type Output = ();
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
-        let Solve { factor, x, width } = self;
+        let SweepOp { factor, x, width, dir, ranges } = self;
         let (xs, tail) = S::as_mut_simd_f64s(x);
         assert!(tail.is_empty() && width % S::F64_LANES == 0);
-        // Registers a row, and rows (forward) or columns (backward) of a register tile.
+        // Registers a row, and rows (forward) or columns (backward) of a register tile:
         // `R * NV` independent accumulators (6 to 8) cover the FMA latency (5 cycles on Zen 1,
         // 4 on later cores) and fit in 16 registers with the loaded row and a broadcast.
-        match width / S::F64_LANES {
-            1 => solve_nv::<S, 1, 8>(simd, factor, xs),
-            2 => solve_nv::<S, 2, 4>(simd, factor, xs),
-            3 => solve_nv::<S, 3, 2>(simd, factor, xs),
-            4 => solve_nv::<S, 4, 2>(simd, factor, xs),
-            nv => panic!("a block of {nv} registers a row is wider than MAX_COLS"),
+        match (width / S::F64_LANES, dir) {
+            (1, Sweep::Forward) => forward::<S, 1, 8>(simd, factor, xs, ranges),
+            (2, Sweep::Forward) => forward::<S, 2, 4>(simd, factor, xs, ranges),
+            (3, Sweep::Forward) => forward::<S, 3, 2>(simd, factor, xs, ranges),
+            (4, Sweep::Forward) => forward::<S, 4, 2>(simd, factor, xs, ranges),
+            (1, Sweep::Backward) => backward::<S, 1, 8>(simd, factor, xs, ranges),
+            (2, Sweep::Backward) => backward::<S, 2, 4>(simd, factor, xs, ranges),
+            (3, Sweep::Backward) => backward::<S, 3, 2>(simd, factor, xs, ranges),
+            (4, Sweep::Backward) => backward::<S, 4, 2>(simd, factor, xs, ranges),
+            (nv, _) => panic!("a block of {nv} registers a row is wider than MAX_COLS"),
         }
+    }
+}
+
+/// A split of the supernodal elimination tree into two sets of whole subtrees (`parts`, of
+/// about equal stored nonzeros) and the rest (`top`: their ancestors), so two threads can
+/// sweep the parts at once, each streaming half of the factor.
+///
+/// A part's supernodes update only rows of their own subtree and of `top` (a supernode's
+/// pattern rows are its ancestors), so the forward sweep runs the parts on two buffers, the
+/// second accumulating its updates of `top`'s rows from zero; the two are added (first +
+/// second, in that order) and `top` is swept last. Backward, `top` goes first and the parts
+/// then read only final `top` rows. The arithmetic depends on the tree alone, so one thread
+/// running both parts in turn gets the same bits as two.
+#[derive(Debug)]
+pub(crate) struct TreeSplit {
+    /// Supernode ranges of the two parts (increasing, disjoint, whole subtrees).
+    pub(crate) parts: [Vec<Range<usize>>; 2],
+    /// The remaining supernodes, as increasing ranges.
+    pub(crate) top: Vec<Range<usize>>,
+    /// The factor's rows (columns) of `top`'s supernodes and of the second part, as ranges.
+    top_rows: Vec<Range<usize>>,
+    second_rows: Vec<Range<usize>>,
+}
+
+impl TreeSplit {
+    /// The split of `symbolic`'s supernodal tree, or `None` when the supernodes are not in a
+    /// postorder (each subtree a contiguous range ending at its root) or no split leaves
+    /// `top` below a quarter of the factor.
+    pub(crate) fn new(symbolic: &SymbolicSupernodalCholesky<usize>) -> Option<TreeSplit> {
+        let ns = symbolic.n_supernodes();
+        let begin = symbolic.supernode_begin();
+        let end = symbolic.supernode_end();
+        let ptr = symbolic.col_ptr_for_val();
+        let mut col_sn = vec![0usize; symbolic.nrows()];
+        for s in 0..ns {
+            col_sn[begin[s]..end[s]].fill(s);
+        }
+        // Parent: the supernode of the first (smallest) pattern row.
+        let parent: Vec<Option<usize>> = (0..ns)
+            .map(|s| symbolic.supernode(s).pattern().iter().min().map(|&r| col_sn[r]))
+            .collect();
+        let mut weight: Vec<usize> = (0..ns).map(|s| ptr[s + 1] - ptr[s]).collect();
+        let mut first: Vec<usize> = (0..ns).collect();
+        let mut count = vec![1usize; ns];
+        let mut children = vec![Vec::new(); ns];
+        let mut roots = Vec::new();
+        for s in 0..ns {
+            match parent[s] {
+                Some(p) if p > s => {
+                    weight[p] += weight[s];
+                    first[p] = first[p].min(first[s]);
+                    count[p] += count[s];
+                    children[p].push(s);
+                }
+                Some(_) => return None,
+                None => roots.push(s),
+            }
+        }
+        if (0..ns).any(|s| s + 1 - first[s] != count[s]) {
+            return None;
+        }
+        let total: usize = roots.iter().map(|&r| weight[r]).sum();
+        // Expand the heaviest subtree into its children while it outweighs all the others.
+        let mut cands = roots;
+        let mut top = Vec::new();
+        let mut top_weight = 0;
+        loop {
+            let sum: usize = cands.iter().map(|&c| weight[c]).sum();
+            let (i, &h) = cands.iter().enumerate().max_by_key(|&(_, &c)| (weight[c], c))?;
+            if 2 * weight[h] <= sum + sum / 10 || children[h].is_empty() {
+                break;
+            }
+            cands.swap_remove(i);
+            cands.extend_from_slice(&children[h]);
+            top.push(h);
+            top_weight += weight[h] - children[h].iter().map(|&c| weight[c]).sum::<usize>();
+            if 4 * top_weight > total {
+                return None;
+            }
+        }
+        // Largest first into the lighter part (ties: the first part).
+        cands.sort_by_key(|&c| (std::cmp::Reverse(weight[c]), c));
+        let mut parts: [Vec<usize>; 2] = [Vec::new(), Vec::new()];
+        let mut load = [0usize; 2];
+        for c in cands {
+            let p = usize::from(load[1] < load[0]);
+            parts[p].push(c);
+            load[p] += weight[c];
+        }
+        if parts[1].is_empty() {
+            return None;
+        }
+        let ranges = |roots: &[usize]| {
+            let mut r: Vec<Range<usize>> = roots.iter().map(|&c| first[c]..c + 1).collect();
+            r.sort_by_key(|r| r.start);
+            r
+        };
+        top.sort_unstable();
+        let top: Vec<Range<usize>> = top.iter().map(|&s| s..s + 1).collect();
+        let rows = |sn: &[Range<usize>]| -> Vec<Range<usize>> {
+            sn.iter().map(|r| begin[r.start]..end[r.end - 1]).collect()
+        };
+        let parts = [ranges(&parts[0]), ranges(&parts[1])];
+        Some(TreeSplit { top_rows: rows(&top), second_rows: rows(&parts[1]), parts, top })
+    }
+
+    /// The fraction of the factor's stored values in `top` (swept by one thread).
+    #[cfg(test)]
+    pub(crate) fn top_fraction(&self, symbolic: &SymbolicSupernodalCholesky<usize>) -> f64 {
+        let ptr = symbolic.col_ptr_for_val();
+        let top: usize = self.top.iter().map(|r| ptr[r.end] - ptr[r.start]).sum();
+        top as f64 / ptr[symbolic.n_supernodes()].max(1) as f64
+    }
+}
+
+/// [`solve`] through `split`: the two parts on two threads when `parallel` (in turn
+/// otherwise, with the same result). `spare` is a second `n x width` buffer (any contents).
+pub(crate) fn solve_split(
+    kernel: Kernel,
+    factor: &BlockFactor<'_>,
+    split: &TreeSplit,
+    x: &mut [f64],
+    spare: &mut [f64],
+    width: usize,
+    parallel: bool,
+) {
+    let rows = |r: &Range<usize>| r.start * width..r.end * width;
+    // The second part starts from its own rows of the input and zero in `top`'s rows.
+    for r in &split.second_rows {
+        spare[rows(r)].copy_from_slice(&x[rows(r)]);
+    }
+    for r in &split.top_rows {
+        spare[rows(r)].fill(0.0);
+    }
+    let both = |x: &mut [f64], spare: &mut [f64], dir: Sweep| {
+        let [a, b] = &split.parts;
+        if parallel {
+            rayon::join(
+                || sweep(kernel, factor, x, width, dir, a),
+                || sweep(kernel, factor, spare, width, dir, b),
+            );
+        } else {
+            sweep(kernel, factor, x, width, dir, a);
+            sweep(kernel, factor, spare, width, dir, b);
+        }
+    };
+    both(x, spare, Sweep::Forward);
+    for r in &split.top_rows {
+        for (v, u) in x[rows(r)].iter_mut().zip(&spare[rows(r)]) {
+            *v += u;
+        }
+    }
+    for r in &split.second_rows {
+        x[rows(r)].copy_from_slice(&spare[rows(r)]);
+    }
+    sweep(kernel, factor, x, width, Sweep::Forward, &split.top);
+    sweep(kernel, factor, x, width, Sweep::Backward, &split.top);
+    for r in &split.top_rows {
+        spare[rows(r)].copy_from_slice(&x[rows(r)]);
+    }
+    both(x, spare, Sweep::Backward);
+    for r in &split.second_rows {
+        x[rows(r)].copy_from_slice(&spare[rows(r)]);
     }
 }
 
@@ -146,17 +343,17 @@ fn row_mut<S: Simd, const NV: usize>(xs: &mut [S::f64s], i: usize) -> &mut [S::f
     (&mut xs[i * NV..i * NV + NV]).try_into().expect("NV registers")
 }
 
-/// Forward then backward substitution, `NV` registers a row, tiles of `R` rows/columns.
+/// Forward substitution over the supernodes of `ranges`, `NV` registers a row, tiles of `R`
+/// rows: per supernode, the diagonal triangle, then its off-diagonal rows.
 #[inline(always)]
-fn solve_nv<S: Simd, const NV: usize, const R: usize>(
+fn forward<S: Simd, const NV: usize, const R: usize>(
     simd: S,
     factor: &BlockFactor<'_>,
     xs: &mut [S::f64s],
+    ranges: &[Range<usize>],
 ) {
     let sym = factor.symbolic;
-    let ns = sym.n_supernodes();
-    // L y = x: per supernode, the diagonal triangle, then its off-diagonal rows.
-    for s in 0..ns {
+    for s in ranges.iter().flat_map(|r| r.clone()) {
         let (c0, w, ld, l) = supernode(sym, factor.values, s);
         let pattern = sym.supernode(s).pattern();
         for k in 0..w {
@@ -195,8 +392,19 @@ fn solve_nv<S: Simd, const NV: usize, const R: usize>(
             i += 1;
         }
     }
-    // L^T x = y: per supernode, last first, the off-diagonal rows, then the triangle.
-    for s in (0..ns).rev() {
+}
+
+/// Backward substitution over the supernodes of `ranges`, last first, `NV` registers a row,
+/// tiles of `R` columns: per supernode, the off-diagonal rows, then the triangle.
+#[inline(always)]
+fn backward<S: Simd, const NV: usize, const R: usize>(
+    simd: S,
+    factor: &BlockFactor<'_>,
+    xs: &mut [S::f64s],
+    ranges: &[Range<usize>],
+) {
+    let sym = factor.symbolic;
+    for s in ranges.iter().rev().flat_map(|r| r.clone().rev()) {
         let (c0, w, ld, l) = supernode(sym, factor.values, s);
         let pattern = sym.supernode(s).pattern();
         if !pattern.is_empty() {
@@ -329,14 +537,23 @@ mod tests {
         Mat::from_fn(n, b, |i, j| ((i * 7919 + j * 104_729) % 1000) as f64 / 500.0 - 1.0)
     }
 
-    /// Our block solve equals faer's to rounding, at every kernel level this CPU has and
-    /// every width from 1 to past one chunk; each column's bits do not depend on the other
-    /// columns of its block (solved alone, or split over two threads).
+    /// Our block solve, through the tree split and without it, equals faer's to rounding, at
+    /// every kernel level this CPU has and every width from 1 to past one chunk; each
+    /// column's bits do not depend on the other columns of its block (solved alone), nor on
+    /// whether the two parts of the tree (or, without the split, the two halves of the
+    /// columns) ran on two threads.
     #[test]
     fn block_solve_matches_faer_and_rounds_each_column_alone() {
         // A torus (no boundary) and a sphere large enough for supernodes of many widths.
-        for mesh in [torus(64, 40), geodesic_sphere(24)] {
-            let op = operator(&mesh);
+        for (mesh, split) in
+            [(torus(64, 40), true), (geodesic_sphere(24), true), (geodesic_sphere(24), false)]
+        {
+            let mut op = operator(&mesh);
+            let tree = op.tree_split().expect("faer's supernodes are postordered");
+            assert!(tree.top_fraction(op.block_factor().unwrap().symbolic) < 0.25);
+            if !split {
+                op.drop_tree_split();
+            }
             let factor = op.block_factor().expect("supernodal from 2000 vertices");
             let n = mesh.positions().len();
             for level in [SimdLevel::Avx2, SimdLevel::Avx512] {
@@ -346,13 +563,13 @@ mod tests {
                     let mut want = x0.clone();
                     op.apply_in_place(want.as_mut());
                     let mut got = x0.clone();
-                    op.apply_block(kernel, &factor, got.as_mut());
+                    op.apply_block(kernel, &factor, got.as_mut(), false);
                     let scale = want.norm_max();
                     let diff = (&got - &want).norm_max();
                     assert!(diff <= 1e-13 * scale, "{level:?} b {b}: {diff:e} of {scale:e}");
                     for j in 0..b {
                         let mut one = x0.subcols(j, 1).to_owned();
-                        op.apply_block(kernel, &factor, one.as_mut());
+                        op.apply_block(kernel, &factor, one.as_mut(), true);
                         for i in 0..n {
                             assert_eq!(
                                 one[(i, 0)].to_bits(),
@@ -411,6 +628,22 @@ mod timing {
                 x.iter_mut().for_each(|v| *v = v.clamp(-1.0, 1.0));
             }
             eprintln!("n {n} nnz {} width {width}: {:.2} ms", op.factor_nnz, best * 1e3);
+            let split = super::TreeSplit::new(f.symbolic).unwrap();
+            let mut spare = vec![0.0; n * width];
+            for parallel in [false, true] {
+                let mut best = f64::MAX;
+                for _ in 0..15 {
+                    let t = std::time::Instant::now();
+                    super::solve_split(kernel, &f, &split, &mut x, &mut spare, width, parallel);
+                    best = best.min(t.elapsed().as_secs_f64());
+                    x.iter_mut().for_each(|v| *v = v.clamp(-1.0, 1.0));
+                }
+                eprintln!(
+                    "  split (top {:.3}), parallel {parallel}: {:.2} ms",
+                    split.top_fraction(f.symbolic),
+                    best * 1e3
+                );
+            }
         }
     }
 }

@@ -168,7 +168,9 @@ fn td_histogram_at_the_descriptor_residual_matches_the_tight_one() {
     let n = mesh.n_vertices() as f64;
     let p = tdsearch_spectral::TdParams::default();
     let solve = |tol: f64| {
-        let cfg = EigenConfig { tol, ..EigenConfig::with_k(p.k) };
+        // Block 6 (the default before session 13): its loose solves stop in (1e-8, 1e-5];
+        // with the default 4 they jump from 3.1e-9 (tol 1e-3) to 2.9e-5 (tol 1e-2).
+        let cfg = EigenConfig { tol, block_size: Some(6), ..EigenConfig::with_k(p.k) };
         laplace_beltrami_spectrum(&mesh, &cfg).expect("solves")
     };
     let hist = |s: &tdsearch_spectral::Spectrum| {
