@@ -5,6 +5,8 @@
 //! AVX-512 levels when the factor is supernodal, and through faer's solve otherwise
 //! ([`SimdLevel::Portable`], small simplicial factors).
 
+use std::sync::Mutex;
+
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::reborrow::{Reborrow, ReborrowMut};
@@ -41,6 +43,10 @@ pub(crate) struct ShiftInvert {
     perm: Vec<usize>,
     /// The two-thread split of the supernodal tree, when it has one.
     split: Option<TreeSplit>,
+    /// The row-major block and the tree split's second buffer, kept between solves (fresh
+    /// pages cost a fault and a clear each; 2-3 % of a k = 64 run). A concurrent caller
+    /// (the column split) finds it locked and allocates its own.
+    scratch: Mutex<(Vec<f64>, Vec<f64>)>,
 }
 
 impl ShiftInvert {
@@ -115,6 +121,7 @@ impl ShiftInvert {
             rdiag,
             perm,
             split,
+            scratch: Mutex::new((Vec::new(), Vec::new())),
         })
     }
 
@@ -159,26 +166,35 @@ impl ShiftInvert {
         }
         let chunks = b.div_ceil(supernodal::MAX_COLS);
         let per = b.div_ceil(chunks);
+        let mut guard = self.scratch.try_lock().ok();
+        let mut own = (Vec::new(), Vec::new());
+        let (buf, spare) = match guard.as_deref_mut() {
+            Some((buf, spare)) => (buf, spare),
+            None => (&mut own.0, &mut own.1),
+        };
         let mut j0 = 0;
         while j0 < b {
             let c = per.min(b - j0);
             let width = supernodal::padded_width(kernel, c);
-            let mut buf = vec![0.0f64; n * width];
-            for j in 0..c {
-                let col = x.rb().col(j0 + j).try_as_col_major().expect("contiguous column");
-                let col = col.as_slice();
-                for (i, &r) in self.perm.iter().enumerate() {
-                    buf[i * width + j] = col[r] * self.sqrt_m[r];
+            // Every lane is written below (the padding lanes zero), so old contents are fine.
+            buf.resize(n * width, 0.0);
+            let cols: Vec<&[f64]> = (j0..j0 + c)
+                .map(|j| x.rb().col(j).try_as_col_major().expect("contiguous column").as_slice())
+                .collect();
+            for (row, &r) in buf.chunks_exact_mut(width).zip(&self.perm) {
+                let s = self.sqrt_m[r];
+                for (v, col) in row.iter_mut().zip(&cols) {
+                    *v = col[r] * s;
                 }
+                row[c..].fill(0.0);
             }
             match &self.split {
                 Some(split) => {
-                    let mut spare = vec![0.0f64; n * width];
-                    supernodal::solve_split(
-                        kernel, factor, split, &mut buf, &mut spare, width, parallel,
-                    );
+                    // The split writes every row of `spare` it reads.
+                    spare.resize(n * width, 0.0);
+                    supernodal::solve_split(kernel, factor, split, buf, spare, width, parallel);
                 }
-                None => supernodal::solve(kernel, factor, &mut buf, width),
+                None => supernodal::solve(kernel, factor, buf, width),
             }
             for j in 0..c {
                 let col = x.rb_mut().col_mut(j0 + j).try_as_col_major_mut().expect("contiguous");
