@@ -1,5 +1,6 @@
 //! [`Engine`]: the store, the job queue, the in-memory indexes and the descriptor pipeline.
 
+use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -370,24 +371,82 @@ impl std::fmt::Debug for Engine {
     }
 }
 
-/// Name and label of every stored shape, read in id order a page at a time.
-fn load_hit_meta(store: &Store) -> Result<HashMap<ShapeId, HitMeta>, EngineError> {
-    const PAGE: usize = 4096;
-    let mut meta = HashMap::new();
-    let mut after = None;
-    loop {
-        let page = store
-            .list_shapes(None, after, PAGE, None)
+/// What [`Engine::open`] loads from the store: every shape's name, label, collection and
+/// metadata (one pass over the shape records, already in an [`Indexes`]), the stored vectors
+/// of each `wanted` descriptor id, and every descriptor id stored (one pass over the
+/// descriptors). Both passes are mostly decoding, so they run side by side on two threads
+/// (at a million shapes each takes seconds; one after the other they were most of the time
+/// to `/readyz`).
+fn preload(store: &Store, wanted: &BTreeSet<String>) -> Result<Preloaded, EngineError> {
+    let read_descriptors = || {
+        let start = Instant::now();
+        let mut rows: HashMap<String, FlatIndex<ShapeId>> = HashMap::new();
+        let stored = store
+            .scan_descriptors(
+                |d| wanted.contains(d),
+                |d, id, values| {
+                    let index = match rows.get_mut(d) {
+                        Some(r) => r,
+                        None => rows
+                            .entry(d.to_owned())
+                            .or_insert_with(|| FlatIndex::new(tdsearch_descriptor::DIM)),
+                    };
+                    if let Err(e) = index.insert(id, values) {
+                        tracing::warn!(shape = %id, error = %e, "stored descriptor skipped");
+                    }
+                },
+            )
+            .map_err(|e| EngineError::store("loading descriptors", e))?;
+        tracing::info!(
+            vectors = rows.values().map(FlatIndex::len).sum::<usize>(),
+            secs = start.elapsed().as_secs_f64(),
+            "stored descriptors read"
+        );
+        Ok::<_, EngineError>((rows, stored))
+    };
+    std::thread::scope(|s| {
+        let descriptors = std::thread::Builder::new()
+            .name("tdsearch-preload".into())
+            .spawn_scoped(s, read_descriptors)
+            .map_err(|e| EngineError::Index(format!("cannot start a loading thread: {e}")))?;
+        let start = Instant::now();
+        let mut ix = Indexes::default();
+        // The collection of the previous shape: one string per collection (see `set_meta`).
+        let mut last: Arc<str> = Arc::from(DEFAULT_COLLECTION);
+        let n = store
+            .for_each_shape(|s| {
+                if *last != *s.collection {
+                    last = Arc::from(&*s.collection);
+                }
+                let meta = HitMeta {
+                    collection: Arc::clone(&last),
+                    name: s.name.map(Cow::into_owned),
+                    label: s.label.map(Cow::into_owned),
+                    metadata: (!s.metadata.is_empty()).then(|| Box::new(s.metadata)),
+                };
+                ix.set_meta(s.id, meta);
+            })
             .map_err(|e| EngineError::store("loading shape names and labels", e))?;
-        after = page.last().map(|r| r.id);
-        let done = page.len() < PAGE;
-        for r in page {
-            meta.insert(r.id, HitMeta::of(&r));
-        }
-        if done {
-            return Ok(meta);
-        }
-    }
+        tracing::info!(
+            shapes = n,
+            secs = start.elapsed().as_secs_f64(),
+            "shape names and labels loaded"
+        );
+        let (rows, stored) = descriptors.join().map_err(|_| {
+            EngineError::Index("the thread loading the descriptors panicked".to_owned())
+        })??;
+        Ok(Preloaded { indexes: ix, vectors: rows, stored })
+    })
+}
+
+/// What [`preload`] read.
+struct Preloaded {
+    /// Every shape's [`HitMeta`], set.
+    indexes: Indexes,
+    /// The stored vectors of each wanted descriptor id.
+    vectors: HashMap<String, FlatIndex<ShapeId>>,
+    /// Every descriptor id with a stored descriptor.
+    stored: BTreeSet<String>,
 }
 
 fn open_store(dir: &Path) -> Result<Store, EngineError> {
@@ -408,7 +467,9 @@ impl Engine {
     /// that were running when the last process stopped back to pending, and loads the index of
     /// the configured descriptor.
     pub fn open(opts: &EngineOptions) -> Result<Self, EngineError> {
+        let opening = Instant::now();
         let store = open_store(&opts.data_dir)?;
+        tracing::info!(secs = opening.elapsed().as_secs_f64(), "store opened");
         let queue: Box<dyn JobQueue> = match &opts.queue {
             QueueBackend::Embedded => {
                 let q = SledQueue::new(&store).with_max_attempts(opts.max_attempts);
@@ -468,18 +529,18 @@ impl Engine {
             .into_iter()
             .map(|c| (c.name.clone(), c))
             .collect();
-        let mut known = store
-            .stored_descriptor_ids()
-            .map_err(|e| EngineError::store("listing descriptor ids", e))?;
-        known.insert(spec_id.clone());
-        known.extend(collections.values().map(|c| c.descriptor_id.clone()));
+        // The indexes loaded now: the configured descriptor's and every collection's.
+        let wanted: BTreeSet<String> = collections
+            .values()
+            .map(|c| c.descriptor_id.clone())
+            .chain([spec_id.clone()])
+            .collect();
         let start = Instant::now();
-        let meta = load_hit_meta(&store)?;
-        tracing::info!(
-            shapes = meta.len(),
-            secs = start.elapsed().as_secs_f64(),
-            "shape names and labels loaded"
-        );
+        let Preloaded { mut indexes, vectors: mut rows, stored: mut known } =
+            preload(&store, &wanted)?;
+        known.extend(wanted.iter().cloned());
+        indexes.known = known;
+        indexes.collections = collections;
         let engine = Self {
             inner: Arc::new(EngineInner {
                 store,
@@ -490,13 +551,7 @@ impl Engine {
                 compute_exe: opts.compute_exe.clone(),
                 ann: opts.ann,
                 graph_dir: opts.data_dir.join("graphs"),
-                indexes: RwLock::new({
-                    let mut ix = Indexes { known, collections, ..Indexes::default() };
-                    for (id, m) in meta {
-                        ix.set_meta(id, m);
-                    }
-                    ix
-                }),
+                indexes: RwLock::new(indexes),
                 coalescer: Coalescer::default(),
                 edits: Mutex::new(()),
                 running: Mutex::new(HashSet::new()),
@@ -507,16 +562,22 @@ impl Engine {
                 feed,
             }),
         };
-        let start = Instant::now();
-        let mut n = engine.ensure_index(&spec_id)?;
-        let others: BTreeSet<String> =
-            engine.read_indexes().collections.values().map(|c| c.descriptor_id.clone()).collect();
-        for d in others {
-            n += engine.ensure_index(&d)?;
+        let mut n = 0;
+        for d in &wanted {
+            n += engine.load_index(
+                d,
+                Some(rows.remove(d).unwrap_or_else(|| FlatIndex::new(tdsearch_descriptor::DIM))),
+            )?;
         }
         engine.inner.index_loaded.store(true, Ordering::SeqCst);
         engine.publish_config()?;
-        tracing::info!(vectors = n, descriptor = %spec_id, secs = start.elapsed().as_secs_f64(), "index loaded");
+        tracing::info!(
+            vectors = n,
+            descriptor = %spec_id,
+            secs = start.elapsed().as_secs_f64(),
+            open_secs = opening.elapsed().as_secs_f64(),
+            "index loaded"
+        );
         Ok(engine)
     }
 
@@ -577,6 +638,16 @@ impl Engine {
     /// Loads the index of a known `descriptor_id` from the store if it is not in memory yet;
     /// returns its size. An unknown id is refused without touching the store.
     pub fn ensure_index(&self, descriptor_id: &str) -> Result<usize, EngineError> {
+        self.load_index(descriptor_id, None)
+    }
+
+    /// [`Engine::ensure_index`], from `preloaded` (every stored vector of `descriptor_id`,
+    /// read at open) if given, else from the store.
+    fn load_index(
+        &self,
+        descriptor_id: &str,
+        preloaded: Option<FlatIndex<ShapeId>>,
+    ) -> Result<usize, EngineError> {
         {
             let g = self.read_indexes();
             if let Some(ix) = g.loaded.get(descriptor_id) {
@@ -600,17 +671,51 @@ impl Engine {
             .map(|c| (Arc::from(c), empty_tier()))
             .collect();
         let meta = &g.meta;
-        self.inner
-            .store
-            .for_each_descriptor(descriptor_id, |id, values| {
-                // A shape without meta was deleted meanwhile.
-                let Some(m) = meta.get(&id) else { return };
-                let tier = tiers.entry(Arc::clone(&m.collection)).or_insert_with(empty_tier);
-                if let Err(e) = tier.insert(id, values) {
-                    tracing::warn!(shape = %id, error = %e, "stored descriptor skipped");
+        let insert = |tiers: &mut HashMap<Arc<str>, Tier>, id: ShapeId, values: &[f32]| {
+            // A shape without meta was deleted meanwhile.
+            let Some(m) = meta.get(&id) else { return };
+            let tier = tiers.entry(Arc::clone(&m.collection)).or_insert_with(empty_tier);
+            if let Err(e) = tier.insert(id, values) {
+                tracing::warn!(shape = %id, error = %e, "stored descriptor skipped");
+            }
+        };
+        match preloaded {
+            Some(mut index) => {
+                // Usually every vector is of one collection's shapes: the index read at open
+                // then becomes that collection's tier as it is, without a copy.
+                let mut one: Option<&Arc<str>> = None;
+                let mut mixed = false;
+                let mut stray = Vec::new();
+                for id in index.keys() {
+                    match (meta.get(id), one) {
+                        // No shape record: cannot be searched (the store's check reports it).
+                        (None, _) => stray.push(*id),
+                        (Some(m), None) => one = Some(&m.collection),
+                        (Some(m), Some(c)) => mixed |= m.collection != *c,
+                    }
                 }
-            })
-            .map_err(|e| EngineError::store(format!("loading descriptors `{descriptor_id}`"), e))?;
+                for id in stray {
+                    index.remove(id);
+                }
+                match one {
+                    Some(c) if !mixed => {
+                        tiers.insert(Arc::clone(c), Tier::new(index));
+                    }
+                    _ => {
+                        for (id, values) in index.iter() {
+                            insert(&mut tiers, id, values);
+                        }
+                    }
+                }
+            }
+            None => self
+                .inner
+                .store
+                .for_each_descriptor(descriptor_id, |id, values| insert(&mut tiers, id, values))
+                .map_err(|e| {
+                    EngineError::store(format!("loading descriptors `{descriptor_id}`"), e)
+                })?,
+        }
         let n = tiers.values().map(Tier::len).sum();
         let collections: Vec<Arc<str>> = tiers.keys().cloned().collect();
         g.loaded.insert(descriptor_id.to_string(), tiers);

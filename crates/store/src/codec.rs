@@ -4,12 +4,15 @@
 //! after that byte; descriptors and fields are little-endian binary (exact f32 round trip,
 //! 4 bytes a value).
 
+use std::borrow::Cow;
+
 use serde::{Deserialize, Serialize};
 
 use crate::error::StoreError;
 use crate::ids::{JobId, ShapeId};
 use crate::records::{
-    CollectionRecord, JobRecord, JobState, Metadata, ShapeRecord, ShapeStatus, DEFAULT_COLLECTION,
+    CollectionRecord, JobRecord, JobState, Metadata, ShapeRecord, ShapeStatus, ShapeSummary,
+    DEFAULT_COLLECTION,
 };
 
 /// Version byte of every record written by schema v1.
@@ -146,6 +149,41 @@ struct ShapeV1 {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     job_id: Option<String>,
     descriptor_id: String,
+}
+
+/// The fields of [`ShapeV1`] that [`decode_shape_summary`] reads (serde skips the others
+/// without allocating).
+#[derive(Deserialize)]
+struct ShapeSummaryV1<'a> {
+    #[serde(default, borrow)]
+    name: Option<Text<'a>>,
+    #[serde(default, borrow)]
+    label: Option<Text<'a>>,
+    #[serde(default)]
+    metadata: Metadata,
+    #[serde(default, borrow)]
+    collection: Option<Text<'a>>,
+}
+
+/// A string borrowed from the record when it has no escapes (serde borrows a `Cow` only as a
+/// field of its own, not inside an `Option`).
+#[derive(Deserialize)]
+struct Text<'a>(#[serde(borrow)] Cow<'a, str>);
+
+pub(crate) fn decode_shape_summary(
+    id: ShapeId,
+    bytes: &[u8],
+) -> Result<ShapeSummary<'_>, StoreError> {
+    const T: &str = tree::SHAPES;
+    let v: ShapeSummaryV1<'_> = serde_json::from_slice(strip_version(T, bytes)?)
+        .map_err(|e| StoreError::corrupt(T, format!("shape {id}: {e}")))?;
+    Ok(ShapeSummary {
+        id,
+        name: v.name.map(|t| t.0),
+        label: v.label.map(|t| t.0),
+        collection: v.collection.map_or(Cow::Borrowed(DEFAULT_COLLECTION), |t| t.0),
+        metadata: v.metadata,
+    })
 }
 
 #[derive(Serialize, Deserialize)]
@@ -307,13 +345,19 @@ fn push_f32s(out: &mut Vec<u8>, v: &[f32]) {
 }
 
 fn read_f32s(tree: &'static str, b: &[u8]) -> Result<Vec<f32>, StoreError> {
+    let values = f32_bytes(tree, b)?;
+    Ok(values.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect())
+}
+
+/// The value bytes of `[n u32 LE][n x f32 LE]`, checked against `n`.
+fn f32_bytes<'a>(tree: &'static str, b: &'a [u8]) -> Result<&'a [u8], StoreError> {
     let (n, rest) = b.split_at_checked(4).ok_or_else(|| StoreError::corrupt(tree, "truncated"))?;
     let n = u32::from_le_bytes(n.try_into().expect("4 bytes")) as usize;
     // The count is checked against the bytes actually present before anything is allocated.
     if rest.len() != n.checked_mul(4).ok_or_else(|| StoreError::corrupt(tree, "bad length"))? {
         return Err(StoreError::corrupt(tree, format!("{n} values but {} bytes", rest.len())));
     }
-    Ok(rest.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect())
+    Ok(rest)
 }
 
 /// `[1][compute_ms f64 LE][n u32 LE][n x f32 LE]`
@@ -332,6 +376,17 @@ pub(crate) fn decode_descriptor(b: &[u8]) -> Result<(Vec<f32>, f64), StoreError>
     let (ms, rest) = rest.split_at_checked(8).ok_or_else(|| StoreError::corrupt(T, "truncated"))?;
     let ms = f64::from_le_bytes(ms.try_into().expect("8 bytes"));
     Ok((read_f32s(T, rest)?, ms))
+}
+
+/// [`decode_descriptor`]'s values into `out` (cleared first; its allocation is reused).
+pub(crate) fn decode_descriptor_into(b: &[u8], out: &mut Vec<f32>) -> Result<(), StoreError> {
+    const T: &str = tree::DESCRIPTORS;
+    let rest = strip_version(T, b)?;
+    let rest = rest.get(8..).ok_or_else(|| StoreError::corrupt(T, "truncated"))?;
+    let values = f32_bytes(T, rest)?;
+    out.clear();
+    out.extend(values.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))));
+    Ok(())
 }
 
 /// `[1][n u32 LE][n x f32 LE]`

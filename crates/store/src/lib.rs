@@ -74,7 +74,7 @@ pub use crate::{
     records::{
         invalid_collection_name, merge_metadata, Cancelled, Claimed, CollectionRecord, Finish,
         JobRecord, JobState, Metadata, Recovered, Retried, ShapeEdit, ShapeRecord, ShapeStatus,
-        StoredDescriptor, Submitted, DEFAULT_COLLECTION, MAX_COLLECTION_NAME_BYTES,
+        ShapeSummary, StoredDescriptor, Submitted, DEFAULT_COLLECTION, MAX_COLLECTION_NAME_BYTES,
     },
     replication::{decode_collection_state, encode_collection_state, Changed, ShapeState},
     snapshot::SnapshotInfo,

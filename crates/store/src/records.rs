@@ -5,6 +5,22 @@ use crate::ids::{ContentHash, JobId, ShapeId};
 /// Free-form JSON metadata of a shape (an object).
 pub type Metadata = serde_json::Map<String, serde_json::Value>;
 
+/// What search needs of a shape record, as [`Store::for_each_shape`](crate::Store::for_each_shape)
+/// reads it: decoded without the other fields, borrowing the record's bytes where it can.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShapeSummary<'a> {
+    /// The shape's id.
+    pub id: ShapeId,
+    /// Its display name.
+    pub name: Option<std::borrow::Cow<'a, str>>,
+    /// Its class label.
+    pub label: Option<std::borrow::Cow<'a, str>>,
+    /// Its collection ([`DEFAULT_COLLECTION`] unless another).
+    pub collection: std::borrow::Cow<'a, str>,
+    /// Its metadata (empty when it has none).
+    pub metadata: Metadata,
+}
+
 /// A stored shape: what was uploaded, and where its descriptor computation stands.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ShapeRecord {

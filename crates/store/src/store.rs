@@ -14,7 +14,7 @@ use crate::codec::{self, tree};
 use crate::error::StoreError;
 use crate::ids::{ContentHash, JobId, ShapeId};
 use crate::records::{
-    invalid_collection_name, CollectionRecord, JobState, ShapeRecord, ShapeStatus,
+    invalid_collection_name, CollectionRecord, JobState, ShapeRecord, ShapeStatus, ShapeSummary,
     StoredDescriptor, DEFAULT_COLLECTION,
 };
 use crate::upgrade;
@@ -53,8 +53,12 @@ pub(crate) struct Inner {
     /// Number of entries in `pending`, kept in memory (sled's `Tree::len` is O(n)): counted once at
     /// open, then moved by the delta each committed transaction reports.
     pub(crate) pending_count: AtomicI64,
-    /// Number of shapes, kept the same way.
+    /// Number of shapes, kept the same way once counted. `Store::open` does not count them (a
+    /// pass over every record: seconds at a million shapes); the first [`Store::shape_count`]
+    /// or [`Store::for_each_shape`] does, with writers held off, and sets `shapes_counted`.
+    /// Before that the deltas accumulate here and are overwritten by the count.
     pub(crate) shape_count: AtomicI64,
+    pub(crate) shapes_counted: AtomicBool,
     /// Serialises deleting a blob file against submitting a shape that needs it: `submit` holds
     /// it shared, `delete_shape` exclusively (and a snapshot shared while it copies blobs).
     pub(crate) blob_lock: RwLock<()>,
@@ -115,13 +119,13 @@ impl Store {
             blobs: Blobs::open(dir.join("meshes"))?,
             pending_count: AtomicI64::new(0),
             shape_count: AtomicI64::new(0),
+            shapes_counted: AtomicBool::new(false),
             blob_lock: RwLock::new(()),
             write_gate: RwLock::new(()),
             schema_version,
             db,
         };
         inner.pending_count.store(inner.pending.len() as i64, Ordering::Relaxed);
-        inner.shape_count.store(inner.shapes.len() as i64, Ordering::Relaxed);
         let logged = inner.replication.contains_key(crate::replication::LOG_ENABLED)?;
         inner.change_log.store(logged, Ordering::SeqCst);
         Ok(Store { inner: Arc::new(inner) })
@@ -399,9 +403,45 @@ impl Store {
         Ok(out)
     }
 
-    /// Number of shapes (O(1): a counter kept beside the tree).
+    /// Number of shapes: O(1), a counter kept beside the tree, except the first call after
+    /// [`Store::open`] if no [`Store::for_each_shape`] ran before it, which counts the records
+    /// (O(n), writers held off meanwhile). Must not be called while holding the write gate.
     pub fn shape_count(&self) -> Result<usize, StoreError> {
-        Ok(self.inner.shape_count.load(Ordering::Relaxed).max(0) as usize)
+        let i = &*self.inner;
+        if !i.shapes_counted.load(Ordering::Acquire) {
+            let _exclusive = i.write_gate.write().unwrap_or_else(|p| p.into_inner());
+            if !i.shapes_counted.load(Ordering::Acquire) {
+                let mut n = 0i64;
+                for k in i.shapes.iter().keys() {
+                    k?;
+                    n += 1;
+                }
+                i.shape_count.store(n, Ordering::Relaxed);
+                i.shapes_counted.store(true, Ordering::Release);
+            }
+        }
+        Ok(i.shape_count.load(Ordering::Relaxed).max(0) as usize)
+    }
+
+    /// Calls `f` with the [`ShapeSummary`] (name, label, collection, metadata) of every
+    /// shape, in id order, in one pass over the `shapes` tree, and returns how many there
+    /// were: what the engine's in-memory names, labels and metadata are loaded from at
+    /// start-up (the other fields are not decoded). Writers are held off for the pass (it is
+    /// meant for start-up, before anything writes), so the records are one consistent state
+    /// and the pass also sets the count [`Store::shape_count`] keeps. `f` must not write to
+    /// the store.
+    pub fn for_each_shape(&self, mut f: impl FnMut(ShapeSummary<'_>)) -> Result<usize, StoreError> {
+        let i = &*self.inner;
+        let _exclusive = i.write_gate.write().unwrap_or_else(|p| p.into_inner());
+        let mut n = 0usize;
+        for kv in i.shapes.iter() {
+            let (k, v) = kv?;
+            f(codec::decode_shape_summary(codec::decode_shape_id(tree::SHAPES, &k)?, &v)?);
+            n += 1;
+        }
+        i.shape_count.store(n as i64, Ordering::Relaxed);
+        i.shapes_counted.store(true, Ordering::Release);
+        Ok(n)
     }
 
     /// Deletes a shape: its record, hash and label entries, all its descriptors and fields, its
@@ -548,6 +588,48 @@ impl Store {
             }
         }
         Ok(out)
+    }
+
+    /// One pass over every stored descriptor (every descriptor id): calls `f` with the
+    /// descriptor id, the shape and the values of each whose descriptor id `wanted` accepts
+    /// (the values of the others are not decoded), and returns every descriptor id seen
+    /// (what [`Store::stored_descriptor_ids`] returns). What the engine loads its indexes
+    /// from at start-up: one pass instead of one per descriptor id plus one for the ids.
+    pub fn scan_descriptors(
+        &self,
+        mut wanted: impl FnMut(&str) -> bool,
+        mut f: impl FnMut(&str, ShapeId, &[f32]),
+    ) -> Result<std::collections::BTreeSet<String>, StoreError> {
+        let mut ids = std::collections::BTreeSet::new();
+        // The last id seen and whether it is wanted: the keys are in shape order, so ids
+        // alternate, but most stores hold one.
+        let mut last: Option<(String, bool)> = None;
+        let mut values = Vec::new();
+        for kv in self.inner.descriptors.iter() {
+            let (k, v) = kv?;
+            let (shape, did) = k
+                .split_at_checked(16)
+                .ok_or_else(|| StoreError::corrupt(tree::DESCRIPTORS, "short key"))?;
+            let shape = codec::decode_shape_id(tree::DESCRIPTORS, shape)?;
+            let did = std::str::from_utf8(did)
+                .map_err(|_| StoreError::corrupt(tree::DESCRIPTORS, "descriptor id not UTF-8"))?;
+            let keep = match &last {
+                Some((l, keep)) if l == did => *keep,
+                _ => {
+                    if !ids.contains(did) {
+                        ids.insert(did.to_owned());
+                    }
+                    let keep = wanted(did);
+                    last = Some((did.to_owned(), keep));
+                    keep
+                }
+            };
+            if keep {
+                codec::decode_descriptor_into(&v, &mut values)?;
+                f(did, shape, &values);
+            }
+        }
+        Ok(ids)
     }
 
     /// Every stored descriptor under `descriptor_id`, in shape id order, without fields: what the
@@ -715,7 +797,8 @@ impl Store {
                 bad.push(format!("descriptor of missing shape {id}"));
             }
         }
-        if n_shapes != i.shape_count.load(Ordering::Relaxed) {
+        let counted = self.shape_count()? as i64;
+        if n_shapes != counted {
             bad.push(format!(
                 "shape counter {} but {n_shapes} shapes",
                 i.shape_count.load(Ordering::Relaxed)

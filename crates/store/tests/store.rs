@@ -600,3 +600,79 @@ fn a_corrupt_blob_of_the_same_length_is_replaced_on_put() {
     store.put_mesh_blob(&hash, &bytes).unwrap();
     assert_eq!(store.mesh_blob(&hash).unwrap(), bytes, "the put repaired the file");
 }
+
+/// The start-up reads: the shape count is not taken at open (a pass over every record) but
+/// on first use, and is right whatever was written before it; `for_each_shape` reads each
+/// shape's name, label, collection and metadata in one pass and sets the count;
+/// `scan_descriptors` reads every descriptor id and only the wanted ids' values.
+#[test]
+fn start_up_reads_count_summarise_and_scan_in_one_pass() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut ids = Vec::new();
+    {
+        let store = Store::open(dir.path()).unwrap();
+        for n in 0..5 {
+            ids.push(enqueue(&store, n, (n % 2 == 0).then_some("even")));
+        }
+        // Two completed under "td-test", then both requeued under "td-new" and one of those
+        // completed: "td-test" keeps two descriptors, "td-new" gets one.
+        for _ in 0..2 {
+            let c = store.claim_job().unwrap().unwrap();
+            store.complete_job(c.job.id, c.shape.id, &descriptor(7)).unwrap();
+        }
+        assert_eq!(store.requeue_all("td-new").unwrap(), 5);
+        let c = store.claim_job().unwrap().unwrap();
+        store.complete_job(c.job.id, c.shape.id, &descriptor(9)).unwrap();
+        store.flush().unwrap();
+    }
+    // Reopened: writes before the first count are not lost from it.
+    let extra = {
+        let store = Store::open(dir.path()).unwrap();
+        let (extra, _) = enqueue(&store, 100, None);
+        assert!(store.delete_shape(ids[4].0).unwrap());
+        assert_eq!(store.shape_count().unwrap(), 5, "5 stored + 1 new - 1 deleted");
+        assert_consistent(&store);
+        store.flush().unwrap();
+        extra
+    };
+
+    let store = Store::open(dir.path()).unwrap();
+    let mut seen = Vec::new();
+    let n = store
+        .for_each_shape(|s| {
+            let full = s.metadata.clone();
+            seen.push((
+                s.id,
+                s.name.map(|n| n.into_owned()),
+                s.label.map(|l| l.into_owned()),
+                full,
+            ));
+            assert_eq!(s.collection, tdsearch_store::DEFAULT_COLLECTION);
+        })
+        .unwrap();
+    assert_eq!(n, 5);
+    assert_eq!(store.shape_count().unwrap(), 5);
+    let mut expect: Vec<ShapeId> = ids[..4].iter().map(|(s, _)| *s).chain([extra]).collect();
+    expect.sort();
+    assert_eq!(seen.iter().map(|s| s.0).collect::<Vec<_>>(), expect, "every shape, in id order");
+    for (id, name, label, metadata) in &seen {
+        let rec = store.shape(*id).unwrap().unwrap();
+        assert_eq!((&rec.name, &rec.label, &rec.metadata), (name, label, metadata));
+    }
+
+    let mut wanted_rows = Vec::new();
+    let stored = store
+        .scan_descriptors(
+            |d| d == "td-new",
+            |d, id, v| wanted_rows.push((d.to_owned(), id, v.to_vec())),
+        )
+        .unwrap();
+    assert_eq!(stored, store.stored_descriptor_ids().unwrap());
+    assert_eq!(stored.iter().map(String::as_str).collect::<Vec<_>>(), ["td-new", "td-test"]);
+    let new: Vec<_> = store.descriptors("td-new").unwrap();
+    assert_eq!(new.len(), 1);
+    assert_eq!(
+        wanted_rows,
+        new.into_iter().map(|(id, v)| ("td-new".to_owned(), id, v)).collect::<Vec<_>>()
+    );
+}
