@@ -756,7 +756,7 @@ impl Engine {
             drop(snapshot);
             let mut g = engine.write_indexes();
             let Some(t) = g.loaded.get_mut(&id).and_then(|t| t.get_mut(&*coll)) else { return };
-            let outcome = built.and_then(|(ann, source)| Ok((t.install(ann)?, source)));
+            let outcome = built.and_then(|o| Ok((t.install(o.graph, o.unsaved)?, o.source)));
             match outcome {
                 Ok((replayed, source)) => tracing::info!(
                     descriptor = %id,
@@ -780,6 +780,25 @@ impl Engine {
                 t.building = None;
             }
         }
+    }
+
+    /// Writes every HNSW graph that changed since it was last written to `DATA_DIR/graphs`
+    /// (what the server does at shutdown, after the workers stopped: the next start then
+    /// loads a graph that needs no reconciling instead of one missing every change since
+    /// its build). Returns how many were written; a failure is logged and leaves the older
+    /// file, which the next start reconciles. Blocking (seconds at a million vectors): call
+    /// it from a blocking thread. Searches go on meanwhile; writes wait.
+    pub fn save_graphs(&self) -> usize {
+        let g = self.read_indexes();
+        let mut saved = 0;
+        for (did, tiers) in &g.loaded {
+            for (coll, t) in tiers {
+                if t.save_graph(&GraphFile::of(&self.inner.graph_dir, did, coll)) {
+                    saved += 1;
+                }
+            }
+        }
+        saved
     }
 
     /// Whether the default collection's index of `descriptor_id` has an approximate index

@@ -20,6 +20,7 @@
 //!   more than half the graph would change, is rebuilt, never served.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use tdsearch_index::{
@@ -89,11 +90,15 @@ pub(crate) struct Tier {
     pub(crate) ann: Option<HnswIndex<ShapeId>>,
     /// `Some` while a graph is being built: the changes since its snapshot.
     pub(crate) building: Option<Vec<Change>>,
+    /// Changes made to `ann` since its file was last written (all of it if it never was):
+    /// [`Tier::save_graph`] writes it again only then. Atomic so a save under the read lock
+    /// (the graph cannot change meanwhile) can take off what it saved.
+    pub(crate) unsaved: AtomicUsize,
 }
 
 impl Tier {
     pub(crate) fn new(exact: FlatIndex<ShapeId>) -> Self {
-        Tier { exact, ann: None, building: None }
+        Tier { exact, ann: None, building: None, unsaved: AtomicUsize::new(0) }
     }
 
     pub(crate) fn len(&self) -> usize {
@@ -111,6 +116,7 @@ impl Tier {
     pub(crate) fn insert(&mut self, id: ShapeId, v: &[f32]) -> Result<(), IndexError> {
         self.exact.insert(id, v)?;
         if let Some(ann) = &mut self.ann {
+            *self.unsaved.get_mut() += 1;
             if let Err(e) = ann.insert(id, v) {
                 // The graph cannot hold it: answer exactly from now on rather than miss it.
                 tracing::error!(shape = %id, error = %e, "graph insert failed; exact search only");
@@ -126,6 +132,7 @@ impl Tier {
     pub(crate) fn remove(&mut self, id: ShapeId) -> bool {
         let was = self.exact.remove(id);
         if let Some(ann) = &mut self.ann {
+            *self.unsaved.get_mut() += 1;
             ann.remove(id);
         }
         if let Some(log) = &mut self.building {
@@ -135,9 +142,15 @@ impl Tier {
     }
 
     /// Installs a graph built from a snapshot: replays the changes made since, then answers.
-    pub(crate) fn install(&mut self, mut ann: HnswIndex<ShapeId>) -> Result<usize, IndexError> {
+    /// `unsaved`: the changes in `ann` that its file does not have (0 if it was just saved).
+    pub(crate) fn install(
+        &mut self,
+        mut ann: HnswIndex<ShapeId>,
+        unsaved: usize,
+    ) -> Result<usize, IndexError> {
         let log = self.building.take().unwrap_or_default();
         let n = log.len();
+        *self.unsaved.get_mut() = unsaved + n;
         for change in log {
             match change {
                 Change::Insert(id, v) => ann.insert(id, &v)?,
@@ -149,6 +162,19 @@ impl Tier {
         debug_assert_eq!(ann.len(), self.exact.len());
         self.ann = Some(ann);
         Ok(n)
+    }
+
+    /// Writes the graph to `file` if it has changed since it was last written (at shutdown,
+    /// so the next start reconciles nothing it did not have to). Returns whether it wrote.
+    /// Under the engine's read lock: the graph cannot change meanwhile, searches go on.
+    pub(crate) fn save_graph(&self, file: &GraphFile) -> bool {
+        let Some(ann) = &self.ann else { return false };
+        let unsaved = self.unsaved.load(Ordering::Acquire);
+        if unsaved == 0 || !file.save(ann) {
+            return false;
+        }
+        self.unsaved.fetch_sub(unsaved, Ordering::AcqRel);
+        true
     }
 
     /// The `k` nearest: the graph when there is one and `exact` is false, else the exact
@@ -203,18 +229,25 @@ impl GraphFile {
         tdsearch_index::remove_saved(&self.dir, &self.stem);
     }
 
-    fn save(&self, graph: &HnswIndex<ShapeId>) {
+    /// Writes `graph`; returns whether it was written (a failure is logged, not fatal: the
+    /// next start reconciles the older file or builds the graph again).
+    fn save(&self, graph: &HnswIndex<ShapeId>) -> bool {
         let start = Instant::now();
         match graph.save(&self.dir, &self.stem, &self.tag, ShapeId::as_u128) {
-            Ok(s) => tracing::info!(
-                file = %self.dir.join(&self.stem).display(),
-                vectors = graph.len(),
-                mb = s.bytes as f64 / 1e6,
-                secs = start.elapsed().as_secs_f64(),
-                "approximate index saved"
-            ),
-            // Not fatal: the next start builds the graph again.
-            Err(e) => tracing::warn!(error = %e, "approximate index not saved"),
+            Ok(s) => {
+                tracing::info!(
+                    file = %self.dir.join(&self.stem).display(),
+                    vectors = graph.len(),
+                    mb = s.bytes as f64 / 1e6,
+                    secs = start.elapsed().as_secs_f64(),
+                    "approximate index saved"
+                );
+                true
+            }
+            Err(e) => {
+                tracing::warn!(error = %e, "approximate index not saved");
+                false
+            }
         }
     }
 }
@@ -246,7 +279,7 @@ pub(crate) fn obtain_graph(
     snapshot: &FlatIndex<ShapeId>,
     opts: &AnnOptions,
     file: Option<&GraphFile>,
-) -> Result<(HnswIndex<ShapeId>, GraphSource), IndexError> {
+) -> Result<Obtained, IndexError> {
     if let Some(f) = file {
         let start = Instant::now();
         match HnswIndex::load(&f.dir, &f.stem, &f.tag, snapshot.dim(), opts.params, |v| {
@@ -265,10 +298,9 @@ pub(crate) fn obtain_graph(
                             secs = start.elapsed().as_secs_f64(),
                             "saved approximate index loaded and reconciled with the store"
                         );
-                        if r.changes() >= resave_after(graph.len()) {
-                            f.save(&graph);
-                        }
-                        return Ok((graph, GraphSource::Loaded(r)));
+                        let saved = r.changes() >= resave_after(graph.len()) && f.save(&graph);
+                        let unsaved = if saved { 0 } else { r.changes() };
+                        return Ok(Obtained { graph, source: GraphSource::Loaded(r), unsaved });
                     }
                     Ok(None) => tracing::info!(
                         saved = graph.len(),
@@ -288,8 +320,16 @@ pub(crate) fn obtain_graph(
         }
     }
     let graph = HnswIndex::build(snapshot.dim(), opts.params, snapshot.iter(), opts.build_threads)?;
-    if let Some(f) = file {
-        f.save(&graph);
-    }
-    Ok((graph, GraphSource::Built))
+    let saved = file.is_some_and(|f| f.save(&graph));
+    let unsaved = if saved { 0 } else { graph.len() };
+    Ok(Obtained { graph, source: GraphSource::Built, unsaved })
+}
+
+/// What [`obtain_graph`] returns.
+#[derive(Debug)]
+pub(crate) struct Obtained {
+    pub(crate) graph: HnswIndex<ShapeId>,
+    pub(crate) source: GraphSource,
+    /// Changes in `graph` that its file does not have (0 when the file is the graph).
+    pub(crate) unsaved: usize,
 }

@@ -404,3 +404,70 @@ fn a_damaged_or_mismatched_saved_graph_is_rebuilt() {
     wait_for_graph(&engine);
     assert_ne!(graph_files(dir.path()), files, "a graph of M = 16 was served as M = 8");
 }
+
+/// The saved graph of the default collection under `descriptor_id`, loaded as the engine
+/// would (the file naming of `tier::GraphFile`: the stem hashes the length-prefixed
+/// descriptor id and collection).
+fn saved_graph(dir: &std::path::Path, descriptor_id: &str) -> tdsearch_index::HnswIndex<ShapeId> {
+    let collection = tdsearch_store::DEFAULT_COLLECTION;
+    let mut tag = Vec::new();
+    tag.extend_from_slice(&(descriptor_id.len() as u64).to_le_bytes());
+    tag.extend_from_slice(descriptor_id.as_bytes());
+    tag.extend_from_slice(&(collection.len() as u64).to_le_bytes());
+    tag.extend_from_slice(collection.as_bytes());
+    let stem = tdsearch_index::stem_of(&tag);
+    let params = AnnOptions::default().params;
+    tdsearch_index::HnswIndex::load(
+        &dir.join("graphs"),
+        &stem,
+        &tag,
+        128,
+        params,
+        ShapeId::from_u128,
+    )
+    .unwrap()
+}
+
+/// `Engine::save_graphs` (what the server runs at shutdown, after its workers stop) writes a
+/// graph that changed since its last save, and only then: the file then holds the changes, so
+/// the next start has nothing of them to reconcile.
+#[test]
+fn a_changed_graph_is_saved_at_shutdown_and_an_unchanged_one_is_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
+    let ids = seed(dir.path(), &opts.spec.id());
+    let opts =
+        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    let engine = reopen(&opts);
+    wait_for_graph(&engine);
+    let built = graph_files(dir.path());
+    assert_eq!(engine.save_graphs(), 0, "saved after its build and unchanged since");
+    assert_eq!(graph_files(dir.path()), built);
+
+    let gone: Vec<ShapeId> = ids.iter().skip(3).step_by(100).copied().collect();
+    for id in &gone {
+        assert!(engine.delete(*id).unwrap());
+    }
+    assert_eq!(saved_graph(dir.path(), engine.spec_id()).len(), N, "the file has the build");
+    assert_eq!(engine.save_graphs(), 1);
+    let after = graph_files(dir.path());
+    assert_ne!(after, built, "a new generation was written");
+    let file = saved_graph(dir.path(), engine.spec_id());
+    assert_eq!(file.len(), N - gone.len());
+    assert!(gone.iter().all(|id| !file.contains(*id)));
+    assert_eq!(engine.save_graphs(), 0, "nothing changed since");
+    assert_eq!(graph_files(dir.path()), after);
+    drop(engine);
+
+    // The next start loads that file; its answers never hold a deleted shape.
+    let engine = reopen(&opts);
+    wait_for_graph(&engine);
+    assert_eq!(graph_files(dir.path()), after, "loaded, not rebuilt or saved again");
+    assert_eq!(engine.save_graphs(), 0, "nothing to reconcile, nothing to save");
+    let spec = engine.spec_id().to_owned();
+    for id in ids.iter().skip(1).step_by(97) {
+        let (_, v) = engine.query_of(*id).unwrap();
+        let hits = engine.search(&spec, &v, 10, None).unwrap();
+        assert!(hits.iter().all(|h| !gone.contains(&h.id)));
+    }
+}

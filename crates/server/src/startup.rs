@@ -100,6 +100,13 @@ impl Application {
         if !finished {
             tracing::warn!("a job was still running; it will run again at the next start");
         }
+        // The workers have stopped: a graph written now loads next time with (almost) nothing
+        // to reconcile.
+        let saving = engine.clone();
+        let saved = tokio::task::spawn_blocking(move || saving.save_graphs()).await?;
+        if saved > 0 {
+            tracing::info!(graphs = saved, "approximate indexes saved");
+        }
         engine.store().flush_async().await.map_err(|e| anyhow::anyhow!("final flush: {e}"))?;
         tracing::info!("store flushed; bye");
         served.map_err(Into::into)
