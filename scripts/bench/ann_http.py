@@ -45,7 +45,8 @@ def serve(binary, data, did, approximate_min, tag, batch_max=None, ef=None):
         if batch_max is not None:
             f.write(f"exact_batch_max = {batch_max}\n")
         if ef is not None:
-            f.write(f"hnsw_ef_search = {ef}\n")
+            # A sweep measures fixed values (the default grows ef above 100K shapes).
+            f.write(f"hnsw_ef_search = {ef}\nhnsw_ef_grows = false\n")
         if did:
             f.write(f'[descriptor]\nspec = "{did}"\n')
     log = os.path.join(data, f"ann-{tag}.log")
@@ -130,6 +131,9 @@ def main():
     ap.add_argument("--exact-batch", default="1,64",
                     help="index.exact_batch_max values of the exact runs (comma-separated)")
     ap.add_argument("--skip-graph", action="store_true", help="exact runs only")
+    ap.add_argument("--keep-graph", action="store_true",
+                    help="use the graph already saved in DATA/graphs: no first start that builds "
+                         "it (at 1M that is 15 minutes), only the restart's measurements")
     ap.add_argument("--ef-sweep", default="",
                     help="after the runs, restart (loading the saved graph) with each of these "
                          "index.hnsw_ef_search values: unfiltered recall@10 and 64 connections")
@@ -167,20 +171,25 @@ def main():
 
     # The old path: no saved graph, so it is built in the background at this start.
     graphs = os.path.join(data, "graphs")
-    if os.path.isdir(graphs):
+    if args.keep_graph and not os.path.isdir(graphs):
+        raise SystemExit(f"--keep-graph: no saved graph in {graphs}")
+    if os.path.isdir(graphs) and not args.keep_graph:
         shutil.rmtree(graphs)
-    srv, ready = serve(binary, data, did, 20000, "approx")
-    try:
-        answering = wait_graph(srv, ids[0])
-        build = answering - ready
-        rss_built = srv.rss_kb() / 1024
-        time.sleep(1)  # the save runs before the graph answers; its log line is written by then
-        saved = log_fields(srv.log_path, "approximate index saved")
-        print(f"approximate, first start: /readyz after {ready:.1f} s, graph answering "
-              f"{answering:.1f} s after the start (built in {build:.1f} s), RSS {rss_built:.0f} MB, "
-              f"saved {saved}", file=sys.stderr)
-    finally:
-        srv.stop(timeout=300)
+    first = None  # the first start's figures (not with --keep-graph)
+    if not args.keep_graph:
+        srv, ready = serve(binary, data, did, 20000, "approx")
+        try:
+            answering = wait_graph(srv, ids[0])
+            build = answering - ready
+            rss_built = srv.rss_kb() / 1024
+            time.sleep(1)  # the save runs before the graph answers; its log line is written by then
+            saved = log_fields(srv.log_path, "approximate index saved")
+            print(f"approximate, first start: /readyz after {ready:.1f} s, graph answering "
+                  f"{answering:.1f} s after the start (built in {build:.1f} s), RSS {rss_built:.0f} MB, "
+                  f"saved {saved}", file=sys.stderr)
+            first = (ready, answering, build, rss_built, saved)
+        finally:
+            srv.stop(timeout=300)
 
     # Restart: the saved graph is loaded and reconciled instead of built.
     srv, ready2 = serve(binary, data, did, 20000, "approx-restart")
@@ -240,18 +249,22 @@ def main():
     print(f"\n{simd()}\n")
     print("| start | `/readyz` s | graph answering s (from the process start) | RSS MB |")
     print("|---|---|---|---|")
-    print(f"| first, no saved graph (built: the old path) | {ready:.1f} | {answering:.1f} | {rss_built:.0f} |")
+    if first:
+        ready, answering, build, rss_built, saved = first
+        print(f"| first, no saved graph (built: the old path) | {ready:.1f} | {answering:.1f} | {rss_built:.0f} |")
     print(f"| restart, saved graph loaded + reconciled | {ready2:.1f} | {answering2:.1f} | {rss:.0f} |")
     if exact_rss:
         print(f"\nRSS of the exact-only server (`approximate_min_vectors = 0`) after its runs: "
               f"{exact_rss:.0f} MB; raw vectors {args.shapes * 512 / 1e6:.0f} MB")
-    print(f"\nsave after the build: {saved.get('mb', '?')} MB in {saved.get('secs', '?')} s; "
-          f"load {loaded.get('load_secs', '?')} s, load + reconcile {loaded.get('secs', '?')} s "
+    if first:
+        print(f"\nsave after the build: {saved.get('mb', '?')} MB in {saved.get('secs', '?')} s")
+    print(f"\nload {loaded.get('load_secs', '?')} s, load + reconcile {loaded.get('secs', '?')} s "
           f"(removed {loaded.get('removed', '?')}, inserted {loaded.get('inserted', '?')}, "
           f"replaced {loaded.get('replaced', '?')})")
-    print(f"\n{args.shapes} seeded shapes in `{data}`; graph built in the background in "
-          f"{build:.1f} s after `/readyz` ({ready:.1f} s); server RSS with both indexes {rss:.0f} MB "
-          f"after the restart (VmHWM {(hwm or 0) / 1024:.0f} MB).\n")
+    built = (f"graph built in the background in {build:.1f} s after `/readyz` ({ready:.1f} s); "
+             if first else "the saved graph kept (`--keep-graph`); ")
+    print(f"\n{args.shapes} seeded shapes in `{data}`; {built}server RSS with both indexes "
+          f"{rss:.0f} MB after the restart (VmHWM {(hwm or 0) / 1024:.0f} MB).\n")
     print("| recall@10 against `?exact=true` | value | answered by |")
     print("|---|---|---|")
     for name, (v, p) in recall.items():

@@ -756,7 +756,7 @@ impl Engine {
             drop(snapshot);
             let mut g = engine.write_indexes();
             let Some(t) = g.loaded.get_mut(&id).and_then(|t| t.get_mut(&*coll)) else { return };
-            let outcome = built.and_then(|o| Ok((t.install(o.graph, o.unsaved)?, o.source)));
+            let outcome = built.and_then(|o| Ok((t.install(o.graph, o.unsaved, &opts)?, o.source)));
             match outcome {
                 Ok((replayed, source)) => tracing::info!(
                     descriptor = %id,
@@ -787,7 +787,9 @@ impl Engine {
     /// loads a graph that needs no reconciling instead of one missing every change since
     /// its build). Returns how many were written; a failure is logged and leaves the older
     /// file, which the next start reconciles. Blocking (seconds at a million vectors): call
-    /// it from a blocking thread. Searches go on meanwhile; writes wait.
+    /// it from a blocking thread, when nothing writes (it holds the indexes' read lock, and a
+    /// writer waiting behind it would stall searches too): the server's shutdown, after its
+    /// HTTP server and workers stopped.
     pub fn save_graphs(&self) -> usize {
         let g = self.read_indexes();
         let mut saved = 0;

@@ -49,7 +49,7 @@ pub use crate::{
     error::EngineError,
     prepare::{prepare_mesh, read_canonical, PreparedMesh},
     replica::ReplicaStatus,
-    tier::{AnnOptions, SearchPath},
+    tier::{search_ef, AnnOptions, SearchPath, EF_BASE_VECTORS},
     worker::{RemoteWorkers, WorkerPool},
 };
 pub use tdsearch_nats::NatsOptions;

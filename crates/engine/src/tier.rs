@@ -43,6 +43,26 @@ pub struct AnnOptions {
     /// Concurrent unfiltered exact searches of one descriptor id that share one scan, at most
     /// ([`crate::coalesce`]; 1: every search scans alone).
     pub exact_batch_max: usize,
+    /// Whether the search `ef` grows with the graph ([`search_ef`]): `params.expansion_search`
+    /// up to 100K vectors, that much more per tenfold above. False: always
+    /// `params.expansion_search`.
+    pub ef_grows: bool,
+}
+
+/// Vectors up to which a growing `ef` ([`AnnOptions::ef_grows`]) stays at its base.
+pub const EF_BASE_VECTORS: usize = 100_000;
+
+/// The search `ef` of a graph of `n` vectors: `base` up to [`EF_BASE_VECTORS`], then
+/// `base * (1 + log10(n / EF_BASE_VECTORS))` when `grows` (twice the base at 1M, three times
+/// at 10M). A greedy HNSW search's path lengthens with `log n`, so a fixed `ef` loses recall
+/// as the graph grows: on TD-like vectors at `ef = 96`, recall@10 0.9999 at 100K but 0.985
+/// at 1M, where `ef = 192` gives 0.993 (docs/INDEX.md).
+pub fn search_ef(base: usize, n: usize, grows: bool) -> usize {
+    if !grows || n <= EF_BASE_VECTORS {
+        return base;
+    }
+    let decades = (n as f64 / EF_BASE_VECTORS as f64).log10();
+    (base as f64 * (1.0 + decades)).round() as usize
 }
 
 impl Default for AnnOptions {
@@ -53,6 +73,7 @@ impl Default for AnnOptions {
             build_threads: 2,
             exact_filter_fraction: 0.05,
             exact_batch_max: 64,
+            ef_grows: true,
         }
     }
 }
@@ -94,11 +115,13 @@ pub(crate) struct Tier {
     /// [`Tier::save_graph`] writes it again only then. Atomic so a save under the read lock
     /// (the graph cannot change meanwhile) can take off what it saved.
     pub(crate) unsaved: AtomicUsize,
+    /// The base `ef` and whether it grows with the graph (set at [`Tier::install`]).
+    ef: (usize, bool),
 }
 
 impl Tier {
     pub(crate) fn new(exact: FlatIndex<ShapeId>) -> Self {
-        Tier { exact, ann: None, building: None, unsaved: AtomicUsize::new(0) }
+        Tier { exact, ann: None, building: None, unsaved: AtomicUsize::new(0), ef: (0, false) }
     }
 
     pub(crate) fn len(&self) -> usize {
@@ -117,10 +140,16 @@ impl Tier {
         self.exact.insert(id, v)?;
         if let Some(ann) = &mut self.ann {
             *self.unsaved.get_mut() += 1;
-            if let Err(e) = ann.insert(id, v) {
-                // The graph cannot hold it: answer exactly from now on rather than miss it.
-                tracing::error!(shape = %id, error = %e, "graph insert failed; exact search only");
-                self.ann = None;
+            match ann.insert(id, v) {
+                Ok(()) => {
+                    let (base, grows) = self.ef;
+                    ann.set_expansion_search(search_ef(base, ann.len(), grows));
+                }
+                Err(e) => {
+                    // The graph cannot hold it: answer exactly from now on rather than miss it.
+                    tracing::error!(shape = %id, error = %e, "graph insert failed; exact search only");
+                    self.ann = None;
+                }
             }
         }
         if let Some(log) = &mut self.building {
@@ -143,10 +172,12 @@ impl Tier {
 
     /// Installs a graph built from a snapshot: replays the changes made since, then answers.
     /// `unsaved`: the changes in `ann` that its file does not have (0 if it was just saved).
+    /// Its search `ef` follows `opts` ([`search_ef`]) from now on.
     pub(crate) fn install(
         &mut self,
         mut ann: HnswIndex<ShapeId>,
         unsaved: usize,
+        opts: &AnnOptions,
     ) -> Result<usize, IndexError> {
         let log = self.building.take().unwrap_or_default();
         let n = log.len();
@@ -160,6 +191,8 @@ impl Tier {
             }
         }
         debug_assert_eq!(ann.len(), self.exact.len());
+        self.ef = (opts.params.expansion_search, opts.ef_grows);
+        ann.set_expansion_search(search_ef(self.ef.0, ann.len(), self.ef.1));
         self.ann = Some(ann);
         Ok(n)
     }
@@ -332,4 +365,23 @@ pub(crate) struct Obtained {
     pub(crate) source: GraphSource,
     /// Changes in `graph` that its file does not have (0 when the file is the graph).
     pub(crate) unsaved: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_search_ef_grows_by_its_base_per_tenfold_above_100k_vectors() {
+        assert_eq!(search_ef(96, 0, true), 96);
+        assert_eq!(search_ef(96, EF_BASE_VECTORS, true), 96);
+        assert_eq!(search_ef(96, 1_000_000, true), 192);
+        assert_eq!(search_ef(96, 10_000_000, true), 288);
+        let at_300k = search_ef(96, 300_000, true);
+        assert!((140..=143).contains(&at_300k), "{at_300k}");
+        assert_eq!(search_ef(96, 1_000_000, false), 96);
+        // Monotone in n.
+        let efs: Vec<usize> = (0..50).map(|i| search_ef(64, 100_000 + i * 40_000, true)).collect();
+        assert!(efs.windows(2).all(|w| w[0] <= w[1]));
+    }
 }

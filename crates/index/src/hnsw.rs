@@ -338,6 +338,16 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         Ok(out)
     }
 
+    /// Sets the candidate list size of later searches (`ef`, [`HnswParams::expansion_search`]).
+    /// `&mut`: no search runs meanwhile.
+    pub fn set_expansion_search(&mut self, ef: usize) {
+        let ef = ef.max(1);
+        if ef != self.params.expansion_search {
+            self.params.expansion_search = ef;
+            self.index.change_expansion_search(ef);
+        }
+    }
+
     /// Bytes usearch reports for the graph and its vectors, plus the key maps.
     pub fn memory_bytes(&self) -> usize {
         self.index.memory_usage()

@@ -82,8 +82,11 @@ pub struct IndexConfig {
     pub hnsw_connectivity: usize,
     /// HNSW candidate list while inserting (`ef_construction`).
     pub hnsw_ef_construction: usize,
-    /// HNSW candidate list while searching (`ef`; at least `k` is used).
+    /// HNSW candidate list while searching (`ef`; at least `k` is used), up to 100K vectors.
     pub hnsw_ef_search: usize,
+    /// Whether `ef` grows above 100K vectors: `hnsw_ef_search` more per tenfold (192 at 1M
+    /// from 96), since a fixed `ef` loses recall as the graph grows. False: fixed.
+    pub hnsw_ef_grows: bool,
     /// Threads that build a graph.
     pub build_threads: usize,
     /// A label filter admitting less than this fraction of the shapes is answered by the exact
@@ -405,6 +408,7 @@ impl Config {
                 build_threads: self.index.build_threads,
                 exact_filter_fraction: self.index.exact_filter_fraction,
                 exact_batch_max: self.index.exact_batch_max,
+                ef_grows: self.index.hnsw_ef_grows,
             },
             queue: match (self.nats_options(), self.follow_options()) {
                 (_, Some(f)) => tdsearch_engine::QueueBackend::Follow(f),
