@@ -445,7 +445,7 @@ pub fn laplace_beltrami_spectrum(
 /// The default block size, `ceil(0.5 sqrt(k))` in `[4, 16]`. Measured (AMD EPYC, AVX2;
 /// crates/spectral/README.md): session 10 moved it from `ceil(sqrt(k))` in `[8, 16]` to
 /// `ceil(0.7 sqrt(k))` (40 % fewer column solves at k = 32, 8-21 % less time at k = 64);
-/// session 13, with the cheaper block solve, to `0.5`: at k = 64 block 4 instead of 6 solves
+/// session 14, with the cheaper block solve, to `0.5`: at k = 64 block 4 instead of 6 solves
 /// 220-228 columns instead of 258-282 (cat0, horse6, cat1; 7-19 % less time), at k = 100
 /// block 5 beat 7 (centaur4, 0.96 s against 0.99 s), at k = 200 block 8 ties 10 (michael11).
 fn auto_block(k: usize) -> usize {

@@ -90,7 +90,7 @@ const RESIDUAL_FLOOR: f64 = 1e-13;
 const STALL_RESTARTS: usize = 12;
 
 /// From this many rows the restart's `V S` runs its two row halves on two threads (each row
-/// depends only on itself, so the split never changes a result). 8192 until session 13; at
+/// depends only on itself, so the split never changes a result). 8192 before session 14; at
 /// 4096 the restarts of cat0 (5,031 vertices, k = 64) took 14 ms instead of 20 ms.
 const RESTART_SPLIT_MIN: usize = 4096;
 
