@@ -471,3 +471,53 @@ fn a_changed_graph_is_saved_at_shutdown_and_an_unchanged_one_is_not() {
         assert!(hits.iter().all(|h| !gone.contains(&h.id)));
     }
 }
+
+/// An exact search with a label filter is the brute-force answer among that label's shapes,
+/// whichever way it runs: a label of a tenth of the shapes is read directly (below a quarter
+/// of the collection), one of half of them by a full scan with the filter; with the graph
+/// built and `exact` asked, and without a graph at all.
+#[test]
+fn exact_label_filtered_answers_are_the_brute_force_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
+    let ids = seed(dir.path(), &opts.spec.id());
+    for min_vectors in [500, N + 1] {
+        let engine =
+            reopen(&EngineOptions { ann: AnnOptions { min_vectors, ..opts.ann }, ..opts.clone() });
+        if min_vectors == 500 {
+            wait_for_graph(&engine);
+            // A label on every tenth shape (the `even` ones among them lose theirs).
+            for id in ids.iter().skip(1).step_by(10) {
+                let edit = tdsearch_store::ShapeEdit {
+                    label: Some(Some("tenth".into())),
+                    ..Default::default()
+                };
+                engine.edit(*id, &edit).unwrap();
+            }
+        }
+        let vectors: Vec<(ShapeId, Vec<f32>)> =
+            ids.iter().map(|id| (*id, engine.query_of(*id).unwrap().1)).collect();
+        let label_of = |id: ShapeId| engine.store().shape(id).unwrap().unwrap().label;
+        let labels: std::collections::HashMap<ShapeId, Option<String>> =
+            ids.iter().map(|id| (*id, label_of(*id))).collect();
+        for label in ["tenth", "odd"] {
+            let filter =
+                HitFilter { labels: vec![label.into()], exact: true, ..HitFilter::default() };
+            for q in ids.iter().step_by(211) {
+                let qv = &vectors.iter().find(|(id, _)| id == q).unwrap().1;
+                let mut truth: Vec<(f32, ShapeId)> = vectors
+                    .iter()
+                    .filter(|(id, _)| id != q && labels[id].as_deref() == Some(label))
+                    // The index's own kernel: the same rounding, so the same order of ties.
+                    .map(|(id, v)| (tdsearch_index::l2_squared(qv, v), *id))
+                    .collect();
+                truth.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                let (_, got) = engine.similar_where(*q, 10, &filter).unwrap();
+                assert_eq!(got.path, SearchPath::Exact);
+                let got_ids: Vec<ShapeId> = got.hits.iter().map(|h| h.id).collect();
+                let want: Vec<ShapeId> = truth.iter().take(10).map(|t| t.1).collect();
+                assert_eq!(got_ids, want, "label {label}, graph {}", min_vectors == 500);
+            }
+        }
+    }
+}
