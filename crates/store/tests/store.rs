@@ -609,7 +609,7 @@ fn a_corrupt_blob_of_the_same_length_is_replaced_on_put() {
 fn start_up_reads_count_summarise_and_scan_in_one_pass() {
     let dir = tempfile::tempdir().unwrap();
     let mut ids = Vec::new();
-    {
+    let described = {
         let store = Store::open(dir.path()).unwrap();
         for n in 0..5 {
             ids.push(enqueue(&store, n, (n % 2 == 0).then_some("even")));
@@ -624,12 +624,16 @@ fn start_up_reads_count_summarise_and_scan_in_one_pass() {
         let c = store.claim_job().unwrap().unwrap();
         store.complete_job(c.job.id, c.shape.id, &descriptor(9)).unwrap();
         store.flush().unwrap();
-    }
+        c.shape.id
+    };
+    // Deleted below: not the shape holding the one "td-new" descriptor (which shape that is
+    // depends on the random ids' order).
+    let deleted = ids.iter().map(|(s, _)| *s).rev().find(|s| *s != described).unwrap();
     // Reopened: writes before the first count are not lost from it.
     let extra = {
         let store = Store::open(dir.path()).unwrap();
         let (extra, _) = enqueue(&store, 100, None);
-        assert!(store.delete_shape(ids[4].0).unwrap());
+        assert!(store.delete_shape(deleted).unwrap());
         assert_eq!(store.shape_count().unwrap(), 5, "5 stored + 1 new - 1 deleted");
         assert_consistent(&store);
         store.flush().unwrap();
@@ -652,7 +656,8 @@ fn start_up_reads_count_summarise_and_scan_in_one_pass() {
         .unwrap();
     assert_eq!(n, 5);
     assert_eq!(store.shape_count().unwrap(), 5);
-    let mut expect: Vec<ShapeId> = ids[..4].iter().map(|(s, _)| *s).chain([extra]).collect();
+    let mut expect: Vec<ShapeId> =
+        ids.iter().map(|(s, _)| *s).filter(|s| *s != deleted).chain([extra]).collect();
     expect.sort();
     assert_eq!(seen.iter().map(|s| s.0).collect::<Vec<_>>(), expect, "every shape, in id order");
     for (id, name, label, metadata) in &seen {
