@@ -578,16 +578,7 @@ impl Store {
     /// Every descriptor id under which at least one descriptor is stored (one pass over the
     /// keys of the `descriptors` tree, no values read).
     pub fn stored_descriptor_ids(&self) -> Result<std::collections::BTreeSet<String>, StoreError> {
-        let mut out = std::collections::BTreeSet::new();
-        for k in self.inner.descriptors.iter().keys() {
-            let k = k?;
-            let id = std::str::from_utf8(k.get(16..).unwrap_or_default())
-                .map_err(|_| StoreError::corrupt(tree::DESCRIPTORS, "descriptor id not UTF-8"))?;
-            if !out.contains(id) {
-                out.insert(id.to_owned());
-            }
-        }
-        Ok(out)
+        self.scan_descriptors(|_| false, |_, _, _| {})
     }
 
     /// One pass over every stored descriptor (every descriptor id): calls `f` with the
@@ -632,9 +623,10 @@ impl Store {
         Ok(ids)
     }
 
-    /// Every stored descriptor under `descriptor_id`, in shape id order, without fields: what the
-    /// in-memory index loads at start-up. One pass over the `descriptors` tree (every descriptor
-    /// id), so its cost is the total number of stored descriptors.
+    /// Every stored descriptor under `descriptor_id`, in shape id order, without fields. One
+    /// pass over the `descriptors` tree (every descriptor id), so its cost is the total number
+    /// of stored descriptors; the engine's start-up reads all the ids it needs in one
+    /// [`Store::scan_descriptors`] instead.
     pub fn descriptors(&self, descriptor_id: &str) -> Result<Vec<(ShapeId, Vec<f32>)>, StoreError> {
         let mut out = Vec::new();
         self.for_each_descriptor(descriptor_id, |id, v| out.push((id, v.to_vec())))?;
@@ -647,15 +639,7 @@ impl Store {
         descriptor_id: &str,
         mut f: impl FnMut(ShapeId, &[f32]),
     ) -> Result<(), StoreError> {
-        for kv in self.inner.descriptors.iter() {
-            let (k, v) = kv?;
-            if k.len() < 16 || &k[16..] != descriptor_id.as_bytes() {
-                continue;
-            }
-            let id = codec::decode_shape_id(tree::DESCRIPTORS, &k[..16])?;
-            let (values, _) = codec::decode_descriptor(&v)?;
-            f(id, &values);
-        }
+        self.scan_descriptors(|d| d == descriptor_id, |_, id, values| f(id, values))?;
         Ok(())
     }
 
