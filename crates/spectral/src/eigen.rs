@@ -295,6 +295,25 @@ pub fn generalized_eigen(
     mass: &[f64],
     cfg: &EigenConfig,
 ) -> Result<Spectrum, SpectralError> {
+    // Called from outside rayon's pool, every two-thread split (8-10 a Krylov block: the
+    // two sweeps of the block solve, the orthogonalisation's products, ...) would be sent
+    // to the pool as a cold job while this thread sleeps until it ends: two wake-ups
+    // across threads per split. On a worker, a split is a push onto its own deque that the
+    // other worker steals. The splits depend on the shapes only, so the result is the
+    // same bits either way (session 15: cat0 k = 64 0.097 s against 0.105 s, median 0.102
+    // against 0.118 s over 5 interleaved runs).
+    if cfg.parallel && rayon::current_thread_index().is_none() && rayon::current_num_threads() > 1 {
+        return rayon::scope(|_| solve_pencil(w, mass, cfg));
+    }
+    solve_pencil(w, mass, cfg)
+}
+
+/// [`generalized_eigen`] on the calling thread.
+fn solve_pencil(
+    w: &SparseColMat<usize, f64>,
+    mass: &[f64],
+    cfg: &EigenConfig,
+) -> Result<Spectrum, SpectralError> {
     let t_total = Instant::now();
     validate(w, mass, cfg)?;
     // Exact zero modes: components with W 1_c = 0 (relative to the diagonal's scale).
