@@ -154,8 +154,9 @@ def main():
             results.append(row)
             log.write(json.dumps(row) + "\n")
             log.flush()
-            print(f"{name} k={k} [{row['simd']}]: ours {row['ours_s']:.2f} s, ref {row['ref_s']:.2f} s",
-                  file=sys.stderr)
+            row["load1"] = os.getloadavg()[0]
+            print(f"{name} k={k} [{row['simd']}]: ours {row['ours_s']:.3f} s, ref {row['ref_s']:.3f} s, "
+                  f"load {row['load1']:.2f}", file=sys.stderr)
     print(f"load average at the end {os.getloadavg()[0]:.1f} (a loaded machine slows the "
           "reference more than us: quote only quiet-machine ratios)")
     print()
@@ -168,7 +169,7 @@ def main():
               "| ours max res | ref max res | max eig rel diff | ours orth s | column solves | level |")
         print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for r in rows:
-            print(f"| {r['mesh']} | {r['n']} | {r['k']} | {r['ours_s']:.2f} | {r['ref_s']:.2f} | "
+            print(f"| {r['mesh']} | {r['n']} | {r['k']} | {r['ours_s']:.3f} | {r['ref_s']:.3f} | "
                   f"{r['ref_s'] / r['ours_s']:.2f}x | {r['ours_rss_mb']:.0f} | {r['ref_rss_mb']:.0f} | "
                   f"{r['ours_res']:.1e} | {r['ref_res']:.1e} | {r['max_eig_rel_diff']:.1e} | "
                   f"{r['ours_timings'].get('orth_s', float('nan')):.2f} | "
