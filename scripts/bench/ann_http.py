@@ -38,7 +38,8 @@ import harness as H  # noqa: E402
 import load as L  # noqa: E402
 
 
-def serve(binary, data, did, approximate_min, tag, batch_max=None, ef=None):
+def serve(binary, data, did, approximate_min, tag, batch_max=None, ef=None, threads=None,
+          index_lines=""):
     cfg = os.path.join(data, f"ann-{tag}.toml")
     with open(cfg, "w") as f:
         f.write(f"[index]\napproximate_min_vectors = {approximate_min}\n")
@@ -47,6 +48,9 @@ def serve(binary, data, did, approximate_min, tag, batch_max=None, ef=None):
         if ef is not None:
             # A sweep measures fixed values (the default grows ef above 100K shapes).
             f.write(f"hnsw_ef_search = {ef}\nhnsw_ef_grows = false\n")
+        if threads is not None:
+            f.write(f"search_threads = {threads}\n")
+        f.write(index_lines)
         if did:
             f.write(f'[descriptor]\nspec = "{did}"\n')
     log = os.path.join(data, f"ann-{tag}.log")
@@ -137,6 +141,10 @@ def main():
     ap.add_argument("--ef-sweep", default="",
                     help="after the runs, restart (loading the saved graph) with each of these "
                          "index.hnsw_ef_search values: unfiltered recall@10 and 64 connections")
+    ap.add_argument("--threads-sweep", default="",
+                    help="after the runs, restart (loading the saved graph) with each of these "
+                         "index.search_threads values (1024: no bound, the old behaviour): 64 "
+                         "connections, unfiltered and label=class-7")
     ap.add_argument("--skip-filtered-recall", action="store_true",
                     help="recall of the unfiltered query only (the 6-label recall at 1M is "
                          "1,000 filtered full scans)")
@@ -246,6 +254,17 @@ def main():
         finally:
             srv.stop(timeout=300)
 
+    tsweep = []
+    for t in [int(x) for x in args.threads_sweep.split(",") if x]:
+        srv, _ = serve(binary, data, did, 20000, f"threads{t}", threads=t)
+        try:
+            wait_graph(srv, ids[0])
+            r = runs(srv.port, ids_file, [64], args.duration)[0]
+            f = runs(srv.port, ids_file, [64], args.duration, "&label=class-7")[0]
+            tsweep.append((t, r, f))
+        finally:
+            srv.stop(timeout=300)
+
     print(f"\n{simd()}\n")
     print("| start | `/readyz` s | graph answering s (from the process start) | RSS MB |")
     print("|---|---|---|---|")
@@ -280,6 +299,14 @@ def main():
         for ef, rd, ans, rec, r in sweep:
             print(f"| {ef} | {rd:.1f} | {ans:.1f} | {rec:.4f} | {r['rps']:.0f} | {r['p50_ms']:.2f} | "
                   f"{r['p99_ms']:.2f} |")
+
+
+    if tsweep:
+        print("\n| `search_threads` | graph req/s (64) | p50 ms | p99 ms | p99.9 ms | 1% label req/s | p50 ms | p99 ms |")
+        print("|---|---|---|---|---|---|---|---|")
+        for t, r, f in tsweep:
+            print(f"| {t} | {r['rps']:.0f} | {r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['p999_ms']:.2f} | "
+                  f"{f['rps']:.0f} | {f['p50_ms']:.2f} | {f['p99_ms']:.2f} |")
 
 
 if __name__ == "__main__":

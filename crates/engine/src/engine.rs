@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 
 use tdsearch_descriptor::{compute_geometry, ComputeOptions, Descriptor, DescriptorSpec};
-use tdsearch_index::{FlatIndex, IndexError};
+use tdsearch_index::{FlatIndex, IndexError, TagSet};
 use tdsearch_mesh::{Geometry, Limits};
 use tdsearch_nats::{Feed, NatsOptions, NatsQueue};
 use tdsearch_queue::{
@@ -22,6 +22,7 @@ use tdsearch_store::{
 
 use crate::coalesce::{Coalescer, Query};
 use crate::error::EngineError;
+use crate::gate::Gate;
 use crate::isolate::{abort_hook, compute_stored};
 use crate::prepare::{read_canonical, PreparedMesh};
 use crate::replica::FeedRole;
@@ -185,6 +186,9 @@ struct HitMeta {
     label: Option<String>,
     /// The shape's metadata when it has any (what `HitFilter::metadata` compares).
     metadata: Option<Box<tdsearch_store::Metadata>>,
+    /// The label's tag in the exact indexes' rows ([`Indexes::set_meta`] sets it; 0: no
+    /// label), so a label filter reads one `u32` a row ([`FlatIndex::search_tagged`]).
+    tag: u32,
 }
 
 impl HitMeta {
@@ -194,6 +198,7 @@ impl HitMeta {
             name: rec.name.clone(),
             label: rec.label.clone(),
             metadata: (!rec.metadata.is_empty()).then(|| Box::new(rec.metadata.clone())),
+            tag: 0,
         }
     }
 }
@@ -225,16 +230,13 @@ impl HitFilter {
         self.labels.is_empty() && self.metadata.is_empty()
     }
 
-    fn admits(&self, meta: Option<&HitMeta>) -> bool {
-        let label_ok = self.labels.is_empty()
-            || meta
-                .and_then(|m| m.label.as_deref())
-                .is_some_and(|l| self.labels.iter().any(|x| x == l));
-        label_ok
-            && (self.metadata.is_empty()
-                || meta.and_then(|m| m.metadata.as_deref()).is_some_and(|md| {
-                    self.metadata.iter().all(|(k, v)| md.get(k).is_some_and(|x| value_is(x, v)))
-                }))
+    /// Whether `meta` has every metadata value the filter asks for (true when it asks none;
+    /// labels are matched by their tags, [`search_tier`]).
+    fn metadata_admits(&self, meta: Option<&HitMeta>) -> bool {
+        self.metadata.is_empty()
+            || meta.and_then(|m| m.metadata.as_deref()).is_some_and(|md| {
+                self.metadata.iter().all(|(k, v)| md.get(k).is_some_and(|x| value_is(x, v)))
+            })
     }
 }
 
@@ -266,6 +268,8 @@ struct Indexes {
     /// The shapes of each label in `meta`: how much of the collection a label filter admits,
     /// and the candidates of a narrow one.
     by_label: HashMap<String, HashSet<ShapeId>>,
+    /// The tag of each label ever seen ([`HitMeta::tag`]; from 1, never reused).
+    label_tags: HashMap<String, u32>,
     /// Every descriptor id with stored descriptors or configured: the only ids a search may
     /// name (anything else is refused before any scan).
     known: BTreeSet<String>,
@@ -280,11 +284,30 @@ impl Indexes {
                 self.counts.insert(Arc::clone(&m.collection), 0);
             }
         }
-        let label = m.label.clone();
+        m.tag = match m.label.as_deref() {
+            None => 0,
+            Some(l) => match self.label_tags.get(l) {
+                Some(&t) => t,
+                None => {
+                    let t = u32::try_from(self.label_tags.len() + 1).unwrap_or(u32::MAX);
+                    self.label_tags.insert(l.to_owned(), t);
+                    t
+                }
+            },
+        };
+        let (tag, label) = (m.tag, m.label.clone());
         let collection = Arc::clone(&m.collection);
         if let Some(old) = self.meta.insert(id, m) {
             self.unlabel(id, old.label.as_deref());
             self.uncount(&old.collection);
+            if old.tag != tag {
+                // A relabelled shape: its rows in the exact indexes take the new tag.
+                for tiers in self.loaded.values_mut() {
+                    if let Some(t) = tiers.get_mut(&*collection) {
+                        t.exact.set_tag(id, tag);
+                    }
+                }
+            }
         }
         *self.counts.entry(collection).or_default() += 1;
         if let Some(l) = label {
@@ -353,6 +376,8 @@ struct EngineInner {
     indexes: RwLock<Indexes>,
     /// Shares one exact scan among concurrent searches ([`crate::coalesce`]).
     coalescer: Coalescer,
+    /// Bounds the searches running at once ([`crate::gate`], `AnnOptions::search_threads`).
+    search_gate: Gate,
     /// Serialises [`Engine::edit`]s, so the in-memory names and labels follow the store's
     /// order of edits.
     edits: Mutex<()>,
@@ -423,6 +448,7 @@ fn preload(store: &Store, wanted: &BTreeSet<String>) -> Result<Preloaded, Engine
                     name: s.name.map(Cow::into_owned),
                     label: s.label.map(Cow::into_owned),
                     metadata: (!s.metadata.is_empty()).then(|| Box::new(s.metadata)),
+                    tag: 0,
                 };
                 ix.set_meta(s.id, meta);
             })
@@ -553,6 +579,10 @@ impl Engine {
                 graph_dir: opts.data_dir.join("graphs"),
                 indexes: RwLock::new(indexes),
                 coalescer: Coalescer::default(),
+                search_gate: Gate::new(match opts.ann.search_threads {
+                    0 => std::thread::available_parallelism().map_or(2, |n| n.get()),
+                    n => n,
+                }),
                 edits: Mutex::new(()),
                 running: Mutex::new(HashSet::new()),
                 wake: Wake::default(),
@@ -675,7 +705,7 @@ impl Engine {
             // A shape without meta was deleted meanwhile.
             let Some(m) = meta.get(&id) else { return };
             let tier = tiers.entry(Arc::clone(&m.collection)).or_insert_with(empty_tier);
-            if let Err(e) = tier.insert(id, values) {
+            if let Err(e) = tier.insert(id, values, m.tag) {
                 tracing::warn!(shape = %id, error = %e, "stored descriptor skipped");
             }
         };
@@ -686,14 +716,20 @@ impl Engine {
                 let mut one: Option<&Arc<str>> = None;
                 let mut mixed = false;
                 let mut stray = Vec::new();
+                // The rows' label tags, in row order (this pass looks every shape up anyway).
+                let mut tags = Vec::with_capacity(index.len());
                 for id in index.keys() {
-                    match (meta.get(id), one) {
+                    let m = meta.get(id);
+                    tags.push(m.map_or(0, |m| m.tag));
+                    match (m, one) {
                         // No shape record: cannot be searched (the store's check reports it).
                         (None, _) => stray.push(*id),
                         (Some(m), None) => one = Some(&m.collection),
                         (Some(m), Some(c)) => mixed |= m.collection != *c,
                     }
                 }
+                let mut tags = tags.into_iter();
+                index.set_tags(|_| tags.next().unwrap_or(0));
                 for id in stray {
                     index.remove(id);
                 }
@@ -1025,13 +1061,15 @@ impl Engine {
     fn index_insert(&self, descriptor_id: &str, shape_id: ShapeId, values: &[f32]) {
         let mut g = self.write_indexes();
         g.known.insert(descriptor_id.to_owned());
-        let Some(collection) = g.meta.get(&shape_id).map(|m| Arc::clone(&m.collection)) else {
+        let Some((collection, tag)) =
+            g.meta.get(&shape_id).map(|m| (Arc::clone(&m.collection), m.tag))
+        else {
             return;
         };
         let mut grow = false;
         if let Some(tiers) = g.loaded.get_mut(descriptor_id) {
             let ix = tiers.entry(Arc::clone(&collection)).or_insert_with(empty_tier);
-            if let Err(e) = ix.insert(shape_id, values) {
+            if let Err(e) = ix.insert(shape_id, values, tag) {
                 tracing::warn!(shape = %shape_id, error = %e, "descriptor not indexed");
             }
             grow = ix.wants_graph(&self.inner.ann);
@@ -1093,6 +1131,14 @@ impl Engine {
             let g = self.read_indexes();
             return Ok(Answer { hits: hits_of(&g, neighbors), path: SearchPath::Exact });
         }
+        // A search alone: its turn first, then the lock (a writer never waits behind the
+        // searches in line, only behind the few running).
+        drop(g);
+        let _turn = self.inner.search_gate.enter();
+        let g = self.read_indexes();
+        let Some(ix) = g.tier(collection, descriptor_id) else {
+            return Ok(Answer { hits: Vec::new(), path: SearchPath::Exact });
+        };
         search_tier(&g, ix, query, k, exclude, filter, self.inner.ann.exact_filter_fraction)
     }
 
@@ -1178,7 +1224,19 @@ impl Engine {
                 .collect());
         }
         let fraction = self.inner.ann.exact_filter_fraction;
-        queries.iter().map(|(q, ex)| search_tier(&g, ix, q, k, *ex, filter, fraction)).collect()
+        // One turn per query, in line with the single searches, the lock held only meanwhile.
+        drop(g);
+        queries
+            .iter()
+            .map(|(q, ex)| {
+                let _turn = self.inner.search_gate.enter();
+                let g = self.read_indexes();
+                match g.tier(collection, descriptor_id) {
+                    Some(ix) => search_tier(&g, ix, q, k, *ex, filter, fraction),
+                    None => Ok(Answer { hits: Vec::new(), path: SearchPath::Exact }),
+                }
+            })
+            .collect()
     }
 
     /// The descriptor id and stored descriptor of a ready shape: what [`Engine::similar`]
@@ -1646,9 +1704,16 @@ pub fn compute_job(
 type Ran = (ShapeId, String, Result<(Vec<f32>, f64), String>);
 
 /// One search of a loaded tier under the indexes' read lock ([`Engine::search_where`]).
-/// An exact search with a label filter reads the admitted shapes directly when they are less
-/// than one in this many of the collection (else it scans all with the filter).
-const EXACT_AMONG_MAX_SHARE: usize = 4;
+///
+/// A label filter is answered exactly, from the rows of the admitted labels
+/// ([`FlatIndex::search_tagged`]: one `u32` read a row, a distance for each admitted row),
+/// unless a graph answers and the labels hold at least `exact_filter_fraction` of the
+/// collection: usearch's filtered search asks the predicate at every node it visits and visits
+/// about `ef / share` of them, which costs more than the admitted rows' distances until the
+/// share is large (`scripts/bench/filter_cost.py`, docs/INDEX.md). Labels holding less than one
+/// in [`AMONG_MAX_SHARE`] of the collection are read through their shape sets instead of the
+/// tag column.
+const AMONG_MAX_SHARE: usize = 256;
 
 fn search_tier(
     g: &Indexes,
@@ -1659,30 +1724,41 @@ fn search_tier(
     filter: &HitFilter,
     exact_filter_fraction: f64,
 ) -> Result<Answer, EngineError> {
-    let admits = |id: ShapeId| filter.admits(g.meta.get(&id));
-    // A label repeated in the filter is one set, visited once.
-    let labels: BTreeSet<&String> = filter.labels.iter().collect();
-    let sets: Vec<&HashSet<ShapeId>> =
-        labels.into_iter().filter_map(|l| g.by_label.get(l)).collect();
-    let admitted: usize = sets.iter().map(|s| s.len()).sum();
-    // Without a graph to answer (`exact`, or none built), the admitted shapes are read
-    // directly unless they are most of the collection: a full scan asks the filter about
-    // every row (a map lookup each): 725 ms against 60 ms for 6 labels (6%) of 1M shapes.
-    let exact = filter.exact || ix.ann.is_none();
-    let narrow = !filter.labels.is_empty()
-        && ((admitted as f64) < exact_filter_fraction * ix.len() as f64
-            || (exact && admitted.saturating_mul(EXACT_AMONG_MAX_SHARE) < ix.len()));
-    let result = if narrow {
-        // The exact answer among the admitted shapes alone (a full scan with a predicate
-        // per row, or a graph search skipping 95% of its nodes, costs far more).
-        let candidates = sets.into_iter().flat_map(|s| s.iter().copied());
-        // The metadata part of the filter, if any, on the admitted shapes.
-        let candidates = candidates.filter(|id| filter.metadata.is_empty() || admits(*id));
-        ix.exact.search_among(query, k, exclude, candidates).map(|n| (n, SearchPath::Exact))
-    } else {
+    let result = if filter.labels.is_empty() {
+        let admits = |id: ShapeId| filter.metadata_admits(g.meta.get(&id));
         let pred: Option<&dyn Fn(ShapeId) -> bool> =
             if filter.admits_all() { None } else { Some(&admits) };
         ix.search(query, k, exclude, pred, filter.exact)
+    } else {
+        // A label repeated in the filter is one set, visited once; a label no shape ever had
+        // admits nothing.
+        let labels: BTreeSet<&String> = filter.labels.iter().collect();
+        let admitted: usize =
+            labels.iter().filter_map(|l| g.by_label.get(*l)).map(HashSet::len).sum();
+        let tags = TagSet::of(labels.iter().filter_map(|l| g.label_tags.get(*l).copied()));
+        let by_graph = ix.ann.is_some()
+            && !filter.exact
+            && admitted as f64 >= exact_filter_fraction * ix.len() as f64;
+        let metadata = |id: ShapeId| filter.metadata_admits(g.meta.get(&id));
+        if by_graph {
+            let admits = |id: ShapeId| {
+                g.meta
+                    .get(&id)
+                    .is_some_and(|m| tags.contains(m.tag) && filter.metadata_admits(Some(m)))
+            };
+            ix.search(query, k, exclude, Some(&admits), false)
+        } else if admitted.saturating_mul(AMONG_MAX_SHARE) < ix.len() {
+            let candidates = labels
+                .iter()
+                .filter_map(|l| g.by_label.get(*l))
+                .flat_map(|s| s.iter().copied())
+                .filter(|id| filter.metadata.is_empty() || metadata(*id));
+            ix.exact.search_among(query, k, exclude, candidates).map(|n| (n, SearchPath::Exact))
+        } else {
+            let keep: Option<&dyn Fn(ShapeId) -> bool> =
+                if filter.metadata.is_empty() { None } else { Some(&metadata) };
+            ix.exact.search_tagged(query, k, exclude, &tags, keep).map(|n| (n, SearchPath::Exact))
+        }
     };
     let (neighbors, path) = result.map_err(|e| match e {
         IndexError::Engine(m) => EngineError::Index(format!("approximate index: {m}")),

@@ -34,6 +34,7 @@
 mod coalesce;
 mod engine;
 mod error;
+mod gate;
 pub mod isolate;
 mod prepare;
 mod replica;

@@ -3,9 +3,10 @@
 //!
 //! Invariants:
 //! - The exact index holds every indexed shape; it answers whenever the graph is absent, a
-//!   request asks for `exact`, or a filter admits so few shapes (below
+//!   request asks for `exact`, or a label filter admits so few shapes (below
 //!   [`AnnOptions::exact_filter_fraction`]) that computing their distances alone beats a graph
-//!   search that would skip the rest (the engine keeps the shapes of each label for that).
+//!   search that would skip the rest (each exact row carries its label's tag for that,
+//!   `FlatIndex::search_tagged`).
 //! - While a graph is being built, every insert and remove is applied to the exact index and
 //!   logged; the finished graph replays the log under the write lock before it answers, so it
 //!   never misses a new shape nor returns a deleted one. The pause is the replay (one graph
@@ -37,8 +38,9 @@ pub struct AnnOptions {
     pub params: HnswParams,
     /// Threads building a graph (in the background; searches use the exact index meanwhile).
     pub build_threads: usize,
-    /// A filtered query whose filter admits less than this fraction of the shapes is answered
-    /// by the exact scan of the admitted shapes.
+    /// A label-filtered query whose labels hold less than this fraction of the shapes is
+    /// answered exactly from those labels' rows, even when a graph exists (default 0.25:
+    /// measured at 100K and 1M, the rows are faster up to 16% and the graph from 32%).
     pub exact_filter_fraction: f64,
     /// Concurrent unfiltered exact searches of one descriptor id that share one scan, at most
     /// ([`crate::coalesce`]; 1: every search scans alone).
@@ -47,6 +49,9 @@ pub struct AnnOptions {
     /// up to 100K vectors, that much more per tenfold above. False: always
     /// `params.expansion_search`.
     pub ef_grows: bool,
+    /// Searches that run at once, at most ([`crate::gate`]); the others wait their turn in
+    /// arrival order. 0: the number of CPUs. The shared exact scans are not counted.
+    pub search_threads: usize,
 }
 
 /// Vectors up to which a growing `ef` ([`AnnOptions::ef_grows`]) stays at its base.
@@ -71,9 +76,10 @@ impl Default for AnnOptions {
             min_vectors: 20_000,
             params: HnswParams::default(),
             build_threads: 2,
-            exact_filter_fraction: 0.05,
+            exact_filter_fraction: 0.25,
             exact_batch_max: 64,
             ef_grows: true,
+            search_threads: 0,
         }
     }
 }
@@ -136,8 +142,9 @@ impl Tier {
             && self.exact.len() >= opts.min_vectors
     }
 
-    pub(crate) fn insert(&mut self, id: ShapeId, v: &[f32]) -> Result<(), IndexError> {
-        self.exact.insert(id, v)?;
+    /// Inserts or replaces `id`'s vector; `tag` is its label's ([`FlatIndex::search_tagged`]).
+    pub(crate) fn insert(&mut self, id: ShapeId, v: &[f32], tag: u32) -> Result<(), IndexError> {
+        self.exact.insert_tagged(id, v, tag)?;
         if let Some(ann) = &mut self.ann {
             *self.unsaved.get_mut() += 1;
             match ann.insert(id, v) {

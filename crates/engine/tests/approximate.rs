@@ -494,13 +494,24 @@ fn exact_label_filtered_answers_are_the_brute_force_ones() {
                 };
                 engine.edit(*id, &edit).unwrap();
             }
+            // Three shapes relabelled `few`: read through the label's shape set, not the
+            // tag column (fewer than 1 in 256 of the shapes).
+            for id in [ids[3], ids[500], ids[1700]] {
+                let edit = tdsearch_store::ShapeEdit {
+                    label: Some(Some("few".into())),
+                    ..Default::default()
+                };
+                engine.edit(id, &edit).unwrap();
+            }
         }
         let vectors: Vec<(ShapeId, Vec<f32>)> =
             ids.iter().map(|id| (*id, engine.query_of(*id).unwrap().1)).collect();
         let label_of = |id: ShapeId| engine.store().shape(id).unwrap().unwrap().label;
         let labels: std::collections::HashMap<ShapeId, Option<String>> =
             ids.iter().map(|id| (*id, label_of(*id))).collect();
-        for label in ["tenth", "odd"] {
+        // `tenth` and `odd` (10% and about 45%: the tag column), `rare` (1%), `few` (3
+        // shapes), a label no shape has; each through the exact path.
+        for label in ["tenth", "odd", "rare", "few", "nobody"] {
             let filter =
                 HitFilter { labels: vec![label.into()], exact: true, ..HitFilter::default() };
             for q in ids.iter().step_by(211) {

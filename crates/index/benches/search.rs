@@ -6,6 +6,11 @@
 //! per pass (the matrix-product kernel with an exact re-rank; reported per query). The first
 //! line printed says which instruction set the kernels ran with.
 //!
+//! `tagged{P}` and `among{P}` answer a label filter that admits P% of the rows (100 labels
+//! spread at random, P of them asked): `search_tagged` reads the tag column in row order and
+//! the admitted rows' vectors, `search_among` looks every admitted key up (the engine's path
+//! for labels under 1 in 256 of the rows).
+//!
 //! Run: `cargo bench -p tdsearch-index --bench search` (add `-- 100000` to run only 100K).
 
 use criterion::{criterion_main, BenchmarkId, Criterion, Throughput};
@@ -13,7 +18,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 use std::time::Duration;
-use tdsearch_index::FlatIndex;
+use tdsearch_index::{FlatIndex, TagSet};
 
 const DIM: usize = 128;
 
@@ -52,7 +57,10 @@ fn bench(c: &mut Criterion) {
     eprintln!("SIMD path: {}", simd_path());
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     for n in [100_000usize, 1_000_000] {
-        let idx = build(n, &mut rng);
+        let mut idx = build(n, &mut rng);
+        // Labels 1..=100 at random (a hash of the key).
+        let tag_of = |k: u32| (k.wrapping_mul(2_654_435_761) >> 7) % 100 + 1;
+        idx.set_tags(tag_of);
         let queries: Vec<f32> = (0..DIM * 32).map(|_| rng.random::<f32>()).collect();
         let mut g = c.benchmark_group(format!("flat_l2_top10_{n}"));
         g.sample_size(if n >= 1_000_000 { 10 } else { 30 });
@@ -72,6 +80,25 @@ fn bench(c: &mut Criterion) {
             g.throughput(Throughput::Elements(nq as u64));
             g.bench_function(BenchmarkId::new(format!("batch{nq}"), n), |b| {
                 b.iter(|| black_box(idx.search_batch(black_box(qs), 10, None).expect("valid")))
+            });
+        }
+        g.throughput(Throughput::Elements(1));
+        for share in [1u32, 8, 32] {
+            let tags = TagSet::of(1..=share);
+            g.bench_function(BenchmarkId::new(format!("tagged{share}"), n), |b| {
+                b.iter(|| {
+                    qi = (qi + 1) % 32;
+                    let q = &queries[qi * DIM..(qi + 1) * DIM];
+                    black_box(idx.search_tagged(black_box(q), 10, None, &tags, None).expect("ok"))
+                })
+            });
+            let keys: Vec<u32> = (0..n as u32).filter(|&k| tag_of(k) <= share).collect();
+            g.bench_function(BenchmarkId::new(format!("among{share}"), n), |b| {
+                b.iter(|| {
+                    qi = (qi + 1) % 32;
+                    let q = &queries[qi * DIM..(qi + 1) * DIM];
+                    black_box(idx.search_among(black_box(q), 10, None, keys.iter().copied()))
+                })
             });
         }
         g.finish();

@@ -136,12 +136,55 @@ impl<K: Ord + Copy> TopK<K> {
 /// Results are exactly those of a brute-force scan: every row's squared distance is computed
 /// with [`l2_squared`], and the k smallest (distance, key) pairs are returned, nearest first,
 /// ties broken by the smaller key.
+///
+/// Each row also carries a `u32` tag, 0 unless the caller sets one ([`FlatIndex::set_tag`]):
+/// the group a row belongs to (the engine's label of a shape), so that a search restricted to
+/// some groups ([`FlatIndex::search_tagged`]) reads one `u32` per row, in row order, and
+/// computes the distances of the admitted rows alone.
 #[derive(Debug, Clone)]
 pub struct FlatIndex<K> {
     dim: usize,
     data: Vec<f32>,
     keys: Vec<K>,
+    tags: Vec<u32>,
     rows: HashMap<K, usize>,
+}
+
+/// A set of row tags ([`FlatIndex::search_tagged`]): one bit per tag.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TagSet {
+    bits: Vec<u64>,
+}
+
+impl TagSet {
+    /// The set of `tags`.
+    pub fn of(tags: impl IntoIterator<Item = u32>) -> Self {
+        let mut set = TagSet::default();
+        for t in tags {
+            set.insert(t);
+        }
+        set
+    }
+
+    /// Adds `tag`.
+    pub fn insert(&mut self, tag: u32) {
+        let (word, bit) = (tag as usize / 64, tag % 64);
+        if word >= self.bits.len() {
+            self.bits.resize(word + 1, 0);
+        }
+        self.bits[word] |= 1 << bit;
+    }
+
+    /// Whether `tag` is in the set.
+    #[inline]
+    pub fn contains(&self, tag: u32) -> bool {
+        self.bits.get(tag as usize / 64).is_some_and(|w| w & (1 << (tag % 64)) != 0)
+    }
+
+    /// Whether the set is empty.
+    pub fn is_empty(&self) -> bool {
+        self.bits.iter().all(|&w| w == 0)
+    }
 }
 
 pub(crate) fn check(dim: usize, v: &[f32]) -> Result<(), IndexError> {
@@ -161,7 +204,13 @@ const BATCH_BLOCK_ROWS: usize = 512;
 impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
     /// An empty index of `dim`-dimensional vectors (`dim` >= 1; 0 is treated as 1).
     pub fn new(dim: usize) -> Self {
-        FlatIndex { dim: dim.max(1), data: Vec::new(), keys: Vec::new(), rows: HashMap::new() }
+        FlatIndex {
+            dim: dim.max(1),
+            data: Vec::new(),
+            keys: Vec::new(),
+            tags: Vec::new(),
+            rows: HashMap::new(),
+        }
     }
 
     /// An empty index with room for `n` vectors (the caller's own count, e.g. the store's).
@@ -171,6 +220,7 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
             dim,
             data: Vec::with_capacity(n.saturating_mul(dim)),
             keys: Vec::with_capacity(n),
+            tags: Vec::with_capacity(n),
             rows: HashMap::with_capacity(n),
         }
     }
@@ -195,18 +245,54 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         self.rows.contains_key(&key)
     }
 
-    /// Inserts `v` under `key`, replacing any previous vector of that key. Rejects vectors of the
-    /// wrong length or with non-finite values.
+    /// Inserts `v` under `key`, replacing any previous vector of that key (and keeping its
+    /// tag; a new key has tag 0). Rejects vectors of the wrong length or with non-finite values.
     pub fn insert(&mut self, key: K, v: &[f32]) -> Result<(), IndexError> {
+        self.put(key, v, None)
+    }
+
+    /// [`FlatIndex::insert`] with the row's tag.
+    pub fn insert_tagged(&mut self, key: K, v: &[f32], tag: u32) -> Result<(), IndexError> {
+        self.put(key, v, Some(tag))
+    }
+
+    fn put(&mut self, key: K, v: &[f32], tag: Option<u32>) -> Result<(), IndexError> {
         check(self.dim, v)?;
         if let Some(&r) = self.rows.get(&key) {
             self.data[r * self.dim..(r + 1) * self.dim].copy_from_slice(v);
+            if let Some(t) = tag {
+                self.tags[r] = t;
+            }
         } else {
             self.rows.insert(key, self.keys.len());
             self.keys.push(key);
+            self.tags.push(tag.unwrap_or(0));
             self.data.extend_from_slice(v);
         }
         Ok(())
+    }
+
+    /// Sets the tag of `key`'s row; whether `key` is present.
+    pub fn set_tag(&mut self, key: K, tag: u32) -> bool {
+        match self.rows.get(&key) {
+            Some(&r) => {
+                self.tags[r] = tag;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Sets every row's tag to `tag_of(key)` (one pass in row order).
+    pub fn set_tags(&mut self, mut tag_of: impl FnMut(K) -> u32) {
+        for (t, &key) in self.tags.iter_mut().zip(&self.keys) {
+            *t = tag_of(key);
+        }
+    }
+
+    /// The tag of `key`'s row.
+    pub fn tag(&self, key: K) -> Option<u32> {
+        self.rows.get(&key).map(|&r| self.tags[r])
     }
 
     /// Removes `key` (the last row moves into its place). Returns whether it was present.
@@ -216,10 +302,12 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         if r != last {
             let moved = self.keys[last];
             self.keys[r] = moved;
+            self.tags[r] = self.tags[last];
             self.rows.insert(moved, r);
             self.data.copy_within(last * self.dim..(last + 1) * self.dim, r * self.dim);
         }
         self.keys.pop();
+        self.tags.pop();
         self.data.truncate(last * self.dim);
         true
     }
@@ -280,6 +368,41 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         Ok(top.into_sorted())
     }
 
+    /// [`FlatIndex::search`] among the rows whose tag is in `tags` (and, when given, whose key
+    /// `keep` admits): one pass over the tags in row order, a distance for the admitted rows
+    /// only. The exact answer of a label filter, at the cost of the labels' rows plus 4 bytes
+    /// a row, where [`FlatIndex::search_where`] computes every distance and asks `keep` about
+    /// every row.
+    pub fn search_tagged(
+        &self,
+        q: &[f32],
+        k: usize,
+        exclude: Option<K>,
+        tags: &TagSet,
+        keep: Option<&dyn Fn(K) -> bool>,
+    ) -> Result<Vec<Neighbor<K>>, IndexError> {
+        check(self.dim, q)?;
+        if k == 0 || tags.is_empty() {
+            return Ok(Vec::new());
+        }
+        let skip = exclude.and_then(|e| self.rows.get(&e).copied()).unwrap_or(usize::MAX);
+        let mut top = TopK::new(k);
+        let dim = self.dim;
+        pulp::Arch::new().dispatch(|| {
+            for (r, &t) in self.tags.iter().enumerate() {
+                if !tags.contains(t) || r == skip {
+                    continue;
+                }
+                let key = self.keys[r];
+                if keep.is_some_and(|f| !f(key)) {
+                    continue;
+                }
+                top.offer(l2_squared(q, &self.data[r * dim..(r + 1) * dim]), key);
+            }
+        });
+        Ok(top.into_sorted())
+    }
+
     /// [`FlatIndex::search`] among `candidates` only (keys not in the index are skipped): the
     /// exact answer of a filter that admits few keys, at the cost of those keys alone rather
     /// than of a full scan.
@@ -295,14 +418,16 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
             return Ok(Vec::new());
         }
         let mut top = TopK::new(k);
-        for key in candidates {
-            if Some(key) == exclude {
-                continue;
+        pulp::Arch::new().dispatch(|| {
+            for key in candidates {
+                if Some(key) == exclude {
+                    continue;
+                }
+                if let Some(v) = self.get(key) {
+                    top.offer(l2_squared(q, v), key);
+                }
             }
-            if let Some(v) = self.get(key) {
-                top.offer(l2_squared(q, v), key);
-            }
-        }
+        });
         Ok(top.into_sorted())
     }
 
@@ -310,6 +435,7 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
     pub fn memory_bytes(&self) -> usize {
         self.data.capacity() * std::mem::size_of::<f32>()
             + self.keys.capacity() * std::mem::size_of::<K>()
+            + self.tags.capacity() * std::mem::size_of::<u32>()
             + self.rows.capacity() * (std::mem::size_of::<(K, usize)>() + 1)
     }
 

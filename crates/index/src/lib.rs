@@ -34,7 +34,7 @@ mod vector_index;
 
 pub use crate::{
     distance::l2_squared,
-    flat::{Answers, BatchStats, FlatIndex, IndexError, Neighbor},
+    flat::{Answers, BatchStats, FlatIndex, IndexError, Neighbor, TagSet},
     hnsw::{HnswIndex, HnswParams},
     persist::{remove_saved, stem_of, PersistError, Reconciled, Saved},
     vector_index::{AnyIndex, VectorIndex},

@@ -1,7 +1,7 @@
 //! The index against a brute-force scan: same neighbours, same order, same distances.
 
 use proptest::prelude::*;
-use tdsearch_index::{l2_squared, FlatIndex, IndexError, Neighbor};
+use tdsearch_index::{l2_squared, FlatIndex, IndexError, Neighbor, TagSet};
 
 /// The naive answer: every distance, sorted by (squared distance, key), first k.
 fn brute(items: &[(u16, Vec<f32>)], q: &[f32], k: usize, exclude: Option<u16>) -> Vec<(u16, f32)> {
@@ -215,4 +215,84 @@ fn search_among_is_the_filtered_scan() {
     }
     assert!(idx.search_among(&[0.0; 3], 5, None, [1u32]).is_err());
     assert!(idx.search_among(&[0.0; 8], 0, None, [1u32]).unwrap().is_empty());
+}
+
+#[derive(Debug, Clone)]
+enum TagOp {
+    Insert(u16, Vec<f32>),
+    InsertTagged(u16, Vec<f32>, u32),
+    SetTag(u16, u32),
+    Remove(u16),
+}
+
+fn tag_op_strategy(dim: usize) -> impl Strategy<Value = TagOp> {
+    prop_oneof![
+        2 => (0u16..40, vec_strategy(dim)).prop_map(|(k, v)| TagOp::Insert(k, v)),
+        3 => (0u16..40, vec_strategy(dim), 0u32..70).prop_map(|(k, v, t)| TagOp::InsertTagged(k, v, t)),
+        1 => (0u16..40, 0u32..70).prop_map(|(k, t)| TagOp::SetTag(k, t)),
+        1 => (0u16..40).prop_map(TagOp::Remove),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// Tags follow their rows through replacements, retags and the swap-removes that move
+    /// rows, and a tagged search is the brute force over the admitted rows.
+    #[test]
+    fn search_tagged_equals_brute_force_over_the_admitted_rows(
+        ops in prop::collection::vec(tag_op_strategy(16), 0..120),
+        q in vec_strategy(16),
+        admitted in prop::collection::vec(0u32..70, 0..6),
+        k in 0usize..12,
+        exclude in prop::option::of(0u16..40),
+        with_keep in any::<bool>(),
+    ) {
+        let mut idx = FlatIndex::new(16);
+        // (key, vector, tag)
+        let mut model: Vec<(u16, Vec<f32>, u32)> = Vec::new();
+        for op in ops {
+            match op {
+                TagOp::Insert(key, v) => {
+                    idx.insert(key, &v).unwrap();
+                    match model.iter_mut().find(|e| e.0 == key) {
+                        Some(e) => e.1 = v,
+                        None => model.push((key, v, 0)),
+                    }
+                }
+                TagOp::InsertTagged(key, v, t) => {
+                    idx.insert_tagged(key, &v, t).unwrap();
+                    match model.iter_mut().find(|e| e.0 == key) {
+                        Some(e) => { e.1 = v; e.2 = t; }
+                        None => model.push((key, v, t)),
+                    }
+                }
+                TagOp::SetTag(key, t) => {
+                    let had = model.iter().any(|e| e.0 == key);
+                    prop_assert_eq!(idx.set_tag(key, t), had);
+                    if let Some(e) = model.iter_mut().find(|e| e.0 == key) {
+                        e.2 = t;
+                    }
+                }
+                TagOp::Remove(key) => {
+                    let had = model.iter().any(|e| e.0 == key);
+                    prop_assert_eq!(idx.remove(key), had);
+                    model.retain(|e| e.0 != key);
+                }
+            }
+        }
+        for (key, _, t) in &model {
+            prop_assert_eq!(idx.tag(*key), Some(*t));
+        }
+        let set = TagSet::of(admitted.iter().copied());
+        let keep_fn = |key: u16| key % 3 != 0;
+        let keep: Option<&dyn Fn(u16) -> bool> = if with_keep { Some(&keep_fn) } else { None };
+        let rows: Vec<(u16, Vec<f32>)> = model
+            .iter()
+            .filter(|(key, _, t)| admitted.contains(t) && (!with_keep || keep_fn(*key)))
+            .map(|(key, v, _)| (*key, v.clone()))
+            .collect();
+        let got = idx.search_tagged(&q, k, exclude, &set, keep).unwrap();
+        prop_assert_eq!(pairs(&got), brute(&rows, &q, k, exclude));
+    }
 }

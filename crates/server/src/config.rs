@@ -95,6 +95,8 @@ pub struct IndexConfig {
     /// Concurrent unfiltered exact searches of one descriptor that share one pass over the
     /// vectors, at most (1: every search scans alone).
     pub exact_batch_max: usize,
+    /// Searches that run at once, at most (the others wait in arrival order); 0: the CPUs.
+    pub search_threads: usize,
 }
 
 /// `[queue]`.
@@ -345,6 +347,9 @@ impl Config {
         if !(1..=1024).contains(&ix.exact_batch_max) {
             return bad("index.exact_batch_max must be between 1 and 1024");
         }
+        if ix.search_threads > 1024 {
+            return bad("index.search_threads must be between 0 (the CPUs) and 1024");
+        }
         Ok(())
     }
 
@@ -409,6 +414,7 @@ impl Config {
                 exact_filter_fraction: self.index.exact_filter_fraction,
                 exact_batch_max: self.index.exact_batch_max,
                 ef_grows: self.index.hnsw_ef_grows,
+                search_threads: self.index.search_threads,
             },
             queue: match (self.nats_options(), self.follow_options()) {
                 (_, Some(f)) => tdsearch_engine::QueueBackend::Follow(f),
