@@ -684,8 +684,9 @@ fn upper_inverse(r: &Mat<f64>) -> Mat<f64> {
     x
 }
 
+/// Whether every entry is finite (over column slices: no bounds check per entry).
 fn all_finite(z: MatRef<'_, f64>) -> bool {
-    (0..z.ncols()).all(|c| (0..z.nrows()).all(|i| z[(i, c)].is_finite()))
+    (0..z.ncols()).all(|c| col_of(z, c).iter().all(|v| v.is_finite()))
 }
 
 fn col_of(z: MatRef<'_, f64>, c: usize) -> &[f64] {

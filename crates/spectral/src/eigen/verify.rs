@@ -1,6 +1,7 @@
 //! Verification and the final assembly of a [`Spectrum`]: exact pencil residuals of every
 //! pair, the sign convention, ascending order and the `M`-orthonormality check.
 
+use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::sparse::SparseColMat;
 use faer::{Mat, MatMut, MatRef};
 
@@ -15,6 +16,9 @@ pub(super) fn col_slice(m: MatRef<'_, f64>, c: usize) -> &[f64] {
 
 /// Columns per chunk when residuals are computed (bounds the temporary memory).
 const CHUNK_COLS: usize = 32;
+
+/// Columns per chunk of the `M`-orthonormality check (the upper triangle of `G` by chunks).
+const ORTH_CHUNK_COLS: usize = 16;
 
 /// The checks of one column `phi` (`M`-normalised or not).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -205,23 +209,26 @@ pub(super) fn finish(
         }
     }
     drop(phi);
-    // M-orthonormality check, G = Phi^T M Phi by chunks of columns.
+    // M-orthonormality check, G = Phi^T M Phi by chunks of columns. G is symmetric: each
+    // chunk takes the rows up to its end, so the chunks cover the upper triangle; chunks of
+    // 16 columns do about half the work of the whole square (2 n k^2 flops; 5-10 ms at
+    // k = 64 on 15k-28k vertices).
     let all = MatRef::from_column_major_slice(&vectors, n, k);
     let mut orth: f64 = 0.0;
     let mut c0 = 0;
+    let mut mphi_all = Mat::<f64>::zeros(n, ORTH_CHUNK_COLS.min(k));
     while c0 < k {
-        let cols = (2 * CHUNK_COLS).min(k - c0);
-        let mut mphi = Mat::<f64>::zeros(n, cols);
+        let cols = ORTH_CHUNK_COLS.min(k - c0);
+        let mut mphi = mphi_all.as_mut().subcols_mut(0, cols);
         for c in 0..cols {
             let src = &vectors[(c0 + c) * n..(c0 + c + 1) * n];
-            for ((d, &x), &m) in col_slice_mut(mphi.as_mut(), c).iter_mut().zip(src).zip(mass) {
+            for ((d, &x), &m) in col_slice_mut(mphi.rb_mut(), c).iter_mut().zip(src).zip(mass) {
                 *d = x * m;
             }
         }
-        // G is symmetric: the rows up to the end of this chunk cover the upper triangle.
         let rows = c0 + cols;
         let mut g = Mat::<f64>::zeros(rows, cols);
-        blas::qt_z(g.as_mut(), all.subcols(0, rows), mphi.as_ref(), parallel);
+        blas::qt_z(g.as_mut(), all.subcols(0, rows), mphi.rb(), parallel);
         for c in 0..cols {
             for r in 0..rows {
                 let target = if r == c0 + c { 1.0 } else { 0.0 };
