@@ -1291,10 +1291,28 @@ impl Engine {
         k: usize,
         filter: &HitFilter,
     ) -> Result<(String, Answer), EngineError> {
-        let (descriptor_id, query) = self.query_of(id)?;
-        let collection = self.collection_of(id)?;
+        let (collection, descriptor_id, query) = match self.indexed_query(id) {
+            Some(q) => q,
+            None => {
+                let (descriptor_id, query) = self.query_of(id)?;
+                (Arc::from(self.collection_of(id)?.as_str()), descriptor_id, query)
+            }
+        };
         let hits = self.search_where(&collection, &descriptor_id, &query, k, Some(id), filter)?;
         Ok((descriptor_id, hits))
+    }
+
+    /// The collection, descriptor id and vector of a shape whose vector is in its
+    /// collection's loaded index: what [`Engine::similar_where`] searches with, read from
+    /// memory (no store read; at 1M shapes the store's pages are not all in the page cache).
+    /// `None` when it is not there (not ready, failed, unknown, or described under another
+    /// id than its collection's): the store then answers, with the reason.
+    fn indexed_query(&self, id: ShapeId) -> Option<(Arc<str>, String, Vec<f32>)> {
+        let g = self.read_indexes();
+        let collection = &g.meta.get(&id)?.collection;
+        let descriptor_id = g.descriptor_of(collection, &self.inner.spec_id)?;
+        let v = g.tier(collection, descriptor_id)?.exact.get(id)?.to_vec();
+        Some((Arc::clone(collection), descriptor_id.to_owned(), v))
     }
 
     /// Changes a shape's name, label or metadata (no recompute: the geometry is the same),
