@@ -580,7 +580,7 @@ impl Engine {
                 indexes: RwLock::new(indexes),
                 coalescer: Coalescer::default(),
                 search_gate: Gate::new(match opts.ann.search_threads {
-                    0 => std::thread::available_parallelism().map_or(2, |n| n.get()),
+                    0 => 2 * std::thread::available_parallelism().map_or(2, |n| n.get()),
                     n => n,
                 }),
                 edits: Mutex::new(()),
@@ -1728,10 +1728,15 @@ type Ran = (ShapeId, String, Result<(Vec<f32>, f64), String>);
 /// unless a graph answers and the labels hold at least `exact_filter_fraction` of the
 /// collection: usearch's filtered search asks the predicate at every node it visits and visits
 /// about `ef / share` of them, which costs more than the admitted rows' distances until the
-/// share is large (`scripts/bench/filter_cost.py`, docs/INDEX.md). Labels holding less than one
-/// in [`AMONG_MAX_SHARE`] of the collection are read through their shape sets instead of the
-/// tag column.
+/// share is large (`scripts/bench/filter_cost.py`, docs/INDEX.md). Labels holding at most
+/// [`AMONG_MAX_KEYS`] shapes, or less than one in [`AMONG_MAX_SHARE`] of the collection, are
+/// read through their shape sets instead of the tag column: a key lookup costs 150-800 ns
+/// (more as the map outgrows the caches), the tag column about 3.4 ns a row of the collection
+/// plus 220-300 ns an admitted row (`cargo bench -p tdsearch-index --bench search`, `tagged`
+/// and `among`: at 100K, 1% is 0.16 ms by the sets and 0.27 ms by the tags; at 1M, 5.6 ms by
+/// the tags and 7.7 ms by the sets).
 const AMONG_MAX_SHARE: usize = 256;
+const AMONG_MAX_KEYS: usize = 2048;
 
 fn search_tier(
     g: &Indexes,
@@ -1765,7 +1770,8 @@ fn search_tier(
                     .is_some_and(|m| tags.contains(m.tag) && filter.metadata_admits(Some(m)))
             };
             ix.search(query, k, exclude, Some(&admits), false)
-        } else if admitted.saturating_mul(AMONG_MAX_SHARE) < ix.len() {
+        } else if admitted <= AMONG_MAX_KEYS || admitted.saturating_mul(AMONG_MAX_SHARE) < ix.len()
+        {
             let candidates = labels
                 .iter()
                 .filter_map(|l| g.by_label.get(*l))

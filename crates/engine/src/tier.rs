@@ -50,7 +50,9 @@ pub struct AnnOptions {
     /// `params.expansion_search`.
     pub ef_grows: bool,
     /// Searches that run at once, at most ([`crate::gate`]); the others wait their turn in
-    /// arrival order. 0: the number of CPUs. The shared exact scans are not counted.
+    /// arrival order. 0: twice the CPUs (with exactly the CPUs a core idles about 10% of the
+    /// time at each hand-off; twice keeps them busy, docs/INDEX.md). The shared exact scans
+    /// are not counted.
     pub search_threads: usize,
 }
 

@@ -95,7 +95,8 @@ pub struct IndexConfig {
     /// Concurrent unfiltered exact searches of one descriptor that share one pass over the
     /// vectors, at most (1: every search scans alone).
     pub exact_batch_max: usize,
-    /// Searches that run at once, at most (the others wait in arrival order); 0: the CPUs.
+    /// Searches that run at once, at most (the others wait in arrival order); 0: twice the
+    /// CPUs.
     pub search_threads: usize,
 }
 
