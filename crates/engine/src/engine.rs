@@ -189,6 +189,11 @@ struct HitMeta {
     /// The label's tag in the exact indexes' rows ([`Indexes::set_meta`] sets it; 0: no
     /// label), so a label filter reads one `u32` a row ([`FlatIndex::search_tagged`]).
     tag: u32,
+    /// The descriptor id of the shape's record (one shared string per id, see
+    /// [`Indexes::set_meta`]): the index `/similar` reads the shape's vector from
+    /// ([`Engine::indexed_query`]), which after a reindex under another id is not its
+    /// collection's loaded one.
+    descriptor: Arc<str>,
 }
 
 impl HitMeta {
@@ -199,6 +204,7 @@ impl HitMeta {
             label: rec.label.clone(),
             metadata: (!rec.metadata.is_empty()).then(|| Box::new(rec.metadata.clone())),
             tag: 0,
+            descriptor: Arc::from(rec.descriptor_id.as_str()),
         }
     }
 }
@@ -270,6 +276,8 @@ struct Indexes {
     by_label: HashMap<String, HashSet<ShapeId>>,
     /// The tag of each label ever seen ([`HitMeta::tag`]; from 1, never reused).
     label_tags: HashMap<String, u32>,
+    /// One shared string per descriptor id of the shapes' records ([`HitMeta::descriptor`]).
+    descriptor_ids: HashSet<Arc<str>>,
     /// Every descriptor id with stored descriptors or configured: the only ids a search may
     /// name (anything else is refused before any scan).
     known: BTreeSet<String>,
@@ -282,6 +290,12 @@ impl Indexes {
             Some((shared, _)) => m.collection = Arc::clone(shared),
             None => {
                 self.counts.insert(Arc::clone(&m.collection), 0);
+            }
+        }
+        match self.descriptor_ids.get(&*m.descriptor) {
+            Some(shared) => m.descriptor = Arc::clone(shared),
+            None => {
+                self.descriptor_ids.insert(Arc::clone(&m.descriptor));
             }
         }
         m.tag = match m.label.as_deref() {
@@ -342,6 +356,22 @@ impl Indexes {
             Some(default_id)
         } else {
             self.collections.get(collection).map(|c| c.descriptor_id.as_str())
+        }
+    }
+
+    /// Every shape of `collection` is described under `descriptor_id` now
+    /// ([`HitMeta::descriptor`]; a reindex).
+    fn redescribe(&mut self, collection: &str, descriptor_id: &str) {
+        let shared = match self.descriptor_ids.get(descriptor_id) {
+            Some(d) => Arc::clone(d),
+            None => {
+                let d: Arc<str> = Arc::from(descriptor_id);
+                self.descriptor_ids.insert(Arc::clone(&d));
+                d
+            }
+        };
+        for m in self.meta.values_mut().filter(|m| &*m.collection == collection) {
+            m.descriptor = Arc::clone(&shared);
         }
     }
 
@@ -438,6 +468,7 @@ fn preload(store: &Store, wanted: &BTreeSet<String>) -> Result<Preloaded, Engine
         let mut ix = Indexes::default();
         // The collection of the previous shape: one string per collection (see `set_meta`).
         let mut last: Arc<str> = Arc::from(DEFAULT_COLLECTION);
+        let mut last_descriptor: Option<Arc<str>> = None;
         let n = store
             .for_each_shape(|s| {
                 if *last != *s.collection {
@@ -449,6 +480,14 @@ fn preload(store: &Store, wanted: &BTreeSet<String>) -> Result<Preloaded, Engine
                     label: s.label.map(Cow::into_owned),
                     metadata: (!s.metadata.is_empty()).then(|| Box::new(s.metadata)),
                     tag: 0,
+                    descriptor: match &last_descriptor {
+                        Some(d) if **d == *s.descriptor_id => Arc::clone(d),
+                        _ => {
+                            let d: Arc<str> = Arc::from(&*s.descriptor_id);
+                            last_descriptor = Some(Arc::clone(&d));
+                            d
+                        }
+                    },
                 };
                 ix.set_meta(s.id, meta);
             })
@@ -1309,10 +1348,9 @@ impl Engine {
     /// id than its collection's): the store then answers, with the reason.
     fn indexed_query(&self, id: ShapeId) -> Option<(Arc<str>, String, Vec<f32>)> {
         let g = self.read_indexes();
-        let collection = &g.meta.get(&id)?.collection;
-        let descriptor_id = g.descriptor_of(collection, &self.inner.spec_id)?;
-        let v = g.tier(collection, descriptor_id)?.exact.get(id)?.to_vec();
-        Some((Arc::clone(collection), descriptor_id.to_owned(), v))
+        let m = g.meta.get(&id)?;
+        let v = g.tier(&m.collection, &m.descriptor)?.exact.get(id)?.to_vec();
+        Some((Arc::clone(&m.collection), m.descriptor.to_string(), v))
     }
 
     /// Changes a shape's name, label or metadata (no recompute: the geometry is the same),
@@ -1416,6 +1454,9 @@ impl Engine {
             .queue
             .requeue_all(&self.inner.spec_id)
             .map_err(|e| EngineError::queue("queueing every shape again", e))?;
+        // The records of the default collection name the configured id now, so `/similar`
+        // reads their vectors from its index (or, not there yet, answers not-ready).
+        self.write_indexes().redescribe(DEFAULT_COLLECTION, &self.inner.spec_id);
         if queued > 0 {
             self.inner.wake.notify();
         }

@@ -163,6 +163,8 @@ struct ShapeSummaryV1<'a> {
     metadata: Metadata,
     #[serde(default, borrow)]
     collection: Option<Text<'a>>,
+    #[serde(borrow)]
+    descriptor_id: Cow<'a, str>,
 }
 
 /// A string borrowed from the record when it has no escapes (serde borrows a `Cow` only as a
@@ -183,6 +185,7 @@ pub(crate) fn decode_shape_summary(
         label: v.label.map(|t| t.0),
         collection: v.collection.map_or(Cow::Borrowed(DEFAULT_COLLECTION), |t| t.0),
         metadata: v.metadata,
+        descriptor_id: v.descriptor_id,
     })
 }
 

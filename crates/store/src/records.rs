@@ -19,6 +19,8 @@ pub struct ShapeSummary<'a> {
     pub collection: std::borrow::Cow<'a, str>,
     /// Its metadata (empty when it has none).
     pub metadata: Metadata,
+    /// The descriptor id it is (to be) described with ([`ShapeRecord::descriptor_id`]).
+    pub descriptor_id: std::borrow::Cow<'a, str>,
 }
 
 /// A stored shape: what was uploaded, and where its descriptor computation stands.
