@@ -20,7 +20,8 @@ the paths they select.
 
     python3 scripts/bench/ann_http.py [--bin target/ci/tdsearch] [--shapes 100000]
         [--data /tmp/tds-ann] [--duration 30] [--exact-batch 1,64] [--skip-graph]
-        [--ef-sweep 96,192] [--skip-filtered-recall]
+        [--ef-sweep 96,192] [--threads-sweep 2,4,1024] [--vectors-sweep i8,f32]
+        [--skip-filtered-recall]
 """
 
 import argparse
@@ -63,6 +64,23 @@ def serve(binary, data, did, approximate_min, tag, batch_max=None, ef=None, thre
     srv.start(timeout=600)
     srv.wait_ready(timeout=600 - (time.time() - srv.t0))
     return srv, time.time() - srv.t0
+
+
+def use_graphs(data, kind):
+    """Makes DATA/graphs the saved graphs of `index.hnsw_vectors = kind`, stashing the others
+    as DATA/graphs.KIND (a graph saved with other vectors is rebuilt, never served, so each
+    kind keeps its own; DATA/graphs.kind says which one DATA/graphs holds)."""
+    marker = os.path.join(data, "graphs.kind")
+    cur = open(marker).read().strip() if os.path.exists(marker) else "i8"
+    if cur != kind:
+        g = os.path.join(data, "graphs")
+        if os.path.isdir(g):
+            os.rename(g, os.path.join(data, f"graphs.{cur}"))
+        s = os.path.join(data, f"graphs.{kind}")
+        if os.path.isdir(s):
+            os.rename(s, g)
+    with open(marker, "w") as f:
+        f.write(kind)
 
 
 def wait_graph(srv, sid, limit=3600):
@@ -145,6 +163,10 @@ def main():
                     help="after the runs, restart (loading the saved graph) with each of these "
                          "index.search_threads values (1024: no bound, the old behaviour): 64 "
                          "connections, unfiltered and label=class-7")
+    ap.add_argument("--vectors-sweep", default="",
+                    help="after the runs, restart with each of these index.hnsw_vectors values "
+                         "(i8, f32; each kind's graph kept in DATA/graphs.KIND, built at its "
+                         "first start): unfiltered recall@10, 64 connections, RSS")
     ap.add_argument("--skip-filtered-recall", action="store_true",
                     help="recall of the unfiltered query only (the 6-label recall at 1M is "
                          "1,000 filtered full scans)")
@@ -178,6 +200,7 @@ def main():
         return 0
 
     # The old path: no saved graph, so it is built in the background at this start.
+    use_graphs(data, "i8")  # the default's graph
     graphs = os.path.join(data, "graphs")
     if args.keep_graph and not os.path.isdir(graphs):
         raise SystemExit(f"--keep-graph: no saved graph in {graphs}")
@@ -265,6 +288,29 @@ def main():
         finally:
             srv.stop(timeout=300)
 
+    vsweep = []
+    for kind in [x for x in args.vectors_sweep.split(",") if x]:
+        use_graphs(data, kind)
+        srv, ready_v = serve(binary, data, did, 20000, f"vectors-{kind}",
+                             index_lines=f'hnsw_vectors = "{kind}"\n')
+        try:
+            answering_v = wait_graph(srv, ids[0])
+            hit = tot = 0
+            for sid in sample:
+                a = similar(srv.port, sid)
+                e = similar(srv.port, sid, "&exact=true")
+                truth = {h["id"] for h in e["hits"]}
+                hit += sum(1 for h in a["hits"] if h["id"] in truth)
+                tot += len(e["hits"])
+            r = runs(srv.port, ids_file, [64], args.duration)[0]
+            one = runs(srv.port, ids_file, [1], args.duration)[0]
+            vsweep.append((kind, ready_v, answering_v, hit / max(tot, 1), r, one,
+                           srv.rss_kb() / 1024))
+            print(f"  vectors {kind}: recall@10 {hit / max(tot, 1):.4f}", file=sys.stderr)
+        finally:
+            srv.stop(timeout=300)
+    use_graphs(data, "i8")
+
     print(f"\n{simd()}\n")
     print("| start | `/readyz` s | graph answering s (from the process start) | RSS MB |")
     print("|---|---|---|---|")
@@ -293,6 +339,12 @@ def main():
     for name, r in rows:
         print(f"| {name} | {r['conns']} | {r['rps']:.0f} | {r['p50_ms']:.2f} | {r['p99_ms']:.2f} | "
               f"{r['p999_ms']:.2f} | {json.dumps(r['statuses'])} |")
+    if vsweep:
+        print("\n| `hnsw_vectors` | `/readyz` s | graph answering s | recall@10 | req/s (64) | p50 ms | p99 ms | req/s (1) | p50 ms (1) | RSS MB |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for kind, rd, ans, rec, r, one, rs in vsweep:
+            print(f"| {kind} | {rd:.1f} | {ans:.1f} | {rec:.4f} | {r['rps']:.0f} | {r['p50_ms']:.2f} | "
+                  f"{r['p99_ms']:.2f} | {one['rps']:.0f} | {one['p50_ms']:.2f} | {rs:.0f} |")
     if sweep:
         print("\n| `hnsw_ef_search` | `/readyz` s | graph answering s | recall@10 | req/s (64) | p50 ms | p99 ms |")
         print("|---|---|---|---|---|---|---|")

@@ -231,9 +231,12 @@ impl Tier {
         exact: bool,
     ) -> Result<(Vec<Neighbor<ShapeId>>, SearchPath), IndexError> {
         match &self.ann {
-            Some(ann) if !exact => {
-                Ok((ann.search(q, k, exclude, filter)?, SearchPath::Approximate))
-            }
+            // An i8 graph's candidates are re-ranked with the exact vectors, so every answer's
+            // distances are exact.
+            Some(ann) if !exact => Ok((
+                ann.search_reranked(q, k, exclude, filter, &self.exact)?,
+                SearchPath::Approximate,
+            )),
             _ => {
                 let hits = match filter {
                     None => self.exact.search(q, k, exclude)?,

@@ -1,5 +1,5 @@
-//! `HnswIndex`: an approximate index, usearch's HNSW graph (C++ core, f32 vectors, squared L2),
-//! behind [`VectorIndex`](crate::VectorIndex).
+//! `HnswIndex`: an approximate index, usearch's HNSW graph (C++ core, squared L2, the vectors
+//! held as f32 or quantised to i8), behind [`VectorIndex`](crate::VectorIndex).
 //!
 //! Chosen against `hnsw_rs` 0.3.5 on TD-like vectors (`bench/ann`, docs/INDEX.md): at 100K
 //! vectors usearch reached recall@10 0.989-0.998 at `ef = 64` where hnsw_rs reached 0.95,
@@ -12,6 +12,16 @@
 //! insert, so a replaced vector never shares a slot with its old one). A removed key's slot is
 //! removed from the graph and forgotten here, so a removed key is never returned. Results are
 //! re-sorted by (distance, key) so ties order as in [`crate::FlatIndex`].
+//!
+//! Quantised graphs ([`GraphScalar::I8`]): every vector is stored as `round((x - mean) * scale)`
+//! clamped to `[-127, 127]`, one mean vector and **one scale for all dimensions**
+//! ([`Quantizer`]), so the graph's squared L2 is the true one times `scale^2` up to rounding
+//! (a scale per dimension would weight the dimensions and change the neighbours). A vector is
+//! 1 byte a dimension instead of 4, so a graph walk reads 2 cache lines per 128-d vector
+//! instead of 8. Its distances are estimates: [`HnswIndex::search_reranked`] takes more
+//! candidates from the graph ([`rerank_count`]) and orders them by their exact distances in a
+//! [`FlatIndex`] that holds the f32 vectors (the engine's exact index), which is what a caller
+//! wanting exact distances uses.
 
 use std::collections::HashMap;
 use std::hash::Hash;
@@ -19,7 +29,101 @@ use std::sync::{Condvar, Mutex};
 
 use usearch::{Index, IndexOptions, MetricKind, ScalarKind};
 
-use crate::flat::{check, IndexError, Neighbor};
+use crate::flat::{check, FlatIndex, IndexError, Neighbor};
+
+/// How the graph stores its vectors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum GraphScalar {
+    /// As given (4 bytes a dimension); the graph's distances are exact.
+    F32,
+    /// Quantised to one byte a dimension by one affine map ([`Quantizer`]); the graph's
+    /// distances are estimates, re-ranked exactly by [`HnswIndex::search_reranked`].
+    #[default]
+    I8,
+}
+
+impl GraphScalar {
+    /// `f32` or `i8` (configuration, logs).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            GraphScalar::F32 => "f32",
+            GraphScalar::I8 => "i8",
+        }
+    }
+
+    fn kind(self) -> ScalarKind {
+        match self {
+            GraphScalar::F32 => ScalarKind::F32,
+            GraphScalar::I8 => ScalarKind::I8,
+        }
+    }
+}
+
+/// The affine map of an i8 graph: `q_i = clamp(round((x_i - mean_i) * scale), -127, 127)`.
+/// One scale for every dimension, so `|q(a) - q(b)| ~ scale * |a - b|`: the neighbours of the
+/// quantised vectors are (up to rounding and clamping) those of the originals.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Quantizer {
+    /// Subtracted from every vector (the data's mean, so the codes are centred).
+    pub mean: Vec<f32>,
+    /// Codes per unit of the vectors.
+    pub scale: f32,
+}
+
+/// Vectors a [`Quantizer::fit`] samples for its scale, at most.
+const FIT_SAMPLE: usize = 20_000;
+/// The share of sampled coordinates whose deviation from the mean the scale keeps unclamped
+/// (the rest, outliers, clamp to +-127).
+const FIT_QUANTILE: f64 = 0.9999;
+
+impl Quantizer {
+    /// The map of a graph with no data yet: no shift, values in `[-1, 1]` unclamped.
+    pub fn unit(dim: usize) -> Self {
+        Quantizer { mean: vec![0.0; dim], scale: 127.0 }
+    }
+
+    /// Fitted to `vectors`: their mean, and the scale that maps the 99.99th percentile of the
+    /// coordinates' absolute deviations from it (over up to 20,000 vectors, evenly spaced) to
+    /// 127. Empty input gives [`Quantizer::unit`].
+    pub fn fit(dim: usize, vectors: &[&[f32]]) -> Self {
+        if vectors.is_empty() {
+            return Self::unit(dim);
+        }
+        let mut sum = vec![0.0f64; dim];
+        for v in vectors {
+            for (s, x) in sum.iter_mut().zip(v.iter()) {
+                *s += f64::from(*x);
+            }
+        }
+        let mean: Vec<f32> = sum.iter().map(|s| (s / vectors.len() as f64) as f32).collect();
+        let step = vectors.len().div_ceil(FIT_SAMPLE).max(1);
+        let mut dev: Vec<f32> = vectors
+            .iter()
+            .step_by(step)
+            .flat_map(|v| v.iter().zip(&mean).map(|(x, m)| (x - m).abs()))
+            .collect();
+        let at = ((dev.len() as f64 * FIT_QUANTILE) as usize).min(dev.len() - 1);
+        let (_, p, _) = dev.select_nth_unstable_by(at, f32::total_cmp);
+        let p = *p;
+        let scale = if p > 0.0 && p.is_finite() { 127.0 / p } else { 127.0 };
+        Quantizer { mean, scale }
+    }
+
+    /// The codes of `v` (of the map's dimension).
+    pub fn encode(&self, v: &[f32]) -> Vec<i8> {
+        v.iter()
+            .zip(&self.mean)
+            .map(|(x, m)| ((x - m) * self.scale).round().clamp(-127.0, 127.0) as i8)
+            .collect()
+    }
+}
+
+/// Candidates [`HnswIndex::search_reranked`] takes from a quantised graph for `k` hits: `2k +
+/// 10` (30 for k = 10: on 100K TD-like vectors recall@10 0.967 re-ranking 10, 0.9967 from 20
+/// up to 80, the f32 graph's 0.9964; docs/INDEX.md).
+pub fn rerank_count(k: usize) -> usize {
+    k.saturating_mul(2).saturating_add(10)
+}
 
 /// Parameters of the graph.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -30,13 +134,20 @@ pub struct HnswParams {
     pub expansion_add: usize,
     /// Candidate list size while searching (`ef`); raised to `k` when smaller.
     pub expansion_search: usize,
+    /// How the vectors are stored.
+    pub scalar: GraphScalar,
 }
 
 impl Default for HnswParams {
     /// `M = 16`, `ef_construction = 128`, `ef = 96` (recall@10 >= 0.99 on TD-like vectors at
-    /// 100K, docs/INDEX.md).
+    /// 100K, docs/INDEX.md), i8 vectors.
     fn default() -> Self {
-        HnswParams { connectivity: 16, expansion_add: 128, expansion_search: 96 }
+        HnswParams {
+            connectivity: 16,
+            expansion_add: 128,
+            expansion_search: 96,
+            scalar: GraphScalar::default(),
+        }
     }
 }
 
@@ -86,6 +197,8 @@ pub struct HnswIndex<K> {
     pub(crate) slot_of: HashMap<K, u64>,
     pub(crate) key_of: HashMap<u64, K>,
     pub(crate) next_slot: u64,
+    /// `Some` for an i8 graph.
+    pub(crate) quantizer: Option<Quantizer>,
 }
 
 impl<K> std::fmt::Debug for HnswIndex<K> {
@@ -102,12 +215,12 @@ pub(crate) fn usearch_error(e: impl std::fmt::Display) -> IndexError {
     IndexError::Engine(e.to_string())
 }
 
-/// usearch's options for `dim`-dimensional f32 vectors under squared L2.
+/// usearch's options for `dim`-dimensional vectors under squared L2, stored as `params.scalar`.
 pub(crate) fn options(dim: usize, params: HnswParams) -> IndexOptions {
     IndexOptions {
         dimensions: dim,
         metric: MetricKind::L2sq,
-        quantization: ScalarKind::F32,
+        quantization: params.scalar.kind(),
         connectivity: params.connectivity,
         expansion_add: params.expansion_add,
         expansion_search: params.expansion_search,
@@ -116,12 +229,17 @@ pub(crate) fn options(dim: usize, params: HnswParams) -> IndexOptions {
 }
 
 impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
-    /// An empty graph.
+    /// An empty graph (an i8 one quantises with [`Quantizer::unit`]: [`HnswIndex::build`]
+    /// fits the map to its data).
     ///
     /// # Errors
     /// [`IndexError::Engine`] if usearch cannot create the index.
     pub fn new(dim: usize, params: HnswParams) -> Result<Self, IndexError> {
         let dim = dim.max(1);
+        Self::with_quantizer(dim, params, Quantizer::unit(dim))
+    }
+
+    fn with_quantizer(dim: usize, params: HnswParams, q: Quantizer) -> Result<Self, IndexError> {
         let index = Index::new(&options(dim, params)).map_err(usearch_error)?;
         index.reserve_capacity_and_threads(1024, CONTEXTS).map_err(usearch_error)?;
         Ok(HnswIndex {
@@ -132,6 +250,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             slot_of: HashMap::new(),
             key_of: HashMap::new(),
             next_slot: 0,
+            quantizer: (params.scalar == GraphScalar::I8).then_some(q),
         })
     }
 
@@ -148,8 +267,18 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     where
         K: Send + Sync,
     {
-        let mut ix = Self::new(dim, params)?;
+        let dim = dim.max(1);
         let items: Vec<(K, &[f32])> = items.collect();
+        let q = match params.scalar {
+            GraphScalar::F32 => Quantizer::unit(dim),
+            GraphScalar::I8 => {
+                for (_, v) in &items {
+                    check(dim, v)?;
+                }
+                Quantizer::fit(dim, &items.iter().map(|(_, v)| *v).collect::<Vec<_>>())
+            }
+        };
+        let mut ix = Self::with_quantizer(dim, params, q)?;
         ix.insert_many(&items, threads)?;
         Ok(ix)
     }
@@ -190,7 +319,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             self.key_of.insert(slot, *key);
         }
         self.next_slot += items.len() as u64;
-        let index = &self.index;
+        let (index, quantizer) = (&self.index, self.quantizer.as_ref());
         let chunk = items.len().div_ceil(threads).max(1);
         std::thread::scope(|s| -> Result<(), IndexError> {
             let handles: Vec<_> = items
@@ -199,7 +328,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
                 .map(|(c, part)| {
                     s.spawn(move || -> Result<(), IndexError> {
                         for (i, (_, v)) in part.iter().enumerate() {
-                            index.add(first + (c * chunk + i) as u64, v).map_err(usearch_error)?;
+                            add(index, quantizer, first + (c * chunk + i) as u64, v)?;
                         }
                         Ok(())
                     })
@@ -219,15 +348,34 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         Ok(())
     }
 
-    /// The vector the graph holds for `key` (as usearch stores it: f32, so equal to the one
-    /// inserted).
+    /// The vector the graph holds for `key`, for an f32 graph (equal to the one inserted);
+    /// `None` for an i8 graph (it holds codes: [`HnswIndex::codes`]).
     pub fn vector(&self, key: K) -> Option<Vec<f32>> {
+        if self.quantizer.is_some() {
+            return None;
+        }
         let slot = *self.slot_of.get(&key)?;
         let mut v = vec![0.0f32; self.dim];
         match self.index.get(slot, &mut v) {
             Ok(1) => Some(v),
             _ => None,
         }
+    }
+
+    /// The codes an i8 graph holds for `key` (`None` for an f32 graph or an absent key).
+    pub fn codes(&self, key: K) -> Option<Vec<i8>> {
+        self.quantizer.as_ref()?;
+        let slot = *self.slot_of.get(&key)?;
+        let mut v = vec![0i8; self.dim];
+        match self.index.get(slot, &mut v) {
+            Ok(1) => Some(v),
+            _ => None,
+        }
+    }
+
+    /// The affine map of an i8 graph (`None` for an f32 one).
+    pub fn quantizer(&self) -> Option<&Quantizer> {
+        self.quantizer.as_ref()
     }
 
     /// Every key, in no order.
@@ -274,7 +422,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         }
         let slot = self.next_slot;
         self.next_slot += 1;
-        self.index.add(slot, v).map_err(usearch_error)?;
+        add(&self.index, self.quantizer.as_ref(), slot, v)?;
         self.slot_of.insert(key, slot);
         self.key_of.insert(slot, key);
         Ok(())
@@ -293,7 +441,9 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     }
 
     /// The `k` (approximately) nearest vectors to `q`, nearest first (ties by key), never
-    /// `exclude`, only keys `filter` admits (the filter runs inside the graph search).
+    /// `exclude`, only keys `filter` admits (the filter runs inside the graph search). The
+    /// distances are the graph's: exact for an f32 graph, estimates (the code distance over
+    /// the scale) for an i8 one, whose callers use [`HnswIndex::search_reranked`].
     ///
     /// # Errors
     /// A query of the wrong length or non-finite, or a usearch failure.
@@ -310,32 +460,63 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         }
         // usearch searches with max(ef, wanted) candidates, so k above ef needs no change of
         // the (shared) setting.
+        let codes = self.quantizer.as_ref().map(|z| z.encode(q));
+        let wanted = k + usize::from(exclude.is_some() && filter.is_none());
         let matches = self
             .contexts
             .with(|| match filter {
                 // The common case without a callback per visited node: one extra hit for the
                 // excluded key, dropped below.
-                None => self.index.search(q, k + usize::from(exclude.is_some())),
+                None => match &codes {
+                    None => self.index.search(q, wanted),
+                    Some(c) => self.index.search(c, wanted),
+                },
                 Some(f) => {
                     let admit = |slot: u64| -> bool {
                         self.key_of.get(&slot).is_some_and(|&key| Some(key) != exclude && f(key))
                     };
-                    self.index.filtered_search(q, k, admit)
+                    match &codes {
+                        None => self.index.filtered_search(q, k, admit),
+                        Some(c) => self.index.filtered_search(c, k, admit),
+                    }
                 }
             })
             .map_err(usearch_error)?;
+        let unit = self.quantizer.as_ref().map_or(1.0, |z| 1.0 / z.scale);
         let mut out: Vec<Neighbor<K>> = matches
             .keys
             .iter()
             .zip(&matches.distances)
             .filter_map(|(slot, d)| {
                 let key = *self.key_of.get(slot)?;
-                (Some(key) != exclude).then(|| Neighbor { key, distance: d.max(0.0).sqrt() })
+                (Some(key) != exclude).then(|| Neighbor { key, distance: d.max(0.0).sqrt() * unit })
             })
             .collect();
         out.sort_by(|a, b| a.distance.total_cmp(&b.distance).then_with(|| a.key.cmp(&b.key)));
         out.truncate(k);
         Ok(out)
+    }
+
+    /// The `k` nearest to `q` with exact distances (`exact` holds every key of the graph with
+    /// its f32 vector, as the engine's exact index does): for an i8 graph, the graph's
+    /// [`rerank_count`]`(k)` best candidates ordered by their distances in `exact`; for an f32
+    /// graph, [`HnswIndex::search`] (its distances are exact already). Same rules as `search`.
+    ///
+    /// # Errors
+    /// As [`HnswIndex::search`].
+    pub fn search_reranked(
+        &self,
+        q: &[f32],
+        k: usize,
+        exclude: Option<K>,
+        filter: Option<&dyn Fn(K) -> bool>,
+        exact: &FlatIndex<K>,
+    ) -> Result<Vec<Neighbor<K>>, IndexError> {
+        if self.quantizer.is_none() {
+            return self.search(q, k, exclude, filter);
+        }
+        let candidates = self.search(q, rerank_count(k), exclude, filter)?;
+        exact.search_among(q, k, exclude, candidates.into_iter().map(|n| n.key))
     }
 
     /// Sets the candidate list size of later searches (`ef`, [`HnswParams::expansion_search`]).
@@ -354,6 +535,20 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             + (self.slot_of.capacity() + self.key_of.capacity())
                 * (std::mem::size_of::<(K, u64)>() + 1)
     }
+}
+
+/// Adds `v` under `slot`, as f32 or as the codes of `quantizer`.
+fn add(
+    index: &Index,
+    quantizer: Option<&Quantizer>,
+    slot: u64,
+    v: &[f32],
+) -> Result<(), IndexError> {
+    match quantizer {
+        None => index.add(slot, v),
+        Some(z) => index.add(slot, &z.encode(v)),
+    }
+    .map_err(usearch_error)
 }
 
 /// usearch's remove fails only on an internal error; the key is already forgotten, so this is

@@ -35,7 +35,7 @@ mod vector_index;
 pub use crate::{
     distance::l2_squared,
     flat::{Answers, BatchStats, FlatIndex, IndexError, Neighbor, TagSet},
-    hnsw::{HnswIndex, HnswParams},
+    hnsw::{rerank_count, GraphScalar, HnswIndex, HnswParams, Quantizer},
     persist::{remove_saved, stem_of, PersistError, Reconciled, Saved},
-    vector_index::{AnyIndex, VectorIndex},
+    vector_index::{AnyIndex, Reranked, VectorIndex},
 };

@@ -9,7 +9,8 @@
 //!   per save, so a save never overwrites the file the current manifest names;
 //! - `STEM.meta`, the manifest and the commit point: a magic and format version, the caller's
 //!   `tag` (which descriptor id and collection the graph is of), the dimension and the
-//!   parameters it was built with, `GEN`, the usearch file's length and BLAKE3 hash, the key
+//!   parameters it was built with, the scalar type (and an i8 graph's mean vector and scale),
+//!   `GEN`, the usearch file's length and BLAKE3 hash, the key
 //!   of every slot, and a BLAKE3 hash of all of it. Written to `STEM.meta.tmp`, fsynced,
 //!   renamed over `STEM.meta`, then the directory is fsynced; only then are older `.usearch`
 //!   files removed.
@@ -28,13 +29,17 @@ use std::hash::Hash;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
-use usearch::{Index, MetricKind, ScalarKind};
+use usearch::{Index, MetricKind};
 
 use crate::flat::{FlatIndex, IndexError};
-use crate::hnsw::{options, usearch_error, Contexts, HnswIndex, HnswParams, CONTEXTS};
+use crate::hnsw::{
+    options, usearch_error, Contexts, GraphScalar, HnswIndex, HnswParams, Quantizer, CONTEXTS,
+};
 
 const MAGIC: &[u8; 8] = b"TDSHNSW\0";
-const FORMAT: u32 = 1;
+/// 2: the scalar type and an i8 graph's map after the parameters (1 had f32 graphs only; such
+/// a file is a [`PersistError::Mismatch`]: rebuilt once).
+const FORMAT: u32 = 2;
 
 /// Why a saved graph was not saved or cannot be used. Every variant of a load means "build
 /// the graph again"; none is a panic.
@@ -198,6 +203,16 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         for v in [self.dim, self.params.connectivity, self.params.expansion_add] {
             m.extend_from_slice(&(v as u32).to_le_bytes());
         }
+        match &self.quantizer {
+            None => m.push(0),
+            Some(z) => {
+                m.push(1);
+                m.extend_from_slice(&z.scale.to_le_bytes());
+                for x in &z.mean {
+                    m.extend_from_slice(&x.to_le_bytes());
+                }
+            }
+        }
         m.extend_from_slice(&generation.to_le_bytes());
         m.extend_from_slice(&graph_len.to_le_bytes());
         m.extend_from_slice(&graph_hash);
@@ -282,6 +297,27 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
                 params.connectivity, params.expansion_add
             )));
         }
+        let quantizer = match r.take(1)?[0] {
+            0 => None,
+            1 => {
+                let scale = f32::from_bits(r.u32()?);
+                let mean: Vec<f32> =
+                    (0..dim).map(|_| r.u32().map(f32::from_bits)).collect::<Result<_, _>>()?;
+                if !(scale > 0.0 && scale.is_finite()) || mean.iter().any(|x| !x.is_finite()) {
+                    return Err(PersistError::Corrupt("the i8 map is not finite".into()));
+                }
+                Some(Quantizer { mean, scale })
+            }
+            s => return Err(PersistError::Corrupt(format!("scalar type {s}"))),
+        };
+        let saved_scalar = if quantizer.is_some() { GraphScalar::I8 } else { GraphScalar::F32 };
+        if saved_scalar != params.scalar {
+            return Err(PersistError::Mismatch(format!(
+                "{} vectors, configured {}",
+                saved_scalar.as_str(),
+                params.scalar.as_str()
+            )));
+        }
         let generation = r.u64()?;
         let graph_len = r.u64()?;
         let graph_hash: [u8; 32] = r.take(32)?.try_into().expect("32 bytes");
@@ -317,7 +353,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         let head = Index::metadata(path).map_err(|e| PersistError::Corrupt(e.to_string()))?;
         if head.dimensions != dim as u64
             || head.metric != MetricKind::L2sq
-            || head.quantization != ScalarKind::F32
+            || head.quantization != options(dim, params).quantization
             || head.multi
         {
             return Err(PersistError::Mismatch(
@@ -365,11 +401,13 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             slot_of,
             key_of,
             next_slot,
+            quantizer,
         })
     }
 
     /// Makes the graph hold exactly `truth`'s keys and vectors: removes keys `truth` lacks,
-    /// replaces vectors that differ (bit for bit), inserts the missing keys (on `threads`
+    /// replaces vectors that differ (bit for bit; for an i8 graph, whose codes differ from the
+    /// codes of `truth`'s vector under the saved map), inserts the missing keys (on `threads`
     /// threads). When more than `max_changes` changes are needed nothing is changed and `None`
     /// is returned: building afresh is then the better graph (removals leave usearch tombstones
     /// that searches still walk).
@@ -388,12 +426,21 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         let mut stale = Vec::new();
         let mut replaced = HashSet::new();
         let mut buf = vec![0.0f32; self.dim];
+        let mut codes = vec![0i8; self.dim];
         for (&key, &slot) in &self.slot_of {
             match truth.get(key) {
                 None => stale.push(key),
                 Some(v) => {
-                    let same = matches!(self.index.get(slot, &mut buf), Ok(1))
-                        && buf.iter().zip(v).all(|(a, b)| a.to_bits() == b.to_bits());
+                    let same = match &self.quantizer {
+                        None => {
+                            matches!(self.index.get(slot, &mut buf), Ok(1))
+                                && buf.iter().zip(v).all(|(a, b)| a.to_bits() == b.to_bits())
+                        }
+                        Some(z) => {
+                            matches!(self.index.get(slot, &mut codes), Ok(1))
+                                && z.encode(v) == codes
+                        }
+                    };
                     if !same {
                         replaced.insert(key);
                     }

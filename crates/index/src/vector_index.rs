@@ -117,6 +117,86 @@ where
     }
 }
 
+/// An HNSW graph beside an exact copy of its vectors: candidates from the graph, distances and
+/// order from the copy ([`HnswIndex::search_reranked`]). What the engine's index of a
+/// collection is (its exact index and its graph), in one value, so the contract suite runs
+/// against a quantised graph with exact distances.
+#[derive(Debug)]
+pub struct Reranked<K> {
+    exact: FlatIndex<K>,
+    graph: HnswIndex<K>,
+}
+
+impl<K> Reranked<K>
+where
+    K: Copy + Eq + Hash + Ord,
+{
+    /// An empty pair; the graph has `params`.
+    ///
+    /// # Errors
+    /// As [`HnswIndex::new`].
+    pub fn new(dim: usize, params: crate::HnswParams) -> Result<Self, IndexError> {
+        Ok(Reranked { exact: FlatIndex::new(dim), graph: HnswIndex::new(dim, params)? })
+    }
+
+    /// The pair of an exact index and a graph of the same keys and vectors (the graph built
+    /// from the exact index's vectors).
+    ///
+    /// # Errors
+    /// [`IndexError::Engine`] if the two do not hold the same number of keys.
+    pub fn of(exact: FlatIndex<K>, graph: HnswIndex<K>) -> Result<Self, IndexError> {
+        if exact.len() != graph.len() || exact.dim() != graph.dim() {
+            return Err(IndexError::Engine("the graph is not of the exact index's vectors".into()));
+        }
+        Ok(Reranked { exact, graph })
+    }
+}
+
+impl<K> VectorIndex<K> for Reranked<K>
+where
+    K: Copy + Eq + Hash + Ord + Send + Sync + std::fmt::Debug,
+{
+    fn dim(&self) -> usize {
+        self.exact.dim()
+    }
+
+    fn len(&self) -> usize {
+        self.exact.len()
+    }
+
+    fn contains(&self, key: K) -> bool {
+        self.exact.contains(key)
+    }
+
+    fn insert(&mut self, key: K, v: &[f32]) -> Result<(), IndexError> {
+        self.exact.insert(key, v)?;
+        if let Err(e) = self.graph.insert(key, v) {
+            self.exact.remove(key);
+            return Err(e);
+        }
+        Ok(())
+    }
+
+    fn remove(&mut self, key: K) -> bool {
+        self.graph.remove(key);
+        self.exact.remove(key)
+    }
+
+    fn search(
+        &self,
+        q: &[f32],
+        k: usize,
+        exclude: Option<K>,
+        filter: Option<&dyn Fn(K) -> bool>,
+    ) -> Result<Vec<Neighbor<K>>, IndexError> {
+        self.graph.search_reranked(q, k, exclude, filter, &self.exact)
+    }
+
+    fn memory_bytes(&self) -> usize {
+        self.exact.memory_bytes() + self.graph.memory_bytes()
+    }
+}
+
 /// One of the index implementations, chosen at run time (qdrant's `VectorIndexEnum` pattern:
 /// static dispatch inside, one type for the engine to hold).
 #[derive(Debug, Clone)]

@@ -1,19 +1,31 @@
 //! The [`VectorIndex`] contract, one suite run against every implementation: the exact
-//! [`FlatIndex`] and the approximate [`HnswIndex`]. Exactness is the flat index's own test
+//! [`FlatIndex`], the approximate [`HnswIndex`] with f32 vectors, and an i8 graph re-ranked
+//! with an exact copy ([`Reranked`], what the engine serves). Exactness is the flat index's own test
 //! (`tests/exact.rs`); here the approximate one must meet the same rules (never a removed or
 //! excluded key, only admitted keys, `k` hits when `k` match, typed errors) and a recall bound on
 //! clustered vectors like the service's descriptors.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tdsearch_index::{AnyIndex, FlatIndex, HnswIndex, HnswParams, IndexError, VectorIndex};
+use tdsearch_index::{
+    AnyIndex, FlatIndex, GraphScalar, HnswIndex, HnswParams, IndexError, Reranked, VectorIndex,
+};
 
 const DIM: usize = 16;
+
+fn f32_params() -> HnswParams {
+    HnswParams { scalar: GraphScalar::F32, ..HnswParams::default() }
+}
+
+fn i8_params() -> HnswParams {
+    HnswParams { scalar: GraphScalar::I8, ..HnswParams::default() }
+}
 
 fn implementations() -> Vec<(&'static str, Box<dyn VectorIndex<u32>>)> {
     vec![
         ("flat", Box::new(FlatIndex::new(DIM))),
-        ("hnsw", Box::new(HnswIndex::new(DIM, HnswParams::default()).unwrap())),
+        ("hnsw-f32", Box::new(HnswIndex::new(DIM, f32_params()).unwrap())),
+        ("hnsw-i8+exact", Box::new(Reranked::new(DIM, i8_params()).unwrap())),
         ("any-flat", Box::new(AnyIndex::flat(DIM))),
     ]
 }
@@ -125,39 +137,92 @@ fn every_implementation_keeps_the_contract() {
     }
 }
 
-/// Recall of the approximate index against the exact answer on clustered vectors, as the
-/// issue's goal states it (recall@10 >= 0.99), with and without a filter.
+/// Recall of the approximate indexes against the exact answer on clustered vectors, as the
+/// issue's goal states it (recall@10 >= 0.99), with and without a filter: the f32 graph, and
+/// the i8 graph (its map fitted to the data by `build`) re-ranked with the exact copy.
 #[test]
 fn hnsw_recall_on_clustered_vectors() {
     let vs = clustered(20_000, 2);
     let data: Vec<(u32, Vec<f32>)> =
         vs.iter().cloned().enumerate().map(|(i, v)| (i as u32, v)).collect();
-    let ix = HnswIndex::build(
+    let mut exact = FlatIndex::new(DIM);
+    for (k, v) in &data {
+        exact.insert(*k, v).unwrap();
+    }
+    let build = |params: HnswParams| {
+        HnswIndex::build(DIM, params, data.iter().map(|(k, v)| (*k, v.as_slice())), 2).unwrap()
+    };
+    let implementations: Vec<(&str, Box<dyn VectorIndex<u32>>)> = vec![
+        ("hnsw-f32", Box::new(build(f32_params()))),
+        ("hnsw-i8+exact", Box::new(Reranked::of(exact, build(i8_params())).unwrap())),
+    ];
+    for (name, ix) in implementations {
+        assert_eq!(ix.len(), vs.len());
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (mut hit, mut hit_f, mut total) = (0usize, 0usize, 0usize);
+        let keep = |k: u32| k % 4 == 1;
+        for _ in 0..300 {
+            let q = rng.random_range(0..vs.len());
+            let truth = exact_keys(&data, &vs[q], 10, |k| k != q as u32);
+            let got = ix.search(&vs[q], 10, Some(q as u32), None).unwrap();
+            hit += got.iter().filter(|h| truth.contains(&h.key)).count();
+            let truth_f = exact_keys(&data, &vs[q], 10, |k| k != q as u32 && keep(k));
+            let got_f = ix.search(&vs[q], 10, Some(q as u32), Some(&keep)).unwrap();
+            hit_f += got_f.iter().filter(|h| truth_f.contains(&h.key)).count();
+            total += 10;
+        }
+        let recall = hit as f64 / total as f64;
+        let recall_f = hit_f as f64 / total as f64;
+        eprintln!("{name}: recall@10 {recall:.4}, filtered (25%) {recall_f:.4}");
+        assert!(recall >= 0.99, "{name}: recall@10 {recall}");
+        assert!(recall_f >= 0.99, "{name}: filtered recall@10 {recall_f}");
+    }
+}
+
+/// The i8 map: one mean and one scale, so code distances are the true ones times the scale
+/// (up to rounding), and the graph's own distance estimates are close to the true ones.
+#[test]
+fn the_i8_map_preserves_l2_up_to_one_scale() {
+    let vs = clustered(5_000, 5);
+    let refs: Vec<&[f32]> = vs.iter().map(Vec::as_slice).collect();
+    let z = tdsearch_index::Quantizer::fit(DIM, &refs);
+    assert_eq!(z.mean.len(), DIM);
+    let mut worst = 0.0f32;
+    for i in (0..vs.len()).step_by(37) {
+        let (a, b) = (&vs[i], &vs[(i * 7 + 1) % vs.len()]);
+        let d: f32 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f32>().sqrt();
+        let (ca, cb) = (z.encode(a), z.encode(b));
+        let dc: f32 = ca
+            .iter()
+            .zip(&cb)
+            .map(|(x, y)| (f32::from(*x) - f32::from(*y)).powi(2))
+            .sum::<f32>()
+            .sqrt()
+            / z.scale;
+        // Rounding moves each coordinate by at most half a code: |dc - d| <= sqrt(DIM) / scale.
+        let bound = (DIM as f32).sqrt() / z.scale * 1.01;
+        worst = worst.max((dc - d).abs() / bound);
+        assert!((dc - d).abs() <= bound, "{d} vs {dc} (bound {bound})");
+    }
+    assert!(worst > 0.0, "the codes are not the vectors");
+    // The graph reports those estimates.
+    let g = HnswIndex::build(
         DIM,
-        HnswParams::default(),
-        data.iter().map(|(k, v)| (*k, v.as_slice())),
-        2,
+        i8_params(),
+        vs.iter().enumerate().map(|(i, v)| (i as u32, v.as_slice())),
+        1,
     )
     .unwrap();
-    assert_eq!(ix.len(), vs.len());
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let (mut hit, mut hit_f, mut total) = (0usize, 0usize, 0usize);
-    let keep = |k: u32| k % 4 == 1;
-    for _ in 0..300 {
-        let q = rng.random_range(0..vs.len());
-        let truth = exact_keys(&data, &vs[q], 10, |k| k != q as u32);
-        let got = ix.search(&vs[q], 10, Some(q as u32), None).unwrap();
-        hit += got.iter().filter(|h| truth.contains(&h.key)).count();
-        let truth_f = exact_keys(&data, &vs[q], 10, |k| k != q as u32 && keep(k));
-        let got_f = ix.search(&vs[q], 10, Some(q as u32), Some(&keep)).unwrap();
-        hit_f += got_f.iter().filter(|h| truth_f.contains(&h.key)).count();
-        total += 10;
+    assert!(g.vector(0).is_none() && g.codes(0).as_deref() == Some(z.encode(&vs[0]).as_slice()));
+    for h in g.search(&vs[3], 5, None, None).unwrap() {
+        let d: f32 = vs[h.key as usize]
+            .iter()
+            .zip(&vs[3])
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum::<f32>()
+            .sqrt();
+        assert!((h.distance - d).abs() <= (DIM as f32).sqrt() / z.scale * 1.01, "{h:?} vs {d}");
     }
-    let recall = hit as f64 / total as f64;
-    let recall_f = hit_f as f64 / total as f64;
-    eprintln!("recall@10 {recall:.4}, filtered (25%) {recall_f:.4}");
-    assert!(recall >= 0.99, "recall@10 {recall}");
-    assert!(recall_f >= 0.99, "filtered recall@10 {recall_f}");
 }
 
 /// More concurrent searches than usearch has thread contexts (a server's blocking pool runs

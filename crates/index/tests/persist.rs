@@ -6,7 +6,7 @@ use std::path::Path;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tdsearch_index::{FlatIndex, HnswIndex, HnswParams, PersistError};
+use tdsearch_index::{FlatIndex, GraphScalar, HnswIndex, HnswParams, PersistError};
 
 const DIM: usize = 16;
 const TAG: &[u8] = b"descriptor d/collection c";
@@ -30,12 +30,19 @@ fn flat(items: &[(u128, Vec<f32>)]) -> FlatIndex<u128> {
 }
 
 fn graph(items: &[(u128, Vec<f32>)]) -> HnswIndex<u128> {
-    HnswIndex::build(DIM, HnswParams::default(), items.iter().map(|(k, v)| (*k, v.as_slice())), 2)
-        .unwrap()
+    graph_of(items, HnswParams::default())
+}
+
+fn graph_of(items: &[(u128, Vec<f32>)], params: HnswParams) -> HnswIndex<u128> {
+    HnswIndex::build(DIM, params, items.iter().map(|(k, v)| (*k, v.as_slice())), 2).unwrap()
 }
 
 fn load(dir: &Path, stem: &str) -> Result<HnswIndex<u128>, PersistError> {
     HnswIndex::load(dir, stem, TAG, DIM, HnswParams::default(), |v| v)
+}
+
+fn scalars() -> [HnswParams; 2] {
+    [GraphScalar::I8, GraphScalar::F32].map(|scalar| HnswParams { scalar, ..HnswParams::default() })
 }
 
 fn files(dir: &Path) -> Vec<String> {
@@ -102,6 +109,10 @@ fn damaged_and_mismatched_files_are_errors_not_graphs() {
     // Another search ef is not a mismatch: it is applied.
     let ef = HnswParams { expansion_search: 10, ..HnswParams::default() };
     assert!(HnswIndex::<u128>::load(dir.path(), "g", TAG, DIM, ef, |v| v).is_ok());
+    // Another scalar type (the default graph is i8).
+    let f32s = HnswParams { scalar: GraphScalar::F32, ..HnswParams::default() };
+    let scalar = HnswIndex::<u128>::load(dir.path(), "g", TAG, DIM, f32s, |v| v);
+    assert!(matches!(scalar, Err(PersistError::Mismatch(_))), "{scalar:?}");
 
     // Every single flipped byte of the graph file, a sample of positions.
     let mut rng = ChaCha8Rng::seed_from_u64(4);
@@ -164,9 +175,15 @@ fn an_interrupted_save_leaves_the_previous_one_loadable() {
 
 #[test]
 fn reconcile_makes_a_stale_graph_hold_exactly_the_truth() {
+    for params in scalars() {
+        reconcile_case(params);
+    }
+}
+
+fn reconcile_case(params: HnswParams) {
     let dir = tempfile::tempdir().unwrap();
     let old = vectors(2000, 7);
-    graph(&old).save(dir.path(), "g", TAG, |k| k).unwrap();
+    graph_of(&old, params).save(dir.path(), "g", TAG, |k| k).unwrap();
     // Since the save: 150 removed, 100 added, 50 changed.
     let mut now: Vec<(u128, Vec<f32>)> = old[150..].to_vec();
     now.extend(vectors(100, 8));
@@ -175,7 +192,8 @@ fn reconcile_makes_a_stale_graph_hold_exactly_the_truth() {
         v.iter_mut().for_each(|x| *x = rng.random_range(0.0..1.0));
     }
     let truth = flat(&now);
-    let mut g = load(dir.path(), "g").unwrap();
+    let mut g = HnswIndex::load(dir.path(), "g", TAG, DIM, params, |v| v).unwrap();
+    assert_eq!(g.params().scalar, params.scalar);
     // Too many changes for the limit: nothing changes.
     assert_eq!(g.reconcile(&truth, 2, 299).unwrap(), None);
     assert_eq!(g.len(), 2000);
@@ -183,7 +201,10 @@ fn reconcile_makes_a_stale_graph_hold_exactly_the_truth() {
     assert_eq!((r.removed, r.inserted, r.replaced), (150, 100, 50));
     assert_eq!(g.len(), truth.len());
     for (k, v) in &now {
-        assert_eq!(g.vector(*k).as_deref(), Some(v.as_slice()));
+        match g.quantizer() {
+            None => assert_eq!(g.vector(*k).as_deref(), Some(v.as_slice())),
+            Some(z) => assert_eq!(g.codes(*k), Some(z.encode(v))),
+        }
     }
     for (k, _) in &old[..150] {
         assert!(!g.contains(*k));

@@ -71,6 +71,16 @@ pub enum MetricsAccess {
     Open,
 }
 
+/// `index.hnsw_vectors`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GraphVectors {
+    /// Quantised to one byte a dimension, re-ranked exactly.
+    I8,
+    /// As computed.
+    F32,
+}
+
 /// `[index]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -87,6 +97,9 @@ pub struct IndexConfig {
     /// Whether `ef` grows above 100K vectors: `hnsw_ef_search` more per tenfold (192 at 1M
     /// from 96), since a fixed `ef` loses recall as the graph grows. False: fixed.
     pub hnsw_ef_grows: bool,
+    /// How the graph stores its vectors: `i8` (one byte a dimension, one affine map; its
+    /// candidates re-ranked with the exact f32 vectors) or `f32`.
+    pub hnsw_vectors: GraphVectors,
     /// Threads that build a graph.
     pub build_threads: usize,
     /// A label filter admitting less than this fraction of the shapes is answered by the exact
@@ -410,6 +423,10 @@ impl Config {
                     connectivity: self.index.hnsw_connectivity,
                     expansion_add: self.index.hnsw_ef_construction,
                     expansion_search: self.index.hnsw_ef_search,
+                    scalar: match self.index.hnsw_vectors {
+                        GraphVectors::I8 => tdsearch_index::GraphScalar::I8,
+                        GraphVectors::F32 => tdsearch_index::GraphScalar::F32,
+                    },
                 },
                 build_threads: self.index.build_threads,
                 exact_filter_fraction: self.index.exact_filter_fraction,

@@ -21,8 +21,9 @@ mod web;
 
 pub use crate::access::Scope;
 pub use crate::config::{
-    Config, ConfigError, DescriptorConfig, LimitsConfig, MetricsAccess, RateLimitConfig,
-    ReadAccess, ServerConfig, StoreConfig, WorkersConfig, DEFAULT_CONFIG_TOML, ENV_PREFIX,
+    Config, ConfigError, DescriptorConfig, GraphVectors, LimitsConfig, MetricsAccess,
+    RateLimitConfig, ReadAccess, ServerConfig, StoreConfig, WorkersConfig, DEFAULT_CONFIG_TOML,
+    ENV_PREFIX,
 };
 pub use crate::dto::{
     BatchItem, BatchQuery, BatchSearchRequest, BatchSearchResponse, BatchSearchResult,

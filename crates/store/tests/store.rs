@@ -270,7 +270,20 @@ fn a_collection_deleted_half_way_leaves_orphans_that_are_found() {
     // What a crash right after `delete_collection` removed the record leaves: the collection
     // is gone, its shape is not (written with raw sled, as the crash would leave it).
     {
-        let db = sled::open(dir.path().join("db")).unwrap();
+        // sled's background flusher can hold the file lock a moment after the drop (seen
+        // once under load: "could not acquire lock"); wait for it rather than fail.
+        let mut tries = 0;
+        let db = loop {
+            match sled::open(dir.path().join("db")) {
+                Ok(db) => break db,
+                Err(e) if tries < 100 => {
+                    tries += 1;
+                    eprintln!("sled open, try {tries}: {e}");
+                    std::thread::sleep(std::time::Duration::from_millis(20));
+                }
+                Err(e) => panic!("sled open: {e}"),
+            }
+        };
         db.open_tree("collections").unwrap().remove("parts").unwrap();
         db.flush().unwrap();
     }
