@@ -118,11 +118,12 @@ impl Quantizer {
     }
 }
 
-/// Candidates [`HnswIndex::search_reranked`] takes from a quantised graph for `k` hits: `2k +
-/// 10` (30 for k = 10: on 100K TD-like vectors recall@10 0.967 re-ranking 10, 0.9967 from 20
-/// up to 80, the f32 graph's 0.9964; docs/INDEX.md).
+/// Candidates [`HnswIndex::search_reranked`] takes from a quantised graph for `k` hits: `4k +
+/// 20` (60 for k = 10). At 1M seeded shapes (`ef` 192, 300 queries, docs/INDEX.md) recall@10
+/// 0.9907 re-ranking 30, 0.9933 re-ranking 60 and also 100 (the f32 graph: 0.9950), at the
+/// same throughput; a larger `ef` instead gains less (240: 0.9913, 288: 0.9917) and costs.
 pub fn rerank_count(k: usize) -> usize {
-    k.saturating_mul(2).saturating_add(10)
+    k.saturating_mul(4).saturating_add(20)
 }
 
 /// Parameters of the graph.
