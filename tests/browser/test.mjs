@@ -492,11 +492,22 @@ test('a collection chosen in the menu takes the uploads and lists only its own s
   await page.selectOption('#collection-select', 'parts');
   await waitText(page, '#list-status', 'No shapes stored yet.');
   await page.setInputFiles('#file-input', meshFile('bolt.off', icosphere(2)));
+  // The status may still say "... is ready" of an earlier upload (whose shape a test before
+  // deleted): wait for the viewer to show another shape than before, then for it to be ready.
+  const before = await page.locator('#viewer').getAttribute('data-shape-id');
   await page.click('#submit-button');
-  await waitText(page, '#status', 'is ready', READY_TIMEOUT);
+  await page.waitForFunction(
+    (b) => {
+      const v = document.querySelector('#viewer');
+      return v && v.getAttribute('data-shape-id') && v.getAttribute('data-shape-id') !== b
+        && document.querySelector('#status').textContent.includes('is ready');
+    },
+    before,
+    { timeout: READY_TIMEOUT },
+  );
   const id = await page.locator('#viewer').getAttribute('data-shape-id');
   const rec = await api(`v1/shapes/${id}`);
-  assert.equal(rec.json.collection, 'parts');
+  assert.equal(rec.json.collection, 'parts', JSON.stringify(rec.json));
   assert.match(rec.json.descriptor_id, /^d2\//);
   await waitText(page, '#nn-status', 'No other stored shape');
   await page.click('#refresh-list');
