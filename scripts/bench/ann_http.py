@@ -129,6 +129,18 @@ def similar(port, sid, extra=""):
     return body if isinstance(body, dict) else json.loads(body)
 
 
+def recall_of(port, sample, extra=""):
+    """recall@10 of the default answers against `?exact=true` over the ids of `sample`."""
+    hit = tot = 0
+    for sid in sample:
+        a = similar(port, sid, extra)
+        e = similar(port, sid, extra + "&exact=true")
+        truth = {h["id"] for h in e["hits"]}
+        hit += sum(1 for h in a["hits"] if h["id"] in truth)
+        tot += len(e["hits"])
+    return hit / max(tot, 1)
+
+
 def runs(port, ids_file, conns, duration, extra=""):
     out = []
     os.environ["TDS_EXTRA"] = extra
@@ -264,16 +276,10 @@ def main():
         srv, ready_ef = serve(binary, data, did, 20000, f"ef{ef}", ef=ef)
         try:
             answering_ef = wait_graph(srv, ids[0])
-            hit = tot = 0
-            for sid in sample:
-                a = similar(srv.port, sid)
-                e = similar(srv.port, sid, "&exact=true")
-                truth = {h["id"] for h in e["hits"]}
-                hit += sum(1 for h in a["hits"] if h["id"] in truth)
-                tot += len(e["hits"])
+            rec = recall_of(srv.port, sample)
             r = runs(srv.port, ids_file, [64], args.duration)[0]
-            sweep.append((ef, ready_ef, answering_ef, hit / max(tot, 1), r))
-            print(f"  ef {ef}: recall@10 {hit / max(tot, 1):.4f}", file=sys.stderr)
+            sweep.append((ef, ready_ef, answering_ef, rec, r))
+            print(f"  ef {ef}: recall@10 {rec:.4f}", file=sys.stderr)
         finally:
             srv.stop(timeout=300)
 
@@ -295,18 +301,11 @@ def main():
                              index_lines=f'hnsw_vectors = "{kind}"\n')
         try:
             answering_v = wait_graph(srv, ids[0])
-            hit = tot = 0
-            for sid in sample:
-                a = similar(srv.port, sid)
-                e = similar(srv.port, sid, "&exact=true")
-                truth = {h["id"] for h in e["hits"]}
-                hit += sum(1 for h in a["hits"] if h["id"] in truth)
-                tot += len(e["hits"])
+            rec = recall_of(srv.port, sample)
             r = runs(srv.port, ids_file, [64], args.duration)[0]
             one = runs(srv.port, ids_file, [1], args.duration)[0]
-            vsweep.append((kind, ready_v, answering_v, hit / max(tot, 1), r, one,
-                           srv.rss_kb() / 1024))
-            print(f"  vectors {kind}: recall@10 {hit / max(tot, 1):.4f}", file=sys.stderr)
+            vsweep.append((kind, ready_v, answering_v, rec, r, one, srv.rss_kb() / 1024))
+            print(f"  vectors {kind}: recall@10 {rec:.4f}", file=sys.stderr)
         finally:
             srv.stop(timeout=300)
     use_graphs(data, "i8")

@@ -10,23 +10,9 @@ use rand_chacha::ChaCha8Rng;
 use tdsearch_index::FlatIndex;
 use usearch::{Index, IndexOptions, MetricKind, ScalarKind};
 
-const DIM: usize = 128;
+mod common;
 
-fn td_like(n: usize, seed: u64) -> Vec<Vec<f32>> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let protos: Vec<Vec<f32>> =
-        (0..100).map(|_| (0..DIM).map(|_| rng.random_range(0.0f32..1.0)).collect()).collect();
-    (0..n)
-        .map(|_| {
-            let p = &protos[rng.random_range(0..protos.len())];
-            let mut v: Vec<f32> =
-                p.iter().map(|x| (x + rng.random_range(-0.2f32..0.2)).max(0.0)).collect();
-            let s: f32 = v.iter().sum::<f32>().max(1e-6);
-            v.iter_mut().for_each(|x| *x /= s);
-            v
-        })
-        .collect()
-}
+use common::{td_like, DIM};
 
 fn opts(q: ScalarKind, ef: usize) -> IndexOptions {
     IndexOptions {
