@@ -22,7 +22,7 @@ use tdsearch_store::{
 
 use crate::coalesce::{Coalescer, Query};
 use crate::error::EngineError;
-use crate::gate::Gate;
+use crate::gate::{Gate, Interest};
 use crate::isolate::{abort_hook, compute_stored};
 use crate::prepare::{read_canonical, PreparedMesh};
 use crate::replica::FeedRole;
@@ -209,7 +209,8 @@ impl HitMeta {
     }
 }
 
-/// Which shapes a search may return ([`Engine::search_where`], [`Engine::similar_where`]).
+/// Which shapes a search may return ([`Engine::search_where`], [`Engine::similar_where`]),
+/// and how it runs.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct HitFilter {
     /// Only shapes with one of these labels; empty: any shape.
@@ -219,6 +220,9 @@ pub struct HitFilter {
     /// Only shapes whose metadata has every one of these keys at the given value (a string
     /// equal to it, or a number, boolean or `null` written so); empty: any shape.
     pub metadata: Vec<(String, String)>,
+    /// Whether the caller still waits: a search found abandoned when its turn comes is not
+    /// run ([`EngineError::Abandoned`]). Default: always.
+    pub interest: Interest,
 }
 
 /// The answer of [`Engine::search_where`]: the hits and which index found them.
@@ -1160,6 +1164,9 @@ impl Engine {
         let batch_max = self.inner.ann.exact_batch_max;
         if batch_max > 1 && filter.admits_all() && (filter.exact || ix.ann.is_none()) {
             drop(g);
+            // A shared scan costs one more query little; only a caller gone already is
+            // left out.
+            abandoned(filter)?;
             let q = Query { vector: query.to_vec(), k, exclude };
             // One lane per tier. A collection name has no `/` (names are `[a-z0-9_-]`), so
             // `collection/descriptor id` names exactly one pair.
@@ -1174,6 +1181,7 @@ impl Engine {
         // searches in line, only behind the few running).
         drop(g);
         let _turn = self.inner.search_gate.enter();
+        abandoned(filter)?;
         let g = self.read_indexes();
         let Some(ix) = g.tier(collection, descriptor_id) else {
             return Ok(Answer { hits: Vec::new(), path: SearchPath::Exact });
@@ -1251,6 +1259,7 @@ impl Engine {
                 .collect());
         };
         if filter.admits_all() && (filter.exact || ix.ann.is_none()) && queries.len() > 1 {
+            abandoned(filter)?;
             let flat: Vec<f32> = queries.iter().flat_map(|(v, _)| v.iter().copied()).collect();
             let excludes: Vec<Option<ShapeId>> = queries.iter().map(|(_, e)| *e).collect();
             let all = ix
@@ -1269,6 +1278,7 @@ impl Engine {
             .iter()
             .map(|(q, ex)| {
                 let _turn = self.inner.search_gate.enter();
+                abandoned(filter)?;
                 let g = self.read_indexes();
                 match g.tier(collection, descriptor_id) {
                     Some(ix) => search_tier(&g, ix, q, k, *ex, filter, fraction),
@@ -1761,6 +1771,18 @@ pub fn compute_job(
 /// What the compute step of one job did: the shape, the descriptor id, and the vector with
 /// its seconds or the failure reason.
 type Ran = (ShapeId, String, Result<(Vec<f32>, f64), String>);
+
+/// [`EngineError::Abandoned`] when the caller of a search has stopped waiting (counted in
+/// `tdsearch_searches_abandoned_total`).
+fn abandoned(filter: &HitFilter) -> Result<(), EngineError> {
+    if filter.interest.is_lost() {
+        metrics::counter!("tdsearch_searches_abandoned_total").increment(1);
+        return Err(EngineError::Abandoned(
+            "the caller stopped waiting; the search was not run".into(),
+        ));
+    }
+    Ok(())
+}
 
 /// One search of a loaded tier under the indexes' read lock ([`Engine::search_where`]).
 ///

@@ -37,6 +37,10 @@ pub enum EngineError {
     /// The configuration cannot be used (an unparsable descriptor spec, a locked store).
     #[error("{0}")]
     Config(String),
+    /// The caller stopped waiting before the search's turn came ([`crate::Interest`]): it
+    /// was not run.
+    #[error("{0}")]
+    Abandoned(String),
     /// The approximate index failed (usearch: out of memory, an internal error).
     #[error("{0}")]
     Index(String),

@@ -9,9 +9,58 @@
 //!
 //! The hand-off is direct: a leaving search passes its permit to the longest waiter, which
 //! is then the only thread woken (no thundering herd, no barging).
+//!
+//! A search whose caller has stopped waiting ([`Interest`]: the client closed the connection,
+//! or the request timed out) still takes its place in line, but leaves as soon as its turn
+//! comes, without doing its work: under overload the line holds searches whose clients gave
+//! up, and running them would spend the cores on answers no one reads while the live ones
+//! wait longer still.
 
 use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
+
+/// Whether the caller of a search still waits for its answer. The default is always
+/// interested (the command line, tests); the server gives each search one it loses when the
+/// request's future is dropped ([`Interest::guarded`]).
+#[derive(Debug, Clone, Default)]
+pub struct Interest(Option<Arc<AtomicBool>>);
+
+/// Loses its [`Interest`] when dropped.
+#[derive(Debug)]
+pub struct InterestGuard(Arc<AtomicBool>);
+
+impl Interest {
+    /// An interest that lasts as long as the returned guard: drop the guard where the caller
+    /// stops waiting (the server keeps it in the request's future).
+    pub fn guarded() -> (Interest, InterestGuard) {
+        let lost = Arc::new(AtomicBool::new(false));
+        (Interest(Some(Arc::clone(&lost))), InterestGuard(lost))
+    }
+
+    /// Whether the caller has stopped waiting.
+    pub fn is_lost(&self) -> bool {
+        self.0.as_ref().is_some_and(|l| l.load(Ordering::Relaxed))
+    }
+}
+
+impl Drop for InterestGuard {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+}
+
+/// Two interests are equal when they are the same (or both the default).
+impl PartialEq for Interest {
+    fn eq(&self, o: &Self) -> bool {
+        match (&self.0, &o.0) {
+            (None, None) => true,
+            (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+            _ => false,
+        }
+    }
+}
+impl Eq for Interest {}
 
 /// The gate (cheap to share: the engine holds one).
 #[derive(Debug)]
@@ -117,6 +166,18 @@ mod tests {
         assert_eq!(done.load(Ordering::SeqCst), 16 * 20);
         assert_eq!(most.load(Ordering::SeqCst), 2, "the bound is reached and never passed");
         assert_eq!(gate.state().free, 2, "every permit came back");
+    }
+
+    #[test]
+    fn an_interest_is_lost_when_its_guard_is_dropped_and_the_default_never_is() {
+        let (interest, guard) = Interest::guarded();
+        let copy = interest.clone();
+        assert!(!interest.is_lost());
+        assert_eq!(interest, copy);
+        assert_ne!(interest, Interest::default());
+        drop(guard);
+        assert!(interest.is_lost() && copy.is_lost());
+        assert!(!Interest::default().is_lost());
     }
 
     #[test]

@@ -48,6 +48,7 @@ pub use crate::{
         Processed, QueueBackend, UploadMeta,
     },
     error::EngineError,
+    gate::{Interest, InterestGuard},
     prepare::{prepare_mesh, read_canonical, PreparedMesh},
     replica::ReplicaStatus,
     tier::{search_ef, AnnOptions, SearchPath, EF_BASE_VECTORS},

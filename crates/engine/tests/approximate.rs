@@ -7,7 +7,9 @@ use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tdsearch_engine::{AnnOptions, Engine, EngineOptions, HitFilter, SearchPath};
+use tdsearch_engine::{
+    AnnOptions, Engine, EngineError, EngineOptions, HitFilter, Interest, SearchPath,
+};
 use tdsearch_store::{
     now_ms, ContentHash, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor, Submitted,
 };
@@ -530,5 +532,39 @@ fn exact_label_filtered_answers_are_the_brute_force_ones() {
                 assert_eq!(got_ids, want, "label {label}, graph {}", min_vectors == 500);
             }
         }
+    }
+}
+
+#[test]
+fn a_search_whose_caller_has_stopped_waiting_is_not_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
+    let ids = seed(dir.path(), &opts.spec.id());
+    let opts =
+        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    let engine = Engine::open(&opts).unwrap();
+    wait_for_graph(&engine);
+    let labels = |l: &str| vec![l.to_string()];
+    // Every way a search runs: the graph, the shared exact scan, a rare label's rows, a
+    // common label through the graph.
+    let kinds = [
+        HitFilter::default(),
+        HitFilter { exact: true, ..HitFilter::default() },
+        HitFilter { labels: labels("rare"), ..HitFilter::default() },
+        HitFilter { labels: labels("even"), ..HitFilter::default() },
+    ];
+    let did = engine.spec_id().to_string();
+    for kind in kinds {
+        let (interest, waiting) = Interest::guarded();
+        let wanted = HitFilter { interest, ..kind.clone() };
+        let (_, answer) = engine.similar_where(ids[5], 10, &wanted).unwrap();
+        assert_eq!(answer.hits.len(), 10, "{kind:?}: answered while its caller waits");
+        drop(waiting);
+        let lost = engine.similar_where(ids[5], 10, &wanted);
+        assert!(matches!(lost, Err(EngineError::Abandoned(_))), "{kind:?}: {lost:?}");
+        let q = engine.query_of(ids[5]).unwrap().1;
+        let many =
+            engine.search_many("default", &did, &[(q.clone(), None), (q, None)], 10, &wanted);
+        assert!(matches!(many, Err(EngineError::Abandoned(_))), "{kind:?}: batch {many:?}");
     }
 }

@@ -217,6 +217,8 @@ impl From<tdsearch_engine::EngineError> for ApiError {
             E::NotReady(m) | E::Conflict(m) => Self::Conflict(m),
             E::InvalidParameter(m) => Self::InvalidParameter(m),
             E::ReadOnly(m) => Self::ReadReplica(m),
+            // Only a dropped request loses its interest: this answer reaches no one.
+            E::Abandoned(m) => Self::Timeout(m),
             E::Queue { context, source: tdsearch_queue::QueueError::Transport(m) } => {
                 tracing::error!(%context, error = %m, "job queue unavailable");
                 Self::Unavailable(format!("the job queue is unavailable ({context}); retry later"))

@@ -47,6 +47,10 @@ fn describe() {
         "tdsearch_exact_batch_rescans_total",
         "Searches of a shared exact scan that the rounding bound sent to a scan of their own"
     );
+    metrics::describe_counter!(
+        "tdsearch_searches_abandoned_total",
+        "Searches not run because their request was dropped (client gone, timeout) before their turn"
+    );
     metrics::describe_counter!("tdsearch_jobs_completed_total", "Descriptor jobs completed");
     metrics::describe_counter!("tdsearch_jobs_failed_total", "Descriptor jobs failed");
     metrics::describe_histogram!(

@@ -5,8 +5,8 @@
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Multipart, Request};
 use axum::http::{header, HeaderMap, StatusCode};
-use tdsearch_engine::HitFilter;
 use tdsearch_engine::UploadMeta;
+use tdsearch_engine::{HitFilter, Interest, InterestGuard};
 use tdsearch_mesh::Format;
 use tdsearch_store::ShapeId;
 
@@ -28,6 +28,14 @@ pub(crate) fn parse_shape_id(s: &str) -> Result<ShapeId, ApiError> {
 
 pub(crate) fn truncate(s: &str) -> String {
     s.chars().take(64).collect()
+}
+
+/// `filter` with an interest that lasts as long as the returned guard: a handler keeps the
+/// guard in its future, which hyper drops when the client closes the connection (and the
+/// timeout layer when the request runs too long), so a search still in line then is not run.
+pub(crate) fn while_waited(filter: HitFilter) -> (HitFilter, InterestGuard) {
+    let (interest, guard) = Interest::guarded();
+    (HitFilter { interest, ..filter }, guard)
 }
 
 /// Runs blocking work off the executor; a panic there becomes an internal error.
@@ -336,7 +344,7 @@ pub(crate) fn label_filter(raw_query: Option<&str>) -> Result<HitFilter, ApiErro
             )));
         }
     }
-    Ok(HitFilter { labels: check_labels(labels)?, exact: false, metadata })
+    Ok(HitFilter { labels: check_labels(labels)?, metadata, ..HitFilter::default() })
 }
 
 /// Most `meta.KEY=VALUE` filter parameters of one request.
@@ -374,6 +382,29 @@ pub(crate) fn page_limit(limit: Option<usize>) -> Result<usize, ApiError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// What hyper does to a handler whose client closes the connection, and the timeout
+    /// layer to one that runs too long: drop its future while its search waits in line. The
+    /// search then finds its caller gone.
+    #[tokio::test]
+    async fn a_dropped_request_loses_the_interest_of_its_search() {
+        let (seen_tx, seen_rx) = std::sync::mpsc::channel();
+        let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
+        let handler = async move {
+            let (filter, _waited) = while_waited(HitFilter::default());
+            blocking(move || {
+                assert!(!filter.interest.is_lost(), "wanted while the request lives");
+                go_rx.recv().ok();
+                seen_tx.send(filter.interest.is_lost()).ok();
+                Ok(())
+            })
+            .await
+        };
+        let dropped = tokio::time::timeout(std::time::Duration::from_millis(50), handler).await;
+        assert!(dropped.is_err(), "the work was still waiting");
+        go_tx.send(()).unwrap();
+        assert!(seen_rx.recv().unwrap(), "the search saw its caller gone");
+    }
 
     #[test]
     fn format_hint_precedence() {

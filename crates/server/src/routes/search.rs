@@ -15,7 +15,7 @@ use crate::dto::{
 use crate::error::{ApiError, ApiJson, ApiQuery, ErrorBody, ErrorDetail};
 use crate::routes::extract::{
     blocking, check_k, check_labels, label_filter, parse_shape_id, read_mesh_body, truncate,
-    Collection, MeshUpload,
+    while_waited, Collection, MeshUpload,
 };
 use crate::state::AppState;
 
@@ -81,6 +81,7 @@ pub(crate) async fn search(
     };
     let id = descriptor_id.clone();
     let query = computed.then(|| values.clone());
+    let (filter, _waited) = while_waited(filter);
     let answer =
         blocking(move || Ok(engine.search_where(&collection, &id, &values, k, None, &filter)?))
             .await?;
@@ -152,6 +153,7 @@ pub(crate) async fn search_batch(
     let own = engine.collection_descriptor(&collection)?;
     let vector_id = scoped_descriptor_id(&collection, &own, body.descriptor_id)?;
     let permit = state.cpu_permit().await?;
+    let (filter, _waited) = while_waited(filter);
     let results = blocking(move || {
         let _permit = permit;
         // Each query's descriptor id and vector, or why it has none.

@@ -19,7 +19,7 @@ use crate::dto::{
 use crate::error::{ApiError, ApiJson, ApiPath, ApiQuery, ErrorBody, ErrorDetail};
 use crate::routes::extract::{
     blocking, check_k, check_text, label_filter, page_limit, parse_shape_id, read_mesh_parts,
-    truncate, Collection, MeshUpload, UploadPart,
+    truncate, while_waited, Collection, MeshUpload, UploadPart,
 };
 use crate::state::AppState;
 
@@ -564,6 +564,7 @@ pub(crate) async fn similar(
     let id = parse_shape_id(&id)?;
     let k = check_k(&state, q.k)?;
     let filter = HitFilter { exact: q.exact.unwrap_or(false), ..label_filter(raw.as_deref())? };
+    let (filter, _waited) = while_waited(filter);
     let engine = state.engine().clone();
     blocking(move || {
         let (descriptor_id, answer) = engine.similar_where(id, k, &filter)?;
