@@ -833,15 +833,41 @@ impl Engine {
             let file = GraphFile::of(&engine.inner.graph_dir, &id, &coll);
             let built = obtain_graph(&snapshot, &opts, Some(&file));
             drop(snapshot);
+            // Catch up with the changes logged meanwhile outside the lock, so the graph goes
+            // in with a few left to replay ([`crate::tier::INSTALL_REPLAY_MAX`]).
+            let mut caught_up = 0;
+            let built = built.and_then(|mut o| {
+                for _ in 0..crate::tier::CATCH_UP_ROUNDS {
+                    let backlog = {
+                        let mut g = engine.write_indexes();
+                        let Some(t) = g.loaded.get_mut(&id).and_then(|t| t.get_mut(&*coll))
+                        else {
+                            break;
+                        };
+                        match t.take_backlog() {
+                            Some(b) => b,
+                            None => break,
+                        }
+                    };
+                    let n = crate::tier::replay(&mut o.graph, backlog, opts.build_threads)?;
+                    caught_up += n;
+                    o.unsaved += n;
+                }
+                Ok(o)
+            });
             let mut g = engine.write_indexes();
+            let locked = Instant::now();
             let Some(t) = g.loaded.get_mut(&id).and_then(|t| t.get_mut(&*coll)) else { return };
             let outcome = built.and_then(|o| Ok((t.install(o.graph, o.unsaved, &opts)?, o.source)));
+            let install_ms = locked.elapsed().as_secs_f64() * 1e3;
             match outcome {
                 Ok((replayed, source)) => tracing::info!(
                     descriptor = %id,
                     collection = %coll,
                     vectors = t.len(),
+                    caught_up,
                     replayed,
+                    install_ms,
                     loaded = matches!(source, GraphSource::Loaded(_)),
                     secs = start.elapsed().as_secs_f64(),
                     "approximate index answering"

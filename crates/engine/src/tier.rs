@@ -8,9 +8,12 @@
 //!   search that would skip the rest (each exact row carries its label's tag for that,
 //!   `FlatIndex::search_tagged`).
 //! - While a graph is being built, every insert and remove is applied to the exact index and
-//!   logged; the finished graph replays the log under the write lock before it answers, so it
-//!   never misses a new shape nor returns a deleted one. The pause is the replay (one graph
-//!   insert, tens of microseconds, per change made during the build), never the build.
+//!   logged; the finished graph catches up with the log before it answers, so it never misses
+//!   a new shape nor returns a deleted one. It catches up outside the lock while the log is
+//!   long ([`Tier::take_backlog`]: the changes so far are taken out, replayed onto the graph,
+//!   which no search sees yet, while new ones go on being logged) and replays the last few,
+//!   at most [`INSTALL_REPLAY_MAX`], under the write lock as it goes in: the pause of the
+//!   searches is those few graph inserts, never the build nor a long log.
 //! - A graph is saved to the data directory after it is built ([`GraphFile`]), and at the next
 //!   start the background thread loads it instead of building ([`obtain_graph`]): the saved
 //!   graph is verified (hashes, descriptor id and collection, dimension, parameters, count;
@@ -112,6 +115,54 @@ pub(crate) enum Change {
     Remove(ShapeId),
 }
 
+/// Changes replayed under the write lock when a graph goes in, at most (more are replayed
+/// outside it first, [`Tier::take_backlog`]): a graph insert takes tens of microseconds at
+/// 100K vectors and up to about a millisecond at 1M, so searches pause a few milliseconds at
+/// most.
+pub(crate) const INSTALL_REPLAY_MAX: usize = 8;
+
+/// Rounds of catching up outside the lock before a graph goes in with whatever is logged
+/// (when changes arrive faster than they are replayed, the log would never get short).
+pub(crate) const CATCH_UP_ROUNDS: usize = 16;
+
+/// Applies `log` to `ann` in order: consecutive inserts together on `threads` threads
+/// ([`HnswIndex::insert_many`]: a key given twice keeps its last vector), removes one by one.
+/// Returns the changes applied.
+pub(crate) fn replay(
+    ann: &mut HnswIndex<ShapeId>,
+    log: Vec<Change>,
+    threads: usize,
+) -> Result<usize, IndexError> {
+    let n = log.len();
+    let mut inserts: Vec<(ShapeId, Vec<f32>)> = Vec::new();
+    let flush = |ann: &mut HnswIndex<ShapeId>, inserts: &mut Vec<(ShapeId, Vec<f32>)>| {
+        let items: Vec<(ShapeId, &[f32])> =
+            inserts.iter().map(|(id, v)| (*id, v.as_slice())).collect();
+        let r = if items.len() == 1 {
+            ann.insert(items[0].0, items[0].1)
+        } else {
+            ann.insert_many(&items, threads)
+        };
+        inserts.clear();
+        r
+    };
+    for change in log {
+        match change {
+            Change::Insert(id, v) => inserts.push((id, v)),
+            Change::Remove(id) => {
+                if !inserts.is_empty() {
+                    flush(ann, &mut inserts)?;
+                }
+                ann.remove(id);
+            }
+        }
+    }
+    if !inserts.is_empty() {
+        flush(ann, &mut inserts)?;
+    }
+    Ok(n)
+}
+
 /// The indexes of one descriptor id.
 #[derive(Debug)]
 pub(crate) struct Tier {
@@ -179,9 +230,19 @@ impl Tier {
         was
     }
 
-    /// Installs a graph built from a snapshot: replays the changes made since, then answers.
-    /// `unsaved`: the changes in `ann` that its file does not have (0 if it was just saved).
-    /// Its search `ef` follows `opts` ([`search_ef`]) from now on.
+    /// The changes logged so far while a graph is built, taken out of the log (which goes on
+    /// logging the later ones), when there are more than [`INSTALL_REPLAY_MAX`]: the build
+    /// thread replays them onto its graph outside the lock ([`replay`]), then comes back for
+    /// the rest. `None` when the log is short enough to replay at [`Tier::install`].
+    pub(crate) fn take_backlog(&mut self) -> Option<Vec<Change>> {
+        let log = self.building.as_mut()?;
+        (log.len() > INSTALL_REPLAY_MAX).then(|| std::mem::take(log))
+    }
+
+    /// Installs a graph built from a snapshot: replays the changes logged since (or since the
+    /// last [`Tier::take_backlog`]), then answers. `unsaved`: the changes in `ann` that its
+    /// file does not have (0 if it was just saved; the backlog replayed counts). Its search
+    /// `ef` follows `opts` ([`search_ef`]) from now on. Returns the changes replayed here.
     pub(crate) fn install(
         &mut self,
         mut ann: HnswIndex<ShapeId>,
@@ -189,16 +250,8 @@ impl Tier {
         opts: &AnnOptions,
     ) -> Result<usize, IndexError> {
         let log = self.building.take().unwrap_or_default();
-        let n = log.len();
+        let n = replay(&mut ann, log, 1)?;
         *self.unsaved.get_mut() = unsaved + n;
-        for change in log {
-            match change {
-                Change::Insert(id, v) => ann.insert(id, &v)?,
-                Change::Remove(id) => {
-                    ann.remove(id);
-                }
-            }
-        }
         debug_assert_eq!(ann.len(), self.exact.len());
         self.ef = (opts.params.expansion_search, opts.ef_grows);
         ann.set_expansion_search(search_ef(self.ef.0, ann.len(), self.ef.1));
@@ -382,6 +435,60 @@ pub(crate) struct Obtained {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A vector of its own for each `i`.
+    fn vector(i: usize) -> Vec<f32> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(i as u64);
+        (0..16).map(|_| rng.random_range(0.0..1.0)).collect()
+    }
+
+    /// A graph built while the tier changed catches up outside the lock with a long log, in
+    /// rounds, then goes in with the last few changes, and holds exactly the exact index.
+    #[test]
+    fn a_graph_catches_up_with_a_long_log_before_it_goes_in() {
+        let mut exact = FlatIndex::new(16);
+        let ids: Vec<ShapeId> = (0..600).map(|_| ShapeId::random()).collect();
+        for (i, id) in ids.iter().enumerate().take(400) {
+            exact.insert(*id, &vector(i)).unwrap();
+        }
+        let mut tier = Tier::new(exact);
+        tier.building = Some(Vec::new());
+        let opts = AnnOptions { min_vectors: 1, ..AnnOptions::default() };
+        let snapshot = tier.exact.clone();
+        let mut graph = obtain_graph(&snapshot, &opts, None).unwrap().graph;
+        // While it was built: 200 new shapes, 50 removed, 20 replaced, one removed and back.
+        for (i, id) in ids.iter().enumerate().skip(400) {
+            tier.insert(*id, &vector(i), 0).unwrap();
+        }
+        for id in ids.iter().step_by(8) {
+            tier.remove(*id);
+        }
+        for (i, id) in ids.iter().enumerate().skip(1).step_by(20) {
+            tier.insert(*id, &vector(i + 1000), 0).unwrap();
+        }
+        tier.remove(ids[3]);
+        tier.insert(ids[3], &vector(3), 0).unwrap();
+        let backlog = tier.take_backlog().expect("a long log is taken out");
+        assert!(backlog.len() > INSTALL_REPLAY_MAX);
+        assert_eq!(tier.building.as_ref().map(Vec::len), Some(0), "logging goes on");
+        replay(&mut graph, backlog, 2).unwrap();
+        // Meanwhile, a few more: short enough to replay as it goes in.
+        tier.remove(ids[401]);
+        tier.insert(ids[8], &vector(8), 0).unwrap();
+        assert!(tier.take_backlog().is_none());
+        assert_eq!(tier.install(graph, 0, &opts).unwrap(), 2);
+        let ann = tier.ann.as_ref().unwrap();
+        assert_eq!(ann.len(), tier.exact.len());
+        for id in &ids {
+            assert_eq!(ann.contains(*id), tier.exact.contains(*id), "{id}");
+        }
+        // The graph holds each shape's last vector (its codes: the graph is i8).
+        let z = ann.quantizer().expect("an i8 graph");
+        for (id, v) in tier.exact.iter() {
+            assert_eq!(ann.codes(id), Some(z.encode(v)), "{id}");
+        }
+    }
 
     #[test]
     fn the_search_ef_grows_by_its_base_per_tenfold_above_100k_vectors() {
