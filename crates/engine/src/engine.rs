@@ -275,9 +275,6 @@ struct Indexes {
     counts: HashMap<Arc<str>, usize>,
     /// Name and label of every stored shape (loaded at open, kept by ingest and delete).
     meta: HashMap<ShapeId, HitMeta>,
-    /// The shapes of each label in `meta`: how much of the collection a label filter admits,
-    /// and the candidates of a narrow one.
-    by_label: HashMap<String, HashSet<ShapeId>>,
     /// The tag of each label ever seen ([`HitMeta::tag`]; from 1, never reused).
     label_tags: HashMap<String, u32>,
     /// One shared string per descriptor id of the shapes' records ([`HitMeta::descriptor`]).
@@ -313,10 +310,9 @@ impl Indexes {
                 }
             },
         };
-        let (tag, label) = (m.tag, m.label.clone());
+        let tag = m.tag;
         let collection = Arc::clone(&m.collection);
         if let Some(old) = self.meta.insert(id, m) {
-            self.unlabel(id, old.label.as_deref());
             self.uncount(&old.collection);
             if old.tag != tag {
                 // A relabelled shape: its rows in the exact indexes take the new tag.
@@ -328,14 +324,10 @@ impl Indexes {
             }
         }
         *self.counts.entry(collection).or_default() += 1;
-        if let Some(l) = label {
-            self.by_label.entry(l).or_default().insert(id);
-        }
     }
 
     fn remove_meta(&mut self, id: &ShapeId) {
         if let Some(old) = self.meta.remove(id) {
-            self.unlabel(*id, old.label.as_deref());
             self.uncount(&old.collection);
         }
     }
@@ -376,17 +368,6 @@ impl Indexes {
         };
         for m in self.meta.values_mut().filter(|m| &*m.collection == collection) {
             m.descriptor = Arc::clone(&shared);
-        }
-    }
-
-    fn unlabel(&mut self, id: ShapeId, label: Option<&str>) {
-        if let Some(l) = label {
-            if let Some(set) = self.by_label.get_mut(l) {
-                set.remove(&id);
-                if set.is_empty() {
-                    self.by_label.remove(l);
-                }
-            }
         }
     }
 }
@@ -1813,20 +1794,12 @@ fn abandoned(filter: &HitFilter) -> Result<(), EngineError> {
 /// One search of a loaded tier under the indexes' read lock ([`Engine::search_where`]).
 ///
 /// A label filter is answered exactly, from the rows of the admitted labels
-/// ([`FlatIndex::search_tagged`]: one `u32` read a row, a distance for each admitted row),
-/// unless a graph answers and the labels hold at least `exact_filter_fraction` of the
-/// collection: usearch's filtered search asks the predicate at every node it visits and visits
-/// about `ef / share` of them, which costs more than the admitted rows' distances until the
-/// share is large (`scripts/bench/filter_cost.py`, docs/INDEX.md). Labels holding at most
-/// [`AMONG_MAX_KEYS`] shapes, or less than one in [`AMONG_MAX_SHARE`] of the collection, are
-/// read through their shape sets instead of the tag column: a key lookup costs 150-800 ns
-/// (more as the map outgrows the caches), the tag column about 3.4 ns a row of the collection
-/// plus 220-300 ns an admitted row (`cargo bench -p tdsearch-index --bench search`, `tagged`
-/// and `among`: at 100K, 1% is 0.16 ms by the sets and 0.27 ms by the tags; at 1M, 5.6 ms by
-/// the tags and 7.7 ms by the sets).
-const AMONG_MAX_SHARE: usize = 256;
-const AMONG_MAX_KEYS: usize = 2048;
-
+/// ([`FlatIndex::search_tagged`]: each label's rows are listed, a distance for each admitted
+/// row), unless a graph answers and the labels hold at least `exact_filter_fraction` of the
+/// collection's shapes (counted in its own exact index): usearch's filtered search asks the
+/// predicate at every node it visits and visits about `ef / share` of them, which costs more
+/// than the admitted rows' distances until the share is large (`scripts/bench/filter_cost.py`,
+/// docs/INDEX.md).
 fn search_tier(
     g: &Indexes,
     ix: &Tier,
@@ -1842,16 +1815,13 @@ fn search_tier(
             if filter.admits_all() { None } else { Some(&admits) };
         ix.search(query, k, exclude, pred, filter.exact)
     } else {
-        // A label repeated in the filter is one set, visited once; a label no shape ever had
+        // A label repeated in the filter is one tag, visited once; a label no shape ever had
         // admits nothing.
-        let labels: BTreeSet<&String> = filter.labels.iter().collect();
-        let admitted: usize =
-            labels.iter().filter_map(|l| g.by_label.get(*l)).map(HashSet::len).sum();
-        let tags = TagSet::of(labels.iter().filter_map(|l| g.label_tags.get(*l).copied()));
+        let tags = TagSet::of(filter.labels.iter().filter_map(|l| g.label_tags.get(l).copied()));
+        let admitted = ix.exact.count_tagged(&tags);
         let by_graph = ix.ann.is_some()
             && !filter.exact
             && admitted as f64 >= exact_filter_fraction * ix.len() as f64;
-        let metadata = |id: ShapeId| filter.metadata_admits(g.meta.get(&id));
         if by_graph {
             let admits = |id: ShapeId| {
                 g.meta
@@ -1859,15 +1829,8 @@ fn search_tier(
                     .is_some_and(|m| tags.contains(m.tag) && filter.metadata_admits(Some(m)))
             };
             ix.search(query, k, exclude, Some(&admits), false)
-        } else if admitted <= AMONG_MAX_KEYS || admitted.saturating_mul(AMONG_MAX_SHARE) < ix.len()
-        {
-            let candidates = labels
-                .iter()
-                .filter_map(|l| g.by_label.get(*l))
-                .flat_map(|s| s.iter().copied())
-                .filter(|id| filter.metadata.is_empty() || metadata(*id));
-            ix.exact.search_among(query, k, exclude, candidates).map(|n| (n, SearchPath::Exact))
         } else {
+            let metadata = |id: ShapeId| filter.metadata_admits(g.meta.get(&id));
             let keep: Option<&dyn Fn(ShapeId) -> bool> =
                 if filter.metadata.is_empty() { None } else { Some(&metadata) };
             ix.exact.search_tagged(query, k, exclude, &tags, keep).map(|n| (n, SearchPath::Exact))

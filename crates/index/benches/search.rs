@@ -7,9 +7,10 @@
 //! line printed says which instruction set the kernels ran with.
 //!
 //! `tagged{P}` and `among{P}` answer a label filter that admits P% of the rows (100 labels
-//! spread at random, P of them asked): `search_tagged` reads the tag column in row order and
-//! the admitted rows' vectors, `search_among` looks every admitted key up (the engine's path
-//! for labels under 1 in 256 of the rows).
+//! spread at random, P of them asked): `search_tagged` reads the admitted rows from their
+//! tags' lists (up to a quarter of the rows, `TAG_LISTS_BELOW`; above, one pass over the tag
+//! column in row order) and their vectors, `search_among` looks every admitted key up (what
+//! the exact re-rank of a graph's candidates does).
 //!
 //! Run: `cargo bench -p tdsearch-index --bench search` (add `-- 100000` to run only 100K).
 

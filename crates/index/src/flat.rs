@@ -25,6 +25,9 @@ pub enum IndexError {
     /// The approximate index's engine (usearch) failed: out of memory, an internal error.
     #[error("approximate index: {0}")]
     Engine(String),
+    /// The exact index holds the most rows it can address (`u32::MAX`).
+    #[error("the index holds {0} vectors, the most it can")]
+    Full(usize),
 }
 
 /// One result of a search.
@@ -138,9 +141,11 @@ impl<K: Ord + Copy> TopK<K> {
 /// ties broken by the smaller key.
 ///
 /// Each row also carries a `u32` tag, 0 unless the caller sets one ([`FlatIndex::set_tag`]):
-/// the group a row belongs to (the engine's label of a shape), so that a search restricted to
-/// some groups ([`FlatIndex::search_tagged`]) reads one `u32` per row, in row order, and
-/// computes the distances of the admitted rows alone.
+/// the group a row belongs to (the engine's label of a shape), and the index keeps the rows of
+/// each tag in a list, so that a search restricted to some groups
+/// ([`FlatIndex::search_tagged`]) computes the distances of the admitted rows alone, reaching
+/// them through their lists when they are few and through one pass over the tags in row order
+/// when they are many.
 #[derive(Debug, Clone)]
 pub struct FlatIndex<K> {
     dim: usize,
@@ -148,6 +153,76 @@ pub struct FlatIndex<K> {
     keys: Vec<K>,
     tags: Vec<u32>,
     rows: HashMap<K, usize>,
+    tag_rows: TagRows,
+}
+
+/// The rows of each tag, and where each row is in its tag's list: O(1) to add a row, retag
+/// it, drop it or renumber it (the swap-remove of [`FlatIndex::remove`]). Rows are `u32`
+/// ([`IndexError::Full`] beyond), 8 bytes a row in all.
+#[derive(Debug, Clone, Default)]
+struct TagRows {
+    lists: HashMap<u32, Vec<u32>>,
+    /// `pos[r]`: the index of row `r` in its tag's list.
+    pos: Vec<u32>,
+}
+
+impl TagRows {
+    /// Appends row `row` (`== pos.len()`) with `tag`.
+    fn push(&mut self, row: usize, tag: u32) {
+        debug_assert_eq!(row, self.pos.len());
+        let list = self.lists.entry(tag).or_default();
+        self.pos.push(list.len() as u32);
+        list.push(row as u32);
+    }
+
+    /// Takes `row` (of `tag`) out of its list; its `pos` entry is left stale.
+    fn take_out(&mut self, row: usize, tag: u32) {
+        let at = self.pos[row] as usize;
+        let Some(list) = self.lists.get_mut(&tag) else { return };
+        list.swap_remove(at);
+        if let Some(&moved) = list.get(at) {
+            self.pos[moved as usize] = at as u32;
+        }
+        if list.is_empty() {
+            self.lists.remove(&tag);
+        }
+    }
+
+    /// Moves `row` from `from`'s list to the end of `to`'s.
+    fn retag(&mut self, row: usize, from: u32, to: u32) {
+        if from != to {
+            self.take_out(row, from);
+            let list = self.lists.entry(to).or_default();
+            self.pos[row] = list.len() as u32;
+            list.push(row as u32);
+        }
+    }
+
+    /// Row `from` (of `tag`) is now row `to` (its vector moved there).
+    fn renumber(&mut self, from: usize, to: usize, tag: u32) {
+        let at = self.pos[from];
+        if let Some(slot) = self.lists.get_mut(&tag).and_then(|l| l.get_mut(at as usize)) {
+            *slot = to as u32;
+        }
+        self.pos[to] = at;
+    }
+
+    /// Every row's list rebuilt from `tags` (in row order).
+    fn rebuild(&mut self, tags: &[u32]) {
+        self.lists.clear();
+        self.pos.clear();
+        for (r, &t) in tags.iter().enumerate() {
+            self.push(r, t);
+        }
+    }
+
+    fn rows_of(&self, tag: u32) -> &[u32] {
+        self.lists.get(&tag).map_or(&[], Vec::as_slice)
+    }
+
+    fn bytes(&self) -> usize {
+        self.pos.capacity() * 4 + self.lists.values().map(|l| l.capacity() * 4 + 32).sum::<usize>()
+    }
 }
 
 /// A set of row tags ([`FlatIndex::search_tagged`]): one bit per tag.
@@ -185,6 +260,13 @@ impl TagSet {
     pub fn is_empty(&self) -> bool {
         self.bits.iter().all(|&w| w == 0)
     }
+
+    /// The tags in the set, ascending.
+    pub fn iter(&self) -> impl Iterator<Item = u32> + '_ {
+        self.bits.iter().enumerate().flat_map(|(w, &bits)| {
+            (0..64u32).filter(move |b| bits & (1 << b) != 0).map(move |b| w as u32 * 64 + b)
+        })
+    }
 }
 
 pub(crate) fn check(dim: usize, v: &[f32]) -> Result<(), IndexError> {
@@ -196,6 +278,12 @@ pub(crate) fn check(dim: usize, v: &[f32]) -> Result<(), IndexError> {
     }
     Ok(())
 }
+
+/// [`FlatIndex::search_tagged`] reads the admitted rows from their tags' lists when they are
+/// at most one in this many of the rows, else passes over the tag column: a pass costs about
+/// 3.4 ns a row, a list 4 bytes and a scattered 512-byte read (220-300 ns) an admitted row,
+/// which the pass pays too (`cargo bench -p tdsearch-index --bench search`, `tagged`).
+pub const TAG_LISTS_BELOW: usize = 4;
 
 /// Rows per block in [`FlatIndex::search_batch`]: 512 rows of 128 f32 = 256 KiB, which stays in
 /// L2 cache while every query of the batch is compared with it.
@@ -210,6 +298,7 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
             keys: Vec::new(),
             tags: Vec::new(),
             rows: HashMap::new(),
+            tag_rows: TagRows::default(),
         }
     }
 
@@ -222,6 +311,7 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
             keys: Vec::with_capacity(n),
             tags: Vec::with_capacity(n),
             rows: HashMap::with_capacity(n),
+            tag_rows: TagRows { lists: HashMap::new(), pos: Vec::with_capacity(n) },
         }
     }
 
@@ -261,12 +351,19 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         if let Some(&r) = self.rows.get(&key) {
             self.data[r * self.dim..(r + 1) * self.dim].copy_from_slice(v);
             if let Some(t) = tag {
+                self.tag_rows.retag(r, self.tags[r], t);
                 self.tags[r] = t;
             }
         } else {
-            self.rows.insert(key, self.keys.len());
+            let r = self.keys.len();
+            if r >= u32::MAX as usize {
+                return Err(IndexError::Full(r));
+            }
+            let t = tag.unwrap_or(0);
+            self.rows.insert(key, r);
             self.keys.push(key);
-            self.tags.push(tag.unwrap_or(0));
+            self.tags.push(t);
+            self.tag_rows.push(r, t);
             self.data.extend_from_slice(v);
         }
         Ok(())
@@ -276,6 +373,7 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
     pub fn set_tag(&mut self, key: K, tag: u32) -> bool {
         match self.rows.get(&key) {
             Some(&r) => {
+                self.tag_rows.retag(r, self.tags[r], tag);
                 self.tags[r] = tag;
                 true
             }
@@ -288,6 +386,12 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         for (t, &key) in self.tags.iter_mut().zip(&self.keys) {
             *t = tag_of(key);
         }
+        self.tag_rows.rebuild(&self.tags);
+    }
+
+    /// Rows whose tag is in `tags` (from the tags' lists: O(tags)).
+    pub fn count_tagged(&self, tags: &TagSet) -> usize {
+        tags.iter().map(|t| self.tag_rows.rows_of(t).len()).sum()
     }
 
     /// The tag of `key`'s row.
@@ -299,15 +403,18 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
     pub fn remove(&mut self, key: K) -> bool {
         let Some(r) = self.rows.remove(&key) else { return false };
         let last = self.keys.len() - 1;
+        self.tag_rows.take_out(r, self.tags[r]);
         if r != last {
             let moved = self.keys[last];
             self.keys[r] = moved;
             self.tags[r] = self.tags[last];
+            self.tag_rows.renumber(last, r, self.tags[last]);
             self.rows.insert(moved, r);
             self.data.copy_within(last * self.dim..(last + 1) * self.dim, r * self.dim);
         }
         self.keys.pop();
         self.tags.pop();
+        self.tag_rows.pos.pop();
         self.data.truncate(last * self.dim);
         true
     }
@@ -369,10 +476,11 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
     }
 
     /// [`FlatIndex::search`] among the rows whose tag is in `tags` (and, when given, whose key
-    /// `keep` admits): one pass over the tags in row order, a distance for the admitted rows
-    /// only. The exact answer of a label filter, at the cost of the labels' rows plus 4 bytes
-    /// a row, where [`FlatIndex::search_where`] computes every distance and asks `keep` about
-    /// every row.
+    /// `keep` admits), a distance for the admitted rows only: the exact answer of a label
+    /// filter, where [`FlatIndex::search_where`] computes every distance and asks `keep` about
+    /// every row. The admitted rows are read from their tags' lists when they are at most one
+    /// in [`TAG_LISTS_BELOW`] of the rows (4 bytes an admitted row), else found by one pass over
+    /// the tags in row order (4 bytes a row); the answer is the same either way.
     pub fn search_tagged(
         &self,
         q: &[f32],
@@ -388,16 +496,30 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         let skip = exclude.and_then(|e| self.rows.get(&e).copied()).unwrap_or(usize::MAX);
         let mut top = TopK::new(k);
         let dim = self.dim;
+        let admitted = self.count_tagged(tags);
+        let mut visit = |r: usize| {
+            if r == skip {
+                return;
+            }
+            let key = self.keys[r];
+            if keep.is_some_and(|f| !f(key)) {
+                return;
+            }
+            top.offer(l2_squared(q, &self.data[r * dim..(r + 1) * dim]), key);
+        };
         pulp::Arch::new().dispatch(|| {
-            for (r, &t) in self.tags.iter().enumerate() {
-                if !tags.contains(t) || r == skip {
-                    continue;
+            if admitted.saturating_mul(TAG_LISTS_BELOW) <= self.len() {
+                for t in tags.iter() {
+                    for &r in self.tag_rows.rows_of(t) {
+                        visit(r as usize);
+                    }
                 }
-                let key = self.keys[r];
-                if keep.is_some_and(|f| !f(key)) {
-                    continue;
+            } else {
+                for (r, &t) in self.tags.iter().enumerate() {
+                    if tags.contains(t) {
+                        visit(r);
+                    }
                 }
-                top.offer(l2_squared(q, &self.data[r * dim..(r + 1) * dim]), key);
             }
         });
         Ok(top.into_sorted())
@@ -436,6 +558,7 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         self.data.capacity() * std::mem::size_of::<f32>()
             + self.keys.capacity() * std::mem::size_of::<K>()
             + self.tags.capacity() * std::mem::size_of::<u32>()
+            + self.tag_rows.bytes()
             + self.rows.capacity() * (std::mem::size_of::<(K, usize)>() + 1)
     }
 

@@ -34,7 +34,7 @@ mod vector_index;
 
 pub use crate::{
     distance::l2_squared,
-    flat::{Answers, BatchStats, FlatIndex, IndexError, Neighbor, TagSet},
+    flat::{Answers, BatchStats, FlatIndex, IndexError, Neighbor, TagSet, TAG_LISTS_BELOW},
     hnsw::{rerank_count, GraphScalar, HnswIndex, HnswParams, Quantizer},
     persist::{remove_saved, stem_of, PersistError, Reconciled, Saved},
     vector_index::{AnyIndex, Reranked, VectorIndex},

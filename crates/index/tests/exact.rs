@@ -296,3 +296,50 @@ proptest! {
         prop_assert_eq!(pairs(&got), brute(&rows, &q, k, exclude));
     }
 }
+
+/// Both ways [`FlatIndex::search_tagged`] reaches the admitted rows (their tags' lists for a
+/// few tags, a pass over the tag column for many) answer as a filtered full scan, after the
+/// removals, retags and replacements that move rows between lists and renumber them.
+#[test]
+fn tagged_search_by_lists_and_by_pass_equals_a_filtered_scan() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let v = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<f32> {
+        (0..16).map(|_| rng.random_range(-1.0..1.0)).collect()
+    };
+    let mut idx = FlatIndex::new(16);
+    for key in 0u32..2000 {
+        let x = v(&mut rng);
+        idx.insert_tagged(key, &x, key % 10).unwrap();
+    }
+    for _ in 0..600 {
+        let key = rng.random_range(0u32..2000);
+        match rng.random_range(0..3) {
+            0 => {
+                idx.remove(key);
+            }
+            1 => {
+                idx.set_tag(key, rng.random_range(0..12));
+            }
+            _ => {
+                let x = v(&mut rng);
+                idx.insert_tagged(key, &x, rng.random_range(0..12)).unwrap();
+            }
+        }
+    }
+    for admitted in [vec![3u32], vec![0, 7], vec![11], vec![0, 1, 2, 3, 4, 5], (0..12).collect()] {
+        let set = TagSet::of(admitted.iter().copied());
+        let counted = idx.keys().iter().filter(|k| admitted.contains(&idx.tag(**k).unwrap()));
+        assert_eq!(idx.count_tagged(&set), counted.count(), "tags {admitted:?}");
+        let share = idx.count_tagged(&set) as f64 / idx.len() as f64;
+        for _ in 0..20 {
+            let q = v(&mut rng);
+            let exclude = Some(rng.random_range(0u32..2000));
+            let got = idx.search_tagged(&q, 10, exclude, &set, None).unwrap();
+            let want = idx
+                .search_where(&q, 10, exclude, |key| admitted.contains(&idx.tag(key).unwrap()))
+                .unwrap();
+            assert_eq!(got, want, "tags {admitted:?} ({share:.2} of the rows)");
+        }
+    }
+}
