@@ -8,7 +8,7 @@ saved graph, two restarts:
 - `exact_filter_fraction = 0`: every filter goes to the HNSW graph (usearch's filtered search,
   the predicate asked at every node it visits);
 - `exact_filter_fraction = 1`: every filter is answered exactly from the admitted shapes
-  (`FlatIndex::search_among`).
+  (`FlatIndex::search_tagged`: the labels' row lists).
 For 1, 2, 4, 8, 16 and 32 labels (1% to 32% of the shapes): wrk with one connection (the
 latency of one search, no queueing) and with 64 (throughput), and on the graph the recall@10
 of `--recall-queries` random ids against `?exact=true`.

@@ -125,6 +125,9 @@ pub(crate) const INSTALL_REPLAY_MAX: usize = 8;
 /// (when changes arrive faster than they are replayed, the log would never get short).
 pub(crate) const CATCH_UP_ROUNDS: usize = 16;
 
+/// Consecutive inserts from which [`replay`] spreads them over its threads.
+const PARALLEL_REPLAY_MIN: usize = 64;
+
 /// Applies `log` to `ann` in order: consecutive inserts together on `threads` threads
 /// ([`HnswIndex::insert_many`]: a key given twice keeps its last vector), removes one by one.
 /// Returns the changes applied.
@@ -136,11 +139,13 @@ pub(crate) fn replay(
     let n = log.len();
     let mut inserts: Vec<(ShapeId, Vec<f32>)> = Vec::new();
     let flush = |ann: &mut HnswIndex<ShapeId>, inserts: &mut Vec<(ShapeId, Vec<f32>)>| {
-        let items: Vec<(ShapeId, &[f32])> =
-            inserts.iter().map(|(id, v)| (*id, v.as_slice())).collect();
-        let r = if items.len() == 1 {
-            ann.insert(items[0].0, items[0].1)
+        // A few (what is left for the write lock) one by one on this thread: no threads to
+        // start, and the graph's capacity grows geometrically.
+        let r = if threads <= 1 || inserts.len() < PARALLEL_REPLAY_MIN {
+            inserts.iter().try_for_each(|(id, v)| ann.insert(*id, v))
         } else {
+            let items: Vec<(ShapeId, &[f32])> =
+                inserts.iter().map(|(id, v)| (*id, v.as_slice())).collect();
             ann.insert_many(&items, threads)
         };
         inserts.clear();

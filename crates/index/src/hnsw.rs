@@ -302,9 +302,13 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         }
         let threads = threads.clamp(1, CONTEXTS);
         let wanted = self.index.size() + items.len();
-        if wanted > self.index.capacity() {
+        let capacity = self.index.capacity();
+        if wanted > capacity {
+            // A build reserves exactly its size; later batches grow the capacity by an eighth
+            // at least, so a run of small ones does not reallocate at each.
+            let grown = if capacity == 0 { wanted } else { wanted.max(capacity + capacity / 8) };
             self.index
-                .reserve_capacity_and_threads(wanted.max(1024), CONTEXTS)
+                .reserve_capacity_and_threads(grown.max(1024), CONTEXTS)
                 .map_err(usearch_error)?;
         }
         let first = self.next_slot;
