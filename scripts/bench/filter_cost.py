@@ -42,6 +42,8 @@ def main():
     ap.add_argument("--no-64", action="store_true",
                     help="one connection only (at 1M a 2% filter on the graph takes seconds, and "
                          "64 queued ones outlast the run)")
+    ap.add_argument("--ef", type=int, help="a fixed search ef (default: the server's)")
+    ap.add_argument("--graph-only", action="store_true", help="skip the exact restart")
     args = ap.parse_args()
     binary = A.H.find_binary(args.bin)
     data = args.data or f"/tmp/tds-ann-{args.shapes}"
@@ -52,9 +54,10 @@ def main():
     sample = random.Random(11).sample(ids, min(args.recall_queries, len(ids)))
     counts = [int(x) for x in args.labels.split(",") if x]
     rows = {}
-    for fraction, path in ((0.0, "graph"), (1.0, "exact among")):
+    paths = ((0.0, "graph"),) if args.graph_only else ((0.0, "graph"), (1.0, "exact among"))
+    for fraction, path in paths:
         srv, _ = A.serve(binary, data, did, 20000, f"filter-{path.replace(' ', '-')}",
-                         index_lines=f"exact_filter_fraction = {fraction}\n")
+                         ef=args.ef, index_lines=f"exact_filter_fraction = {fraction}\n")
         try:
             A.wait_graph(srv, ids[0])
             for n in counts:
@@ -83,6 +86,9 @@ def main():
     for n in counts:
         g = rows.get(("graph", n))
         e = rows.get(("exact among", n))
+        if g and not e:
+            gms = 1e3 / max(g[2]["rps"], 1e-9)
+            print(f"| {n} ({n}%) | {gms:.2f} ({g[0]}) | {g[3]['rps']:.0f} | {g[1]:.4f} | | | |")
         if not g or not e:
             continue
         gms, ems = 1e3 / max(g[2]["rps"], 1e-9), 1e3 / max(e[2]["rps"], 1e-9)
