@@ -77,6 +77,17 @@ fn add_shapes(
     ids
 }
 
+/// A store of [`seed`]'s shapes and the options of an engine that builds a graph once 500
+/// are indexed.
+fn seeded_graph_store() -> (tempfile::TempDir, EngineOptions, Vec<ShapeId>) {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
+    let ids = seed(dir.path(), &opts.spec.id());
+    let opts =
+        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    (dir, opts, ids)
+}
+
 fn wait_for_graph(engine: &Engine) {
     let start = Instant::now();
     while !engine.has_approximate_index(engine.spec_id()) {
@@ -87,11 +98,7 @@ fn wait_for_graph(engine: &Engine) {
 
 #[test]
 fn graph_answers_with_recall_and_never_returns_deleted_shapes() {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
-    let ids = seed(dir.path(), &opts.spec.id());
-    let opts =
-        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    let (_dir, opts, ids) = seeded_graph_store();
     let engine = Engine::open(&opts).unwrap();
     // Deleted while the graph is (most likely) being built: replayed from the log.
     let building = !engine.has_approximate_index(engine.spec_id());
@@ -265,11 +272,7 @@ fn recall(engine: &Engine, queries: &[ShapeId]) -> f64 {
 /// is never returned, a new one is found.
 #[test]
 fn the_saved_graph_is_loaded_at_restart_and_reconciled_with_the_store() {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
-    let ids = seed(dir.path(), &opts.spec.id());
-    let opts =
-        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    let (dir, opts, ids) = seeded_graph_store();
     let queries: Vec<ShapeId> = ids.iter().skip(1).step_by(37).copied().collect();
     let before = {
         let engine = reopen(&opts);
@@ -344,11 +347,7 @@ fn the_saved_graph_is_loaded_at_restart_and_reconciled_with_the_store() {
 /// manifest at all) is never served: it is built again, answers with recall, and saved anew.
 #[test]
 fn a_damaged_or_mismatched_saved_graph_is_rebuilt() {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
-    let ids = seed(dir.path(), &opts.spec.id());
-    let opts =
-        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    let (dir, opts, ids) = seeded_graph_store();
     let queries: Vec<ShapeId> = ids.iter().step_by(23).copied().collect();
     drop({
         let engine = reopen(&opts);
@@ -435,11 +434,7 @@ fn saved_graph(dir: &std::path::Path, descriptor_id: &str) -> tdsearch_index::Hn
 /// the next start has nothing of them to reconcile.
 #[test]
 fn a_changed_graph_is_saved_at_shutdown_and_an_unchanged_one_is_not() {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
-    let ids = seed(dir.path(), &opts.spec.id());
-    let opts =
-        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    let (dir, opts, ids) = seeded_graph_store();
     let engine = reopen(&opts);
     wait_for_graph(&engine);
     let built = graph_files(dir.path());
@@ -537,11 +532,7 @@ fn exact_label_filtered_answers_are_the_brute_force_ones() {
 
 #[test]
 fn a_search_whose_caller_has_stopped_waiting_is_not_run() {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = EngineOptions::new(dir.path()).with_spec(SPEC).unwrap();
-    let ids = seed(dir.path(), &opts.spec.id());
-    let opts =
-        EngineOptions { ann: AnnOptions { min_vectors: 500, ..AnnOptions::default() }, ..opts };
+    let (_dir, opts, ids) = seeded_graph_store();
     let engine = Engine::open(&opts).unwrap();
     wait_for_graph(&engine);
     let labels = |l: &str| vec![l.to_string()];
