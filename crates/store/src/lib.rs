@@ -78,6 +78,6 @@ pub use crate::{
     },
     replication::{decode_collection_state, encode_collection_state, Changed, ShapeState},
     snapshot::SnapshotInfo,
-    store::{now_ms, Store},
+    store::{now_ms, Store, LOCK_PATIENCE},
     upgrade::SCHEMA_VERSION,
 };

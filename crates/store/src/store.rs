@@ -90,14 +90,34 @@ pub fn now_ms() -> u64 {
         .unwrap_or(0)
 }
 
+/// How long [`Store::open`] retries a held directory lock before it reports it.
+pub const LOCK_PATIENCE: std::time::Duration = std::time::Duration::from_secs(2);
+
+fn open_db(path: &Path) -> Result<sled::Db, StoreError> {
+    let start = std::time::Instant::now();
+    loop {
+        match sled::Config::new().path(path).open().map_err(StoreError::from) {
+            Err(e) if e.is_locked() && start.elapsed() < LOCK_PATIENCE => {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            r => return r,
+        }
+    }
+}
+
 impl Store {
     /// Opens (creating if needed) the store in `dir`: the sled database in `dir/db`, mesh blobs in
     /// `dir/meshes`. Runs the schema upgrade steps if the database is older than this binary;
     /// fails with [`StoreError::SchemaTooNew`] if it is newer, and with an error for which
     /// [`StoreError::is_locked`] is true if another process has it open.
+    ///
+    /// The directory lock is retried for [`LOCK_PATIENCE`]: sled's background threads of a
+    /// store dropped a moment ago in this process can hold it a little longer than the `Store`
+    /// (seen as a rare failure of an in-process reopen), and a process that has just exited
+    /// needs its lock released.
     pub fn open(dir: &Path) -> Result<Store, StoreError> {
         std::fs::create_dir_all(dir).map_err(|e| StoreError::io("create directory", dir, e))?;
-        let db = sled::Config::new().path(dir.join("db")).open()?;
+        let db = open_db(&dir.join("db"))?;
         let schema_version = upgrade::run(&db)?;
         let t = |name: &str| db.open_tree(name);
         let inner = Inner {

@@ -573,8 +573,10 @@ fn claims_are_fifo_and_exclusive_across_threads() {
 fn a_second_open_of_the_same_directory_is_a_lock_error() {
     let dir = tempfile::tempdir().unwrap();
     let _store = Store::open(dir.path()).unwrap();
+    let start = std::time::Instant::now();
     let err = Store::open(dir.path()).unwrap_err();
     assert!(err.is_locked(), "{err}");
+    assert!(start.elapsed() >= tdsearch_store::LOCK_PATIENCE, "the lock was not waited for");
 }
 
 #[test]
