@@ -141,6 +141,24 @@ pub fn test_config(dir: &Path) -> Config {
     c
 }
 
+/// The log filter of the test servers and workers: `TDSEARCH_TEST_LOG`, default
+/// `warn,tdsearch_nats=info`.
+pub fn test_log_filter() -> String {
+    std::env::var("TDSEARCH_TEST_LOG").unwrap_or_else(|_| "warn,tdsearch_nats=info".into())
+}
+
+/// Sends the in-process servers' logs to the test's captured output (printed only when the test
+/// fails), filtered by [`test_log_filter`]. Without it
+/// an in-process server logs nothing at all. Once per test binary; later calls do nothing.
+pub fn log_to_test_output() {
+    use tracing_subscriber::EnvFilter;
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(EnvFilter::new(test_log_filter()))
+        .with_test_writer()
+        .with_thread_names(true)
+        .try_init();
+}
+
 /// An in-process server (the real `Application` on port 0) running on its own runtime thread.
 pub struct TestServer {
     /// `http://127.0.0.1:PORT`.
@@ -157,6 +175,7 @@ impl TestServer {
 
     /// Builds and starts the application.
     pub fn try_start(config: Config) -> anyhow::Result<Self> {
+        log_to_test_output();
         let (tx, rx) = std::sync::mpsc::channel();
         let thread = std::thread::spawn(move || -> anyhow::Result<()> {
             let rt = tokio::runtime::Builder::new_multi_thread()

@@ -35,13 +35,20 @@ fn spawn_worker(url: &str, env: &[(&str, &str)]) -> Worker {
     let mut child = Command::new(bin)
         .args(["worker", "--queue", url, "--threads", "1"])
         .env("TDSEARCH__QUEUE__ACK_WAIT_SECS", ACK_WAIT)
-        .env("RUST_LOG", "error")
+        .env("RUST_LOG", test_log_filter())
         .envs(env.iter().copied())
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
+        .stderr(Stdio::piped())
         .spawn()
         .expect("spawn tdsearch worker");
+    // Into the test's captured output (printed when it fails), not the terminal.
+    let stderr = child.stderr.take().expect("stderr");
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            eprintln!("[worker] {line}");
+        }
+    });
     let mut line = String::new();
     BufReader::new(child.stdout.take().expect("stdout")).read_line(&mut line).expect("read");
     assert!(line.starts_with("tdsearch worker: 1 threads"), "worker said: {line:?}");
@@ -540,7 +547,21 @@ fn nats_the_jetstream_leader_sigkilled_during_uploads_loses_nothing() {
     eprintln!("30 uploads acknowledged, the last {:?} after the kill", at.elapsed());
     let survivor = cluster.stream_leader("TDSEARCH_JOBS");
     assert_ne!(survivor, leader, "a new leader was elected");
-    assert_exactly_once(&c, &primary.base, &meshes, &ids, &[], "");
+    let checked = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        assert_exactly_once(&c, &primary.base, &meshes, &ids, &[], "")
+    }));
+    if let Err(panic) = checked {
+        let (_, jobs) = get_json(&c, &format!("{}/v1/jobs?limit=500", primary.base));
+        let unfinished: Vec<&Value> = jobs["items"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|j| j["state"] != "done")
+            .collect();
+        eprintln!("unfinished jobs in the primary's records: {unfinished:#?}");
+        eprintln!("{}", tdsearch_nats::testing::describe_queue(&urls, "tdsearch"));
+        std::panic::resume_unwind(panic);
+    }
     drop(worker);
     assert_contract_held(&c, &primary.base, None);
     primary.stop();

@@ -68,11 +68,20 @@ pub struct NatsOptions {
     /// How long a worker keeps trying to read a job's mesh, or to publish its result, through
     /// transport errors (a leader election takes seconds) before it gives the job back.
     pub patience: Duration,
+    /// How often the primary audits JetStream against its records. Every unfinished job has
+    /// a message in one of the two streams (the job, or its result) except while `submit`
+    /// publishes it; if the streams hold fewer messages than the records have unfinished
+    /// jobs, one may have been lost, and the jobs older than `audit_min_age` that neither
+    /// stream holds are published again.
+    pub audit_every: Duration,
+    /// How old an unfinished job must be before an audit republishes it (younger ones are
+    /// left to the `submit` still publishing them, whose wait is bounded by a few seconds).
+    pub audit_min_age: Duration,
 }
 
 impl NatsOptions {
     /// Defaults for `urls`: prefix `tdsearch`, 30 s ack wait, 1 replica, the queue crate's
-    /// [`DEFAULT_MAX_ATTEMPTS`], 60 s patience.
+    /// [`DEFAULT_MAX_ATTEMPTS`], 60 s patience, an audit every 30 s of jobs 30 s old.
     pub fn new(urls: Vec<String>) -> NatsOptions {
         NatsOptions {
             urls,
@@ -82,6 +91,8 @@ impl NatsOptions {
             max_attempts: DEFAULT_MAX_ATTEMPTS,
             connect_timeout: Duration::from_secs(5),
             patience: Duration::from_secs(60),
+            audit_every: Duration::from_secs(30),
+            audit_min_age: Duration::from_secs(30),
         }
     }
 
@@ -248,6 +259,8 @@ struct Inner {
     held: HeldMap,
     opts: NatsOptions,
     needs_reconcile: AtomicBool,
+    /// When the next audit ([`NatsOptions::audit_every`]) is due (primary).
+    next_audit: Mutex<Instant>,
     progress: tokio::task::JoinHandle<()>,
 }
 
@@ -288,6 +301,12 @@ impl std::fmt::Debug for NatsQueue {
 
 fn tr<E: std::fmt::Display>(step: &'static str) -> impl Fn(E) -> QueueError {
     move |e| QueueError::Transport(format!("{step}: {e}"))
+}
+
+/// Milliseconds since the Unix epoch (the clock of `JobRecord::created_at_ms`).
+fn unix_ms() -> u64 {
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH);
+    now.map_or(0, |d| d.as_millis() as u64)
 }
 
 /// The failure reason of a job whose computation crashed `crashes` times.
@@ -378,6 +397,7 @@ impl NatsQueue {
         })?;
         let held: HeldMap = Arc::default();
         let progress = rt.spawn(send_progress(held.clone(), opts.ack_wait / 3));
+        let first_audit = Instant::now() + opts.audit_every;
         Ok(NatsQueue {
             inner: Arc::new(Inner {
                 rt: Some(rt),
@@ -387,6 +407,7 @@ impl NatsQueue {
                 held,
                 opts,
                 needs_reconcile: AtomicBool::new(false),
+                next_audit: Mutex::new(first_audit),
                 progress,
             }),
         })
@@ -582,14 +603,20 @@ impl NatsQueue {
     }
 
     /// Publishes every unfinished job of the records that neither stream holds (its publish
-    /// failed, or it was queued while no NATS was configured). Returns how many.
-    fn reconcile(&self) -> Result<usize, QueueError> {
+    /// failed, or it was queued while no NATS was configured), of those at least `min_age`
+    /// old when given. Returns how many.
+    fn reconcile(&self, min_age: Option<Duration>) -> Result<usize, QueueError> {
         let Some(local) = &self.inner.local else { return Ok(0) };
         let store = local.store();
+        let newest = min_age.map(|age| unix_ms().saturating_sub(age.as_millis() as u64));
         let (mut after, mut published) = (None, 0);
         loop {
             let page = store.pending_jobs(after, RECONCILE_PAGE)?;
             for &id in &page {
+                let Some(job) = store.job(id)? else { continue };
+                if newest.is_some_and(|newest| job.created_at_ms > newest) {
+                    continue;
+                }
                 let key = id.to_string();
                 let jobs = &self.inner.jet.jobs_stream;
                 let results = &self.inner.jet.results_stream;
@@ -598,12 +625,17 @@ impl NatsQueue {
                 {
                     continue;
                 }
-                let Some(job) = store.job(id)? else { continue };
                 let Some(shape) = store.shape(job.shape_id)? else { continue };
                 // It may have been queued without the bucket (the embedded queue).
                 self.put_in_bucket(&shape.mesh_hash, &local.mesh_bytes(&shape)?)?;
                 let msg = JobMsg::new(&job, &shape, job.attempts);
-                self.publish_job(&msg, &format!("{key}.{}", job.attempts))?;
+                // An audit's copy is never deduplicated away: the message it replaces may have
+                // been lost within JetStream's duplicate window of an earlier copy's id.
+                let msg_id = match min_age {
+                    None => format!("{key}.{}", job.attempts),
+                    Some(_) => format!("{key}.{}.{}", job.attempts, uuid::Uuid::new_v4().simple()),
+                };
+                self.publish_job(&msg, &msg_id)?;
                 published += 1;
             }
             if page.len() < RECONCILE_PAGE {
@@ -616,6 +648,41 @@ impl NatsQueue {
                 return Ok(published);
             }
             after = page.last().copied();
+        }
+    }
+
+    /// The audit ([`NatsOptions::audit_every`]), when due: counts first (two stream infos), the per-job
+    /// [`NatsQueue::reconcile`] only when the streams hold fewer messages than the records have
+    /// unfinished jobs. Errors are logged; the next audit tries again.
+    fn audit_if_due(&self, local: &SledQueue) {
+        {
+            let mut next = self.inner.next_audit.lock().unwrap_or_else(|e| e.into_inner());
+            if Instant::now() < *next {
+                return;
+            }
+            *next = Instant::now() + self.inner.opts.audit_every;
+        }
+        // Unfinished jobs first: one submitted after this count only makes the streams hold
+        // more.
+        let unfinished = local.store().pending_count() as u64;
+        let held = self.run(async {
+            let jobs = self.inner.jet.jobs_stream.get_info().await?;
+            let results = self.inner.jet.results_stream.get_info().await?;
+            Ok::<_, async_nats::Error>(jobs.state.messages + results.state.messages)
+        });
+        match held {
+            Ok(held) if held >= unfinished => {}
+            Ok(held) => match self.reconcile(Some(self.inner.opts.audit_min_age)) {
+                Ok(0) => {}
+                Ok(published) => tracing::warn!(
+                    unfinished,
+                    held,
+                    published,
+                    "unfinished jobs that JetStream no longer held were published again"
+                ),
+                Err(e) => tracing::warn!(error = %e, "auditing JetStream against the records"),
+            },
+            Err(e) => tracing::warn!(error = %e, "auditing JetStream against the records"),
         }
     }
 
@@ -876,14 +943,14 @@ impl JobQueue for NatsQueue {
                 r.requeued += 1;
             }
         }
-        r.requeued += self.reconcile()?;
+        r.requeued += self.reconcile(None)?;
         Ok(r)
     }
 
     fn requeue_all(&self, descriptor_id: &str) -> Result<usize, QueueError> {
         let n =
             self.local("requeue_all: the primary holds the records")?.requeue_all(descriptor_id)?;
-        self.reconcile()?;
+        self.reconcile(None)?;
         Ok(n)
     }
 
@@ -957,11 +1024,12 @@ impl JobQueue for NatsQueue {
     fn apply_remote_results(&self, wait: Duration) -> Result<Vec<Applied>, QueueError> {
         let Some(local) = &self.inner.local else { return Ok(Vec::new()) };
         if self.inner.needs_reconcile.swap(false, Ordering::SeqCst) {
-            if let Err(e) = self.reconcile() {
+            if let Err(e) = self.reconcile(None) {
                 self.inner.needs_reconcile.store(true, Ordering::SeqCst);
                 tracing::warn!(error = %e, "publishing unpublished jobs failed; will retry");
             }
         }
+        self.audit_if_due(local);
         let deadline = Instant::now() + wait;
         let msgs = self.run(async {
             loop {

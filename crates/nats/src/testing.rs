@@ -173,6 +173,114 @@ pub fn worker_deliveries(url: &str, prefix: &str) -> u64 {
     })
 }
 
+/// Deletes the last message on `subject` from `stream` behind its owners' backs: what a
+/// message JetStream acknowledged and then lost looks like to them. Returns whether there was
+/// one.
+///
+/// # Panics
+/// When the server cannot be reached or the stream does not exist.
+pub fn lose_message(urls: &str, stream: &str, subject: &str) -> bool {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+    let urls: Vec<String> = urls.split(',').map(String::from).collect();
+    rt.block_on(async {
+        let client = async_nats::connect(urls).await.expect("connect");
+        let js = async_nats::jetstream::new(client);
+        let stream = js.get_stream(stream).await.expect("the stream");
+        match stream.get_last_raw_message_by_subject(subject).await {
+            Ok(m) => stream.delete_message(m.sequence).await.expect("delete the message"),
+            Err(_) => false,
+        }
+    })
+}
+
+/// What JetStream holds for the queue of `prefix` at `urls` (comma-separated), for a fault
+/// test to print when it fails: each stream's state and leader, each message's sequence and
+/// subject (the first 200), and the consumers' delivery and acknowledgement state. Never
+/// panics: what cannot be read is said.
+pub fn describe_queue(urls: &str, prefix: &str) -> String {
+    use std::fmt::Write;
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => return format!("no runtime: {e}"),
+    };
+    let urls: Vec<String> = urls.split(',').map(String::from).collect();
+    rt.block_on(async {
+        let mut out = String::new();
+        let client = match async_nats::connect(urls).await {
+            Ok(c) => c,
+            Err(e) => return format!("cannot connect: {e}"),
+        };
+        let js = async_nats::jetstream::new(client);
+        let base = prefix.to_ascii_uppercase().replace('-', "_");
+        for (what, consumer) in [("JOBS", "workers"), ("RESULTS", "primary")] {
+            let name = format!("{base}_{what}");
+            let stream = match js.get_stream(&name).await {
+                Ok(s) => s,
+                Err(e) => {
+                    let _ = writeln!(out, "stream {name}: {e}");
+                    continue;
+                }
+            };
+            match stream.get_info().await {
+                Ok(i) => {
+                    let st = &i.state;
+                    let _ = writeln!(
+                        out,
+                        "stream {name}: {} messages, seq {}..={}, cluster {:?}",
+                        st.messages, st.first_sequence, st.last_sequence, i.cluster
+                    );
+                    let last = st.last_sequence.min(st.first_sequence.saturating_add(199));
+                    for seq in st.first_sequence.max(1)..=last {
+                        match stream.get_raw_message(seq).await {
+                            Ok(m) => {
+                                let _ = writeln!(
+                                    out,
+                                    "  #{seq} {} ({} bytes)",
+                                    m.subject,
+                                    m.payload.len()
+                                );
+                            }
+                            Err(e) => {
+                                let _ = writeln!(out, "  #{seq}: {e}");
+                            }
+                        }
+                    }
+                }
+                Err(e) => {
+                    let _ = writeln!(out, "stream {name}: info: {e}");
+                }
+            }
+            let c: Result<async_nats::jetstream::consumer::PullConsumer, _> =
+                stream.get_consumer(consumer).await;
+            match c {
+                Ok(c) => match c.get_info().await {
+                    Ok(i) => {
+                        let _ = writeln!(
+                            out,
+                            "consumer {consumer}: delivered {:?}, ack floor {:?}, ack pending {}, \
+                             redelivered {}, pending {}, waiting {}, cluster {:?}",
+                            i.delivered,
+                            i.ack_floor,
+                            i.num_ack_pending,
+                            i.num_redelivered,
+                            i.num_pending,
+                            i.num_waiting,
+                            i.cluster
+                        );
+                    }
+                    Err(e) => {
+                        let _ = writeln!(out, "consumer {consumer}: info: {e}");
+                    }
+                },
+                Err(e) => {
+                    let _ = writeln!(out, "consumer {consumer}: {e}");
+                }
+            }
+        }
+        out
+    })
+}
+
 /// A cluster of `nats-server -js` processes on loopback ports, routed to each other, for the
 /// fault tests with replicated streams (`queue.replicas = 3`). Each member is killed when the
 /// cluster is dropped; [`NatsCluster::kill`] SIGKILLs one earlier.

@@ -147,6 +147,45 @@ fn nats_recovery_publishes_jobs_missing_from_the_stream() {
     assert_eq!(bytes, embedded.mesh_bytes(&c.shape).unwrap());
 }
 
+/// A job message that JetStream acknowledged and then lost (deleted here behind the
+/// primary's back) is published again by the primary's audit, once: the records have an
+/// unfinished job that neither stream holds. Until then no worker is handed it.
+#[test]
+#[ignore = "needs nats-server (scripts/test.sh runs it)"]
+fn nats_the_audit_republishes_a_job_jetstream_lost() {
+    let server = NatsServer::start();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let store = Store::open(dir.path()).expect("open");
+    let mut o = options(&server, "audit".into());
+    o.audit_every = Duration::from_millis(300);
+    o.audit_min_age = Duration::from_millis(600);
+    let primary = NatsQueue::primary(&store, o.clone()).expect("primary");
+    let (_, kept) = enqueue(&primary, 1);
+    let (_, lost) = enqueue(&primary, 2);
+    let url = server.url();
+    assert!(tdsearch_nats::testing::lose_message(
+        &url,
+        "AUDIT_JOBS",
+        &format!("audit.jobs.{lost}")
+    ));
+    assert_eq!(primary.depth().unwrap(), 1, "only the kept job is in the stream");
+    // Audits for a few seconds: the lost job comes back once, the kept one is not doubled.
+    let start = std::time::Instant::now();
+    while start.elapsed() < Duration::from_secs(3) {
+        assert!(primary.apply_remote_results(Duration::from_millis(100)).unwrap().is_empty());
+    }
+    assert_eq!(primary.depth().unwrap(), 2, "the lost job is back, once");
+    let worker = NatsQueue::worker(o).expect("worker");
+    let mut claimed = Vec::new();
+    while let Some(c) = worker.claim().unwrap() {
+        claimed.push(c.job.id);
+        worker.complete(c.job.id, c.shape.id, descriptor()).unwrap();
+    }
+    assert_eq!(claimed, [kept, lost]);
+    wait_until_done(&primary, lost);
+    wait_until_done(&primary, kept);
+}
+
 fn enqueue(q: &NatsQueue, n: u64) -> (tdsearch_queue::ShapeId, tdsearch_queue::JobId) {
     match q.submit(suite::shape(q, n)).expect("submit") {
         tdsearch_queue::Submitted::Enqueued { shape_id, job_id } => (shape_id, job_id),
