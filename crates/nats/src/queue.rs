@@ -32,6 +32,11 @@ const BLOB_HEADER: &str = "Tdsearch-Result-Object";
 const RESULT_BATCH: usize = 64;
 /// How long a claim waits for a job before answering that none is pending.
 const CLAIM_WAIT: Duration = Duration::from_millis(100);
+/// How long a no-wait fetch of results may take before it is given up (it answers within a
+/// round trip; a message it delivered meanwhile is redelivered after `ack_wait`).
+const FETCH_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long the mesh sweep may take to list the bucket (it runs between result rounds).
+const SWEEP_LIST_TIMEOUT: Duration = Duration::from_secs(120);
 /// How often an empty result consumer is asked again while waiting.
 const RESULT_POLL: Duration = Duration::from_millis(50);
 /// How long a bucket object read may wait for its first answer, and then for its bytes beyond
@@ -777,7 +782,9 @@ impl JobQueue for NatsQueue {
         let bucket = &self.inner.jet.meshes;
         let mut sweep = MeshSweep::default();
         let mut doomed = Vec::new();
-        self.run(async {
+        // Bounded: the sweep runs on the primary's result thread, which must not wait for ever
+        // on a listing whose server died (see `FETCH_TIMEOUT`).
+        let listed = self.run(tokio::time::timeout(SWEEP_LIST_TIMEOUT, async {
             let mut list = bucket.list().await?;
             while let Some(info) = list.next().await {
                 let info = info?;
@@ -792,8 +799,11 @@ impl JobQueue for NatsQueue {
                 doomed.push((info.name, hash, info.size));
             }
             Ok::<_, async_nats::Error>(())
-        })
-        .map_err(tr("listing the mesh bucket"))?;
+        }));
+        listed
+            .map_err(|_| format!("no end within {SWEEP_LIST_TIMEOUT:?}"))
+            .and_then(|r| r.map_err(|e| e.to_string()))
+            .map_err(tr("listing the mesh bucket"))?;
         for (name, hash, size) in doomed {
             // Asked now, not at listing time: an upload since then may have brought it back.
             if store.has_mesh_blob(&hash)? {
@@ -1033,14 +1043,31 @@ impl JobQueue for NatsQueue {
         let deadline = Instant::now() + wait;
         let msgs = self.run(async {
             loop {
-                let mut batch =
-                    self.inner.jet.results.fetch().max_messages(RESULT_BATCH).messages().await?;
                 let mut msgs = Vec::new();
-                while let Some(m) = batch.next().await {
-                    msgs.push(m?);
+                // Bounded: a no-wait fetch has no expiry, so one whose request or final status
+                // was lost with a server (a JetStream leader killed) waits for ever otherwise,
+                // and with it every result of the cluster (seen in the leader-kill test).
+                let fetched = tokio::time::timeout(FETCH_TIMEOUT, async {
+                    let results = &self.inner.jet.results;
+                    let mut batch = results.fetch().max_messages(RESULT_BATCH).messages().await?;
+                    while let Some(m) = batch.next().await {
+                        msgs.push(m?);
+                    }
+                    Ok::<_, async_nats::Error>(())
+                })
+                .await;
+                match fetched {
+                    Ok(Ok(())) => {}
+                    // What arrived before the error is recorded; the rest is redelivered.
+                    Ok(Err(e)) if msgs.is_empty() => return Err(e),
+                    Ok(Err(_)) => {}
+                    Err(_) => tracing::warn!(
+                        taken = msgs.len(),
+                        "a results fetch got no final answer within {FETCH_TIMEOUT:?}; asking again"
+                    ),
                 }
                 if !msgs.is_empty() || Instant::now() >= deadline {
-                    return Ok::<_, async_nats::Error>(msgs);
+                    return Ok(msgs);
                 }
                 tokio::time::sleep(RESULT_POLL.min(deadline - Instant::now())).await;
             }
