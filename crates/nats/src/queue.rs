@@ -783,23 +783,27 @@ impl JobQueue for NatsQueue {
         let mut sweep = MeshSweep::default();
         let mut doomed = Vec::new();
         // Bounded: the sweep runs on the primary's result thread, which must not wait for ever
-        // on a listing whose server died (see `FETCH_TIMEOUT`).
-        let listed = self.run(tokio::time::timeout(SWEEP_LIST_TIMEOUT, async {
-            let mut list = bucket.list().await?;
-            while let Some(info) = list.next().await {
-                let info = info?;
-                let Ok(hash) = info.name.parse::<ContentHash>() else { continue };
-                if info.deleted {
-                    continue;
+        // on a listing whose server died (see `FETCH_TIMEOUT`). The timer is made inside the
+        // runtime (`run`), not here: outside it, tokio's timers panic.
+        let listed = self.run(async {
+            tokio::time::timeout(SWEEP_LIST_TIMEOUT, async {
+                let mut list = bucket.list().await?;
+                while let Some(info) = list.next().await {
+                    let info = info?;
+                    let Ok(hash) = info.name.parse::<ContentHash>() else { continue };
+                    if info.deleted {
+                        continue;
+                    }
+                    sweep.meshes += 1;
+                    if info.modified.is_some_and(|m| m.unix_timestamp() > cutoff) {
+                        continue;
+                    }
+                    doomed.push((info.name, hash, info.size));
                 }
-                sweep.meshes += 1;
-                if info.modified.is_some_and(|m| m.unix_timestamp() > cutoff) {
-                    continue;
-                }
-                doomed.push((info.name, hash, info.size));
-            }
-            Ok::<_, async_nats::Error>(())
-        }));
+                Ok::<_, async_nats::Error>(())
+            })
+            .await
+        });
         listed
             .map_err(|_| format!("no end within {SWEEP_LIST_TIMEOUT:?}"))
             .and_then(|r| r.map_err(|e| e.to_string()))
