@@ -138,24 +138,28 @@ fn work(engine: &Engine) {
 /// Records what remote workers computed until the engine stops; between rounds, every
 /// [`MESH_SWEEP_EVERY`] (the first a minute after the start), deletes the remote workers'
 /// copies of meshes no shape has any more ([`tdsearch_queue::JobQueue::sweep_meshes`]).
+///
+/// A panic in a round is logged and the thread goes on (as [`guarded_round`]): a primary whose
+/// result thread died would stay ready and record nothing again.
 fn record_remote_results(engine: &Engine) {
     let mut next_sweep = Instant::now() + MESH_SWEEP_FIRST;
     while !engine.stopping() {
-        if let Err(e) = engine.apply_remote_results(POLL_INTERVAL) {
-            tracing::error!(error = %e, "recording remote results");
-            std::thread::sleep(ERROR_BACKOFF);
-        }
+        guarded_round("recording remote results", || engine.apply_remote_results(POLL_INTERVAL));
         if Instant::now() >= next_sweep {
             next_sweep = Instant::now() + MESH_SWEEP_EVERY;
-            match engine.queue().sweep_meshes(MESH_SWEEP_GRACE) {
-                Ok(s) if s.deleted > 0 => tracing::info!(
+            let sweep = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                engine.queue().sweep_meshes(MESH_SWEEP_GRACE)
+            }));
+            match sweep {
+                Ok(Ok(s)) if s.deleted > 0 => tracing::info!(
                     deleted = s.deleted,
                     bytes = s.bytes,
                     kept = s.meshes - s.deleted,
                     "meshes of deleted shapes removed from the workers' bucket"
                 ),
-                Ok(_) => {}
-                Err(e) => tracing::warn!(error = %e, "sweeping the workers' mesh bucket"),
+                Ok(Ok(_)) => {}
+                Ok(Err(e)) => tracing::warn!(error = %e, "sweeping the workers' mesh bucket"),
+                Err(_) => tracing::error!("sweeping the workers' mesh bucket panicked"),
             }
         }
     }
@@ -167,7 +171,7 @@ fn publish_feed(engine: &Engine) {
     while !engine.stopping() {
         // Read before the round: a change logged during it does not wait for the poll.
         let generation = engine.store().log_generation();
-        if feed_round("publishing the feed", || engine.publish_changes()) == Some(0) {
+        if guarded_round("publishing the feed", || engine.publish_changes()) == Some(0) {
             engine.store().wait_for_logged_change(generation, FEED_POLL);
         }
     }
@@ -185,13 +189,14 @@ fn publish_feed(engine: &Engine) {
 /// fall behind for good).
 fn follow_feed(engine: &Engine) {
     while !engine.stopping() {
-        feed_round("following the primary's feed", || engine.follow_feed(POLL_INTERVAL));
+        guarded_round("following the primary's feed", || engine.follow_feed(POLL_INTERVAL));
     }
 }
 
-/// One round of a feed thread: its value, or `None` after an error or a panic (logged, then
-/// [`ERROR_BACKOFF`]), so the thread goes on either way.
-fn feed_round(what: &str, round: impl FnOnce() -> Result<usize, EngineError>) -> Option<usize> {
+/// One round of a background thread (the feed's, the remote results'): its value, or `None`
+/// after an error or a panic (logged, then [`ERROR_BACKOFF`]), so the thread goes on either
+/// way.
+fn guarded_round(what: &str, round: impl FnOnce() -> Result<usize, EngineError>) -> Option<usize> {
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(round)) {
         Ok(Ok(n)) => return Some(n),
         Ok(Err(e)) => tracing::error!(error = %e, "{what}"),
