@@ -369,11 +369,18 @@ impl ChildServer {
             }
         };
         cmd.envs(env.iter().copied())
-            .env("RUST_LOG", "warn")
+            .env("RUST_LOG", test_log_filter())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
+            .stderr(Stdio::piped());
         let mut child = cmd.spawn().expect("spawn server");
+        // Its log into the test's captured output (printed when it fails), not the terminal.
+        let stderr = child.stderr.take().expect("stderr");
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                eprintln!("[child server] {line}");
+            }
+        });
         let stdout = child.stdout.take().expect("stdout");
         let (tx, rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {

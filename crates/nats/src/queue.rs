@@ -656,9 +656,9 @@ impl NatsQueue {
         }
     }
 
-    /// The audit ([`NatsOptions::audit_every`]), when due: counts first (two stream infos), the per-job
-    /// [`NatsQueue::reconcile`] only when the streams hold fewer messages than the records have
-    /// unfinished jobs. Errors are logged; the next audit tries again.
+    /// The audit ([`NatsOptions::audit_every`]), when due: counts first (two stream infos),
+    /// the per-job [`NatsQueue::reconcile`] only when the streams hold fewer messages than the
+    /// records have unfinished jobs. Errors are logged; the next audit tries again.
     fn audit_if_due(&self, local: &SledQueue) {
         {
             let mut next = self.inner.next_audit.lock().unwrap_or_else(|e| e.into_inner());

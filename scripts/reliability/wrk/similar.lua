@@ -1,6 +1,7 @@
 -- wrk script: GET /v1/shapes/{random stored id}/similar?k=K
 -- env: TDS_IDS (file with one shape id per line), TDS_K (default 10), TDS_EXTRA (appended to
--- the query string, e.g. "&exact=true" or "&label=class-7"; default none).
+-- the query string, e.g. "&exact=true" or "&label=class-7"; default none), TDS_PATH (when
+-- set, every request is GET TDS_PATH instead, e.g. "/healthz": the HTTP floor).
 -- Prints one line `WRK_JSON {...}` with latency percentiles (ms), requests, errors and
 -- per-status counts, which scripts/reliability/load.py parses.
 local counter = 0
@@ -20,11 +21,13 @@ function init(args)
   end
   k = os.getenv("TDS_K") or "10"
   extra = os.getenv("TDS_EXTRA") or ""
+  fixed_path = os.getenv("TDS_PATH")
   math.randomseed(os.time() * 1000 + tid)
   statuses = {}
 end
 
 function request()
+  if fixed_path and #fixed_path > 0 then return wrk.format("GET", fixed_path) end
   local id = ids[math.random(#ids)]
   return wrk.format("GET", "/v1/shapes/" .. id .. "/similar?k=" .. k .. extra)
 end
