@@ -776,6 +776,10 @@ impl Engine {
                     EngineError::store(format!("loading descriptors `{descriptor_id}`"), e)
                 })?,
         }
+        // A label's rows in one run (the single-collection tier above did it in `set_tags`).
+        for t in tiers.values_mut() {
+            t.exact.order_by_tag();
+        }
         let n = tiers.values().map(Tier::len).sum();
         let collections: Vec<Arc<str>> = tiers.keys().cloned().collect();
         g.loaded.insert(descriptor_id.to_string(), tiers);

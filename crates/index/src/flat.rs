@@ -381,12 +381,64 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
         }
     }
 
-    /// Sets every row's tag to `tag_of(key)` (one pass in row order).
+    /// Sets every row's tag to `tag_of(key)` (called in row order), then orders the rows by
+    /// tag ([`FlatIndex::order_by_tag`]).
     pub fn set_tags(&mut self, mut tag_of: impl FnMut(K) -> u32) {
         for (t, &key) in self.tags.iter_mut().zip(&self.keys) {
             *t = tag_of(key);
         }
+        if !self.order_by_tag() {
+            self.tag_rows.rebuild(&self.tags);
+        }
+    }
+
+    /// Puts the rows in tag order (stable: rows of one tag keep their order), so the rows of
+    /// a tag are one run of the buffer and a search restricted to it
+    /// ([`FlatIndex::search_tagged`] through the tag's list) reads them in sequence instead of
+    /// at random. In place: a cycle-following permutation, one row of scratch. Rows inserted
+    /// later are appended as usual. Returns whether rows moved (not when they are in tag
+    /// order already).
+    pub fn order_by_tag(&mut self) -> bool {
+        if self.tags.windows(2).all(|w| w[0] <= w[1]) {
+            return false;
+        }
+        // `from[i]`: the row whose contents go to position i.
+        let mut from: Vec<u32> = (0..self.keys.len() as u32).collect();
+        from.sort_by_key(|&r| self.tags[r as usize]);
+        let dim = self.dim;
+        let mut done = vec![false; from.len()];
+        let mut scratch = vec![0.0f32; dim];
+        for start in 0..from.len() {
+            if done[start] || from[start] as usize == start {
+                done[start] = true;
+                continue;
+            }
+            // Position `start`'s contents wait in the scratch row while its cycle moves in.
+            scratch.copy_from_slice(&self.data[start * dim..(start + 1) * dim]);
+            let (key, tag) = (self.keys[start], self.tags[start]);
+            let mut at = start;
+            loop {
+                done[at] = true;
+                let src = from[at] as usize;
+                if src == start {
+                    self.data[at * dim..(at + 1) * dim].copy_from_slice(&scratch);
+                    self.keys[at] = key;
+                    self.tags[at] = tag;
+                    break;
+                }
+                self.data.copy_within(src * dim..(src + 1) * dim, at * dim);
+                self.keys[at] = self.keys[src];
+                self.tags[at] = self.tags[src];
+                at = src;
+            }
+        }
+        for (r, key) in self.keys.iter().enumerate() {
+            if let Some(row) = self.rows.get_mut(key) {
+                *row = r;
+            }
+        }
         self.tag_rows.rebuild(&self.tags);
+        true
     }
 
     /// Rows whose tag is in `tags` (from the tags' lists: O(tags)).

@@ -269,7 +269,11 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         K: Send + Sync,
     {
         let dim = dim.max(1);
-        let items: Vec<(K, &[f32])> = items.collect();
+        // Inserted in key order, whatever order the caller's rows are in (the exact index
+        // orders its rows by label): a graph built one label after another could link worse
+        // where labels follow geometry, and the order is reproducible.
+        let mut items: Vec<(K, &[f32])> = items.collect();
+        items.sort_unstable_by_key(|&(k, _)| k);
         let q = match params.scalar {
             GraphScalar::F32 => Quantizer::unit(dim),
             GraphScalar::I8 => {

@@ -343,3 +343,72 @@ fn tagged_search_by_lists_and_by_pass_equals_a_filtered_scan() {
         }
     }
 }
+
+/// [`FlatIndex::set_tags`] puts the rows in tag order (each tag's rows one run, in their old
+/// order) and every key keeps its vector and tag: the same answers as the index before, for
+/// every kind of search, and later inserts, retags and removals on the ordered index too.
+#[test]
+fn rows_ordered_by_tag_keep_every_key_vector_and_answer() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let v = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<f32> {
+        (0..12).map(|_| rng.random_range(-1.0..1.0)).collect()
+    };
+    let (mut ordered, mut unordered) = (FlatIndex::new(12), FlatIndex::new(12));
+    let mut tag_of = std::collections::HashMap::new();
+    for key in 0u32..1500 {
+        let x = v(&mut rng);
+        ordered.insert(key, &x).unwrap();
+        let tag = rng.random_range(0..9);
+        unordered.insert_tagged(key, &x, tag).unwrap();
+        tag_of.insert(key, tag);
+    }
+    let before: Vec<u32> = ordered.keys().to_vec();
+    ordered.set_tags(|k| tag_of[&k]);
+    let tags: Vec<u32> = ordered.keys().iter().map(|k| ordered.tag(*k).unwrap()).collect();
+    assert!(tags.windows(2).all(|w| w[0] <= w[1]), "rows in tag order");
+    for t in 0..9 {
+        let run: Vec<u32> = ordered.keys().iter().copied().filter(|k| tag_of[k] == t).collect();
+        let old: Vec<u32> = before.iter().copied().filter(|k| tag_of[k] == t).collect();
+        assert_eq!(run, old, "tag {t}: its rows keep their order");
+    }
+    let check = |a: &FlatIndex<u32>, b: &FlatIndex<u32>, rng: &mut rand_chacha::ChaCha8Rng| {
+        assert_eq!(a.len(), b.len());
+        for (key, x) in b.iter() {
+            assert_eq!(a.get(key), Some(x), "key {key}");
+            assert_eq!(a.tag(key), b.tag(key), "key {key}");
+        }
+        for admitted in [vec![4u32], vec![0, 8], (0..9).collect()] {
+            let set = TagSet::of(admitted.iter().copied());
+            for _ in 0..10 {
+                let q = v(rng);
+                let exclude = Some(rng.random_range(0u32..1500));
+                assert_eq!(a.search(&q, 10, exclude), b.search(&q, 10, exclude));
+                assert_eq!(
+                    a.search_tagged(&q, 10, exclude, &set, None).unwrap(),
+                    b.search_tagged(&q, 10, exclude, &set, None).unwrap(),
+                    "tags {admitted:?}"
+                );
+            }
+        }
+    };
+    check(&ordered, &unordered, &mut rng);
+    for _ in 0..400 {
+        let key = rng.random_range(0u32..1600);
+        match rng.random_range(0..3) {
+            0 => {
+                assert_eq!(ordered.remove(key), unordered.remove(key));
+            }
+            1 => {
+                let t = rng.random_range(0..9);
+                assert_eq!(ordered.set_tag(key, t), unordered.set_tag(key, t));
+            }
+            _ => {
+                let (x, t) = (v(&mut rng), rng.random_range(0..9));
+                ordered.insert_tagged(key, &x, t).unwrap();
+                unordered.insert_tagged(key, &x, t).unwrap();
+            }
+        }
+    }
+    check(&ordered, &unordered, &mut rng);
+}
