@@ -13,27 +13,9 @@
 # from it. Prints one line per run: path, req/s, p50 and p99 (ms), statuses.
 set -euo pipefail
 DATA=$1; LABEL=$2; BIN=$3
-HERE="$(cd "$(dirname "$0")/.." && pwd)/reliability"
-CFG="$DATA/ann-vectors-i8.toml"
-[ -f "$CFG" ] || CFG="$DATA/ann-approx.toml"
-PORT=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-id=$(head -1 "$DATA/ids.txt")
-SUMMARY=$(cat <<'PY'
-import json, os, sys
-d = json.loads(sys.stdin.read()[len("WRK_JSON "):])
-rps = d["requests"] / (d["duration_us"] / 1e6)
-print(f"{os.environ['WHAT']}: {rps:.0f} req/s, p50 {d['p50_ms']:.1f} ms, p99 {d['p99_ms']:.1f} ms, {d['statuses']}")
-PY
-)
-RUST_LOG=warn "$BIN" serve --listen "127.0.0.1:$PORT" --data "$DATA" --config "$CFG" \
-  > "$DATA/http-floor.log" 2>&1 &
-PID=$!
-trap 'kill "$PID" 2>/dev/null || true' EXIT
-for _ in $(seq 1 600); do curl -sf "localhost:$PORT/readyz" >/dev/null && break; sleep 1; done
-kill -0 "$PID" 2>/dev/null || { echo "$BIN did not start:"; cat "$DATA/http-floor.log"; exit 1; }
-for _ in $(seq 1 600); do
-  curl -s "localhost:$PORT/v1/shapes/$id/similar?k=10" | grep -q approximate && break; sleep 1
-done
+. "$(dirname "$0")/seeded_server.sh"
+seeded_setup "$DATA"
+seeded_serve "$BIN" "$DATA" "$DATA/http-floor.log"
 echo "CPU: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs); avx512: $(grep -qm1 avx512f /proc/cpuinfo && echo yes || echo no); load: $(cut -d' ' -f1-3 /proc/loadavg)"
 for _ in 1 2; do
   for what in /healthz "label=$LABEL" unfiltered; do
@@ -43,8 +25,7 @@ for _ in 1 2; do
       *) path=""; extra="&$what" ;;
     esac
     TDS_PATH="$path" TDS_EXTRA="$extra" TDS_IDS="$DATA/ids.txt" wrk -t2 -c64 -d15s --latency \
-      -s "$HERE/wrk/similar.lua" "http://127.0.0.1:$PORT" | grep WRK_JSON |
-      WHAT="$what" python3 -c "$SUMMARY"
+      -s "$WRK_LUA" "http://127.0.0.1:$PORT" | wrk_summary "$what"
   done
 done
 kill "$PID"; wait "$PID" || true
