@@ -752,15 +752,17 @@ impl Engine {
                         (Some(m), Some(c)) => mixed |= m.collection != *c,
                     }
                 }
-                let mut tags = tags.into_iter();
-                index.set_tags(|_| tags.next().unwrap_or(0));
-                for id in stray {
-                    index.remove(id);
-                }
                 match one {
                     Some(c) if !mixed => {
+                        // Tagged and put in label order here, only when the index is kept.
+                        let mut tags = tags.into_iter();
+                        index.set_tags(|_| tags.next().unwrap_or(0));
+                        for id in stray {
+                            index.remove(id);
+                        }
                         tiers.insert(Arc::clone(c), Tier::new(index));
                     }
+                    // Copied into one tier per collection (`insert` skips the strays).
                     _ => {
                         for (id, values) in index.iter() {
                             insert(&mut tiers, id, values);
@@ -776,7 +778,8 @@ impl Engine {
                     EngineError::store(format!("loading descriptors `{descriptor_id}`"), e)
                 })?,
         }
-        // A label's rows in one run (the single-collection tier above did it in `set_tags`).
+        // A label's rows in one run (a no-op check for the tier kept whole above: `set_tags`
+        // did it).
         for t in tiers.values_mut() {
             t.exact.order_by_tag();
         }
