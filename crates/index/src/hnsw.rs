@@ -156,6 +156,10 @@ impl Default for HnswParams {
 /// of searches!" otherwise). More callers than this wait for one ([`Contexts`]).
 pub(crate) const CONTEXTS: usize = 64;
 
+/// [`HnswIndex::insert_many`] uses its threads for a batch of at least 1/`PARALLEL_SHARE` of
+/// the graph it makes, and one thread below.
+const PARALLEL_SHARE: usize = 8;
+
 /// A counting semaphore of usearch thread contexts: a server's blocking pool can run far more
 /// searches at once than any fixed number of contexts.
 #[derive(Debug)]
@@ -289,7 +293,9 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     }
 
     /// Inserts or replaces many vectors on `threads` threads (a build, or the shapes a saved
-    /// graph is missing).
+    /// graph is missing), then adds again on one thread the nodes the concurrent inserts
+    /// stranded ([`HnswIndex::relink_stranded`]). A batch under 1/8 of the graph goes on one
+    /// thread.
     ///
     /// # Errors
     /// A vector of the wrong length or non-finite (nothing is inserted then), or a usearch
@@ -304,7 +310,15 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         for (key, _) in items {
             self.remove(*key);
         }
-        let threads = threads.clamp(1, CONTEXTS);
+        // Several threads only for a batch that is a good part of the graph: inserting on
+        // several is followed by a search for stranded nodes, a pass over all the links
+        // ([`HnswIndex::relink_stranded`], 0.35-0.45 s at 100K), which a small batch would
+        // pay for many times over what its threads save.
+        let threads = if items.len() * PARALLEL_SHARE < self.len() + items.len() {
+            1
+        } else {
+            threads.clamp(1, CONTEXTS)
+        };
         let wanted = self.index.size() + items.len();
         let capacity = self.index.capacity();
         if wanted > capacity {
@@ -354,7 +368,115 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
                 tracing_free_warn(&e.to_string());
             }
         }
+        if items.len() > chunk {
+            self.relink_stranded()?;
+        }
         Ok(())
+    }
+
+    /// The slots of the nodes a search can hardly find: those outside the closure of the top
+    /// level's nodes under the links of every level (a search starts at one of them and only
+    /// follows links), and those at most one link of a live node leads to at level 0 (a search
+    /// reaches a node from its neighbours, and the stranded nodes of a concurrent build,
+    /// `examples/stranded.rs`, had none or one; a graph of 100,000 TD-like vectors built on
+    /// one thread has 16 such nodes, one of 20,000 clustered 16-d vectors none). A removed node's links are not followed (its key is gone).
+    ///
+    /// Two passes over the links: 20,000 16-d nodes in 24-27 ms here, 100,000 128-d ones in
+    /// 350-450 ms.
+    #[must_use]
+    pub fn stranded_slots(&self) -> Vec<u64> {
+        let slots = usize::try_from(self.next_slot).unwrap_or(usize::MAX);
+        let mut live = vec![false; slots];
+        let mut level = vec![0u8; slots];
+        let mut top = 0usize;
+        for &slot in self.key_of.keys() {
+            let l = self.index.level_of_key(slot);
+            live[slot as usize] = true;
+            level[slot as usize] = u8::try_from(l).unwrap_or(u8::MAX);
+            top = top.max(l);
+        }
+        let live_slot = |next: u64| usize::try_from(next).ok().filter(|&n| n < slots && live[n]);
+        let mut links_in = vec![0u8; slots];
+        for &slot in self.key_of.keys() {
+            for next in self.index.neighbors(slot, 0).filter_map(live_slot) {
+                links_in[next] = links_in[next].saturating_add(1);
+            }
+        }
+        let mut seen = vec![false; slots];
+        let mut stack: Vec<usize> =
+            (0..slots).filter(|&s| live[s] && usize::from(level[s]) == top).collect();
+        for &s in &stack {
+            seen[s] = true;
+        }
+        while let Some(u) = stack.pop() {
+            for l in 0..=usize::from(level[u]) {
+                for next in self.index.neighbors(u as u64, l).filter_map(live_slot) {
+                    if !seen[next] {
+                        seen[next] = true;
+                        stack.push(next);
+                    }
+                }
+            }
+        }
+        (0..slots)
+            .filter(|&s| live[s] && (!seen[s] || (links_in[s] <= 1 && usize::from(level[s]) < top)))
+            .map(|s| s as u64)
+            .collect()
+    }
+
+    /// Adds again, on this thread, the nodes a search can hardly find
+    /// ([`HnswIndex::stranded_slots`]), each under a fresh slot with the representation the
+    /// graph holds (f32 or codes: nothing is quantised twice); how many it re-added.
+    ///
+    /// Why: usearch's concurrent `add` can strand a node, stored but never reached
+    /// (unum-cloud/USearch#735, open as of 2.26: a node's lock is released between levels, and
+    /// a concurrent insert descending onto a node still without level-0 links links to it
+    /// alone, an edge the neighbour heuristic later drops). [`HnswIndex::insert_many`] calls
+    /// this after inserting on several threads. Measured (`examples/stranded.rs`): usearch's
+    /// 2-thread builds of 20,000 clustered 16-d vectors left 1-8 nodes their own vector does
+    /// not find (up to 114 with the cores busy, whole neighbourhoods missing: recall@10 of
+    /// `tests/contract.rs` fell to 0.990 in 1 run of 12); after this pass none, as a 1-thread
+    /// build. On 100,000 TD-like vectors the nodes not found after it (162-291) are as many
+    /// as a 1-thread build leaves (270): approximate misses, not stranded nodes.
+    ///
+    /// # Errors
+    /// A usearch failure (the node may then be absent: the caller must not serve the graph).
+    pub fn relink_stranded(&mut self) -> Result<usize, IndexError> {
+        let stranded = self.stranded_slots();
+        if stranded.is_empty() {
+            return Ok(0);
+        }
+        let wanted = self.index.size() + stranded.len();
+        if wanted > self.index.capacity() {
+            self.index
+                .reserve_capacity_and_threads(wanted.max(1024), CONTEXTS)
+                .map_err(usearch_error)?;
+        }
+        let (mut codes, mut floats) = (vec![0i8; self.dim], vec![0.0f32; self.dim]);
+        for &old in &stranded {
+            let Some(&key) = self.key_of.get(&old) else { continue };
+            let held = if self.quantizer.is_some() {
+                self.index.get(old, &mut codes)
+            } else {
+                self.index.get(old, &mut floats)
+            };
+            if held.map_err(usearch_error)? != 1 {
+                return Err(IndexError::Engine(format!("graph node {old} holds no vector")));
+            }
+            self.index.remove(old).map_err(usearch_error)?;
+            self.key_of.remove(&old);
+            let slot = self.next_slot;
+            self.next_slot += 1;
+            if self.quantizer.is_some() {
+                self.index.add(slot, &codes)
+            } else {
+                self.index.add(slot, &floats)
+            }
+            .map_err(usearch_error)?;
+            self.slot_of.insert(key, slot);
+            self.key_of.insert(slot, key);
+        }
+        Ok(stranded.len())
     }
 
     /// The vector the graph holds for `key`, for an f32 graph (equal to the one inserted);
