@@ -6,8 +6,9 @@
 //! Each round builds three i8 graphs of the same TD-like vectors (default parameters): usearch
 //! alone on 2 threads (what `HnswIndex` did before it relinked), `HnswIndex::build` on 1 thread
 //! and on 2 threads, and counts the nodes a search for their own vector (4 hits, `ef` 96) does
-//! not find (stranded ones, and a few an approximate search passes by), and for the two
-//! `HnswIndex` graphs the nodes a search can hardly find ([`HnswIndex::stranded_slots`]).
+//! not find (stranded ones, and some an approximate search passes by), and for the two
+//! `HnswIndex` graphs the time [`HnswIndex::stranded_slots`] takes to find them (the check a
+//! 2-thread build runs).
 //! With `clustered` as a third argument the vectors are the 16-d clusters of
 //! `tests/contract.rs` instead, where the stranding is worst.
 
@@ -91,7 +92,7 @@ fn main() {
             format!("round {round}: usearch 2 threads {raw_s:.1} s, {raw_lost} not found");
         for threads in [1, 2] {
             let t = Instant::now();
-            let ix = HnswIndex::build(
+            let mut ix = HnswIndex::build(
                 dim,
                 params,
                 data.iter().enumerate().map(|(i, v)| (i as u32, v.as_slice())),
@@ -103,11 +104,11 @@ fn main() {
                 ix.search(&data[i], 4, None, None).unwrap().iter().any(|h| h.key == i as u32)
             });
             let t = Instant::now();
-            let stranded = ix.stranded_slots().len();
+            let stranded = ix.stranded_slots(2).unwrap().len();
             let pass_ms = t.elapsed().as_secs_f64() * 1e3;
             line += &format!(
                 "; HnswIndex::build {threads} thread(s) {s:.1} s, {lost} not found, {stranded} \
-                 stranded (found in {pass_ms:.0} ms)"
+                 stranded (check {pass_ms:.0} ms)"
             );
         }
         println!("{line}");

@@ -156,6 +156,17 @@ impl Default for HnswParams {
 /// of searches!" otherwise). More callers than this wait for one ([`Contexts`]).
 pub(crate) const CONTEXTS: usize = 64;
 
+/// `ef` of the search by which [`HnswIndex::stranded_slots`] looks for every node (those it
+/// misses are looked for again at the graph's own `ef`).
+const STRANDED_FIRST_EF: usize = 16;
+
+/// Rounds of [`HnswIndex::relink_stranded`] (the nodes added again and still not found go
+/// round again).
+const RELINK_ROUNDS: usize = 3;
+
+/// Hits of those searches (a few, so exact duplicates listed first do not hide a node).
+const STRANDED_HITS: usize = 4;
+
 /// [`HnswIndex::insert_many`] uses its threads for a batch of at least 1/`PARALLEL_SHARE` of
 /// the graph it makes, and one thread below.
 const PARALLEL_SHARE: usize = 8;
@@ -311,9 +322,9 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             self.remove(*key);
         }
         // Several threads only for a batch that is a good part of the graph: inserting on
-        // several is followed by a search for stranded nodes, a pass over all the links
-        // ([`HnswIndex::relink_stranded`], 0.35-0.45 s at 100K), which a small batch would
-        // pay for many times over what its threads save.
+        // several is followed by a search for every node of the graph
+        // ([`HnswIndex::relink_stranded`], about a quarter of a build's time), which a small
+        // batch would pay for many times over what its threads save.
         let threads = if items.len() * PARALLEL_SHARE < self.len() + items.len() {
             1
         } else {
@@ -369,91 +380,134 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             }
         }
         if items.len() > chunk {
-            self.relink_stranded()?;
+            self.relink_stranded(threads)?;
         }
         Ok(())
     }
 
-    /// The slots of the nodes a search can hardly find: those outside the closure of the top
-    /// level's nodes under the links of every level (a search starts at one of them and only
-    /// follows links), and those at most one link of a live node leads to at level 0 (a search
-    /// reaches a node from its neighbours, and the stranded nodes of a concurrent build,
-    /// `examples/stranded.rs`, had none or one; a graph of 100,000 TD-like vectors built on
-    /// one thread has 16 such nodes, one of 20,000 clustered 16-d vectors none). A removed node's links are not followed (its key is gone).
+    /// The slots of the nodes a search for their own vector (the f32 vector or the codes the
+    /// graph holds, [`STRANDED_HITS`] hits) does not return, at `ef` [`STRANDED_FIRST_EF`]
+    /// and then at the graph's `ef` ([`HnswParams::expansion_search`]): the nodes its searches
+    /// do not find, searched on `threads` threads. The second look is only for the nodes the
+    /// narrow first one missed (3-5% of TD-like ones). 100,000 TD-like nodes in 1.8-2.3 s on 2
+    /// threads here, about a quarter of their build.
     ///
-    /// Two passes over the links: 20,000 16-d nodes in 24-27 ms here, 100,000 128-d ones in
-    /// 350-450 ms.
-    #[must_use]
-    pub fn stranded_slots(&self) -> Vec<u64> {
-        let slots = usize::try_from(self.next_slot).unwrap_or(usize::MAX);
-        let mut live = vec![false; slots];
-        let mut level = vec![0u8; slots];
-        let mut top = 0usize;
-        for &slot in self.key_of.keys() {
-            let l = self.index.level_of_key(slot);
-            live[slot as usize] = true;
-            level[slot as usize] = u8::try_from(l).unwrap_or(u8::MAX);
-            top = top.max(l);
-        }
-        let live_slot = |next: u64| usize::try_from(next).ok().filter(|&n| n < slots && live[n]);
-        let mut links_in = vec![0u8; slots];
-        for &slot in self.key_of.keys() {
-            for next in self.index.neighbors(slot, 0).filter_map(live_slot) {
-                links_in[next] = links_in[next].saturating_add(1);
-            }
-        }
-        let mut seen = vec![false; slots];
-        let mut stack: Vec<usize> =
-            (0..slots).filter(|&s| live[s] && usize::from(level[s]) == top).collect();
-        for &s in &stack {
-            seen[s] = true;
-        }
-        while let Some(u) = stack.pop() {
-            for l in 0..=usize::from(level[u]) {
-                for next in self.index.neighbors(u as u64, l).filter_map(live_slot) {
-                    if !seen[next] {
-                        seen[next] = true;
-                        stack.push(next);
-                    }
-                }
-            }
-        }
-        (0..slots)
-            .filter(|&s| live[s] && (!seen[s] || (links_in[s] <= 1 && usize::from(level[s]) < top)))
-            .map(|s| s as u64)
-            .collect()
+    /// # Errors
+    /// A usearch failure.
+    pub fn stranded_slots(&mut self, threads: usize) -> Result<Vec<u64>, IndexError>
+    where
+        K: Send + Sync,
+    {
+        let all: Vec<u64> = self.key_of.keys().copied().collect();
+        self.stranded_among(all, threads)
     }
 
-    /// Adds again, on this thread, the nodes a search can hardly find
-    /// ([`HnswIndex::stranded_slots`]), each under a fresh slot with the representation the
+    fn stranded_among(&mut self, slots: Vec<u64>, threads: usize) -> Result<Vec<u64>, IndexError>
+    where
+        K: Send + Sync,
+    {
+        let mut suspects = Ok(slots);
+        for ef in [STRANDED_FIRST_EF, self.params.expansion_search.max(STRANDED_FIRST_EF)] {
+            if suspects.as_ref().is_ok_and(Vec::is_empty) {
+                break;
+            }
+            self.index.change_expansion_search(ef);
+            suspects = suspects.and_then(|s| self.not_found(&s, threads));
+        }
+        self.index.change_expansion_search(self.params.expansion_search);
+        let mut stranded = suspects?;
+        stranded.sort_unstable();
+        Ok(stranded)
+    }
+
+    /// Those of `slots` a search for the vector the graph holds for them does not return, on
+    /// `threads` threads at the graph's current `ef`.
+    fn not_found(&self, slots: &[u64], threads: usize) -> Result<Vec<u64>, IndexError> {
+        let chunk = slots.len().div_ceil(threads.clamp(1, CONTEXTS)).max(1);
+        let (index, dim, i8_graph) = (&self.index, self.dim, self.quantizer.is_some());
+        std::thread::scope(|s| {
+            let handles: Vec<_> = slots
+                .chunks(chunk)
+                .map(|part| {
+                    s.spawn(move || -> Result<Vec<u64>, IndexError> {
+                        let (mut codes, mut floats) = (vec![0i8; dim], vec![0.0f32; dim]);
+                        let mut missed = Vec::new();
+                        for &slot in part {
+                            let hits = if i8_graph {
+                                index.get(slot, &mut codes).map_err(usearch_error)?;
+                                index.search(&codes, STRANDED_HITS)
+                            } else {
+                                index.get(slot, &mut floats).map_err(usearch_error)?;
+                                index.search(&floats, STRANDED_HITS)
+                            }
+                            .map_err(usearch_error)?;
+                            if !hits.keys.contains(&slot) {
+                                missed.push(slot);
+                            }
+                        }
+                        Ok(missed)
+                    })
+                })
+                .collect();
+            let mut out = Vec::new();
+            for h in handles {
+                out.extend(
+                    h.join()
+                        .map_err(|_| IndexError::Engine("a search thread panicked".into()))??,
+                );
+            }
+            Ok(out)
+        })
+    }
+
+    /// Adds again, on this thread, the nodes a search cannot find
+    /// ([`HnswIndex::stranded_slots`], on `threads` threads), each under a fresh slot with the representation the
     /// graph holds (f32 or codes: nothing is quantised twice); how many it re-added.
     ///
     /// Why: usearch's concurrent `add` can strand a node, stored but never reached
     /// (unum-cloud/USearch#735, open as of 2.26: a node's lock is released between levels, and
     /// a concurrent insert descending onto a node still without level-0 links links to it
     /// alone, an edge the neighbour heuristic later drops). [`HnswIndex::insert_many`] calls
-    /// this after inserting on several threads. Measured (`examples/stranded.rs`): usearch's
-    /// 2-thread builds of 20,000 clustered 16-d vectors left 1-8 nodes their own vector does
-    /// not find (up to 114 with the cores busy, whole neighbourhoods missing: recall@10 of
-    /// `tests/contract.rs` fell to 0.990 in 1 run of 12); after this pass none, as a 1-thread
-    /// build. On 100,000 TD-like vectors the nodes not found after it (162-291) are as many
-    /// as a 1-thread build leaves (270): approximate misses, not stranded nodes.
+    /// this after inserting on several threads. Measured (`examples/stranded.rs`, docs/INDEX.md
+    /// "Session 19"): usearch's 2-thread builds of 20,000 clustered 16-d vectors left 4-79
+    /// nodes their own vector does not find, whole neighbourhoods at times (recall@10 of
+    /// `tests/contract.rs` fell to 0.990 in 1 run of 12); after this none in 8 builds, as
+    /// a 1-thread build. A node added again can be unfindable too (a 1-thread graph has a
+    /// few): those go round again, [`RELINK_ROUNDS`] times at most.
     ///
     /// # Errors
     /// A usearch failure (the node may then be absent: the caller must not serve the graph).
-    pub fn relink_stranded(&mut self) -> Result<usize, IndexError> {
-        let stranded = self.stranded_slots();
-        if stranded.is_empty() {
-            return Ok(0);
+    pub fn relink_stranded(&mut self, threads: usize) -> Result<usize, IndexError>
+    where
+        K: Send + Sync,
+    {
+        let mut stranded = self.stranded_slots(threads)?;
+        let mut relinked = 0;
+        // A node added again on one thread is found at once but for a few (a sound 1-thread
+        // graph of 100,000 TD-like vectors has 18 unfindable nodes): those go round again.
+        for _ in 0..RELINK_ROUNDS {
+            if stranded.is_empty() {
+                break;
+            }
+            relinked += stranded.len();
+            let fresh = self.add_again(&stranded)?;
+            stranded = self.stranded_among(fresh, threads)?;
         }
-        let wanted = self.index.size() + stranded.len();
+        Ok(relinked)
+    }
+
+    /// Adds each node of `slots` again under a fresh slot, on this thread, with what the graph
+    /// holds for it; the fresh slots.
+    fn add_again(&mut self, slots: &[u64]) -> Result<Vec<u64>, IndexError> {
+        let wanted = self.index.size() + slots.len();
         if wanted > self.index.capacity() {
             self.index
                 .reserve_capacity_and_threads(wanted.max(1024), CONTEXTS)
                 .map_err(usearch_error)?;
         }
         let (mut codes, mut floats) = (vec![0i8; self.dim], vec![0.0f32; self.dim]);
-        for &old in &stranded {
+        let mut fresh = Vec::with_capacity(slots.len());
+        for &old in slots {
             let Some(&key) = self.key_of.get(&old) else { continue };
             let held = if self.quantizer.is_some() {
                 self.index.get(old, &mut codes)
@@ -475,8 +529,9 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             .map_err(usearch_error)?;
             self.slot_of.insert(key, slot);
             self.key_of.insert(slot, key);
+            fresh.push(slot);
         }
-        Ok(stranded.len())
+        Ok(fresh)
     }
 
     /// The vector the graph holds for `key`, for an f32 graph (equal to the one inserted);

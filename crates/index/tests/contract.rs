@@ -180,15 +180,16 @@ fn hnsw_recall_on_clustered_vectors() {
 }
 
 /// usearch's concurrent inserts strand nodes (unum-cloud/USearch#735): on these clustered
-/// vectors a 2-thread build left 1-8 of 20,000 that a search for their own vector does not find
-/// in 10 builds of 11. `HnswIndex::insert_many` relinks them, so three 2-thread builds leave
-/// none (at most one, of an approximate miss), f32 and i8 alike.
+/// vectors a 2-thread build left 4-79 of 20,000 that a search for their own vector does not
+/// find (`examples/stranded.rs`), in every build. `HnswIndex::insert_many` adds them again:
+/// over three 2-thread builds (f32 and i8) 0-4 are left in 20 runs with a busy loop on the
+/// cores, 16-18 with the relink call removed.
 #[test]
 fn concurrent_builds_leave_no_node_its_own_vector_cannot_find() {
     let vs = clustered(20_000, 2);
-    let mut not_found = Vec::new();
+    let (mut stranded, mut not_found) = (Vec::new(), Vec::new());
     for params in [i8_params(), f32_params(), i8_params()] {
-        let ix = HnswIndex::build(
+        let mut ix = HnswIndex::build(
             DIM,
             params,
             vs.iter().enumerate().map(|(i, v)| (i as u32, v.as_slice())),
@@ -196,14 +197,15 @@ fn concurrent_builds_leave_no_node_its_own_vector_cannot_find() {
         )
         .unwrap();
         assert_eq!(ix.len(), vs.len());
-        assert_eq!(ix.stranded_slots(), Vec::<u64>::new(), "{:?}", params.scalar);
+        stranded.extend(ix.stranded_slots(2).unwrap().into_iter().map(|s| (params.scalar, s)));
         for (i, v) in vs.iter().enumerate() {
             if !ix.search(v, 4, None, None).unwrap().iter().any(|h| h.key == i as u32) {
                 not_found.push((params.scalar, i));
             }
         }
     }
-    assert!(not_found.len() <= 1, "not found by their own vectors: {not_found:?}");
+    assert!(stranded.len() <= 8, "stranded slots: {stranded:?}");
+    assert!(not_found.len() <= 8, "not found by their own vectors: {not_found:?}");
 }
 
 /// The i8 map: one mean and one scale, so code distances are the true ones times the scale
