@@ -323,7 +323,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         }
         // Several threads only for a batch that is a good part of the graph: inserting on
         // several is followed by a search for every node of the graph
-        // ([`HnswIndex::relink_stranded`], about a quarter of a build's time), which a small
+        // ([`HnswIndex::relink_stranded`], about a third of a build's time), which a small
         // batch would pay for many times over what its threads save.
         let threads = if items.len() * PARALLEL_SHARE < self.len() + items.len() {
             1
@@ -389,8 +389,8 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     /// graph holds, [`STRANDED_HITS`] hits) does not return, at `ef` [`STRANDED_FIRST_EF`]
     /// and then at the graph's `ef` ([`HnswParams::expansion_search`]): the nodes its searches
     /// do not find, searched on `threads` threads. The second look is only for the nodes the
-    /// narrow first one missed (3-5% of TD-like ones). 100,000 TD-like nodes in 1.8-2.3 s on 2
-    /// threads here, about a quarter of their build.
+    /// narrow first one missed (3-5% of TD-like ones). 100,000 TD-like nodes in 2.0-2.7 s on 2
+    /// threads here, about a third of the time usearch takes to build their graph.
     ///
     /// # Errors
     /// A usearch failure.
@@ -461,8 +461,9 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     }
 
     /// Adds again, on this thread, the nodes a search cannot find
-    /// ([`HnswIndex::stranded_slots`], on `threads` threads), each under a fresh slot with the representation the
-    /// graph holds (f32 or codes: nothing is quantised twice); how many it re-added.
+    /// ([`HnswIndex::stranded_slots`], on `threads` threads), each under a fresh slot with the
+    /// representation the graph holds (f32 or codes: nothing is quantised twice); how many it
+    /// re-added.
     ///
     /// Why: usearch's concurrent `add` can strand a node, stored but never reached
     /// (unum-cloud/USearch#735, open as of 2.26: a node's lock is released between levels, and
@@ -483,8 +484,9 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     {
         let mut stranded = self.stranded_slots(threads)?;
         let mut relinked = 0;
-        // A node added again on one thread is found at once but for a few (a sound 1-thread
-        // graph of 100,000 TD-like vectors has 18 unfindable nodes): those go round again.
+        // A node added again on one thread is found at once but for a few (a 1-thread graph of
+        // 100,000 TD-like vectors has 270 nodes its searches do not find): those go round
+        // again.
         for _ in 0..RELINK_ROUNDS {
             if stranded.is_empty() {
                 break;
