@@ -37,9 +37,11 @@ use crate::hnsw::{
 };
 
 const MAGIC: &[u8; 8] = b"TDSHNSW\0";
-/// 2: the scalar type and an i8 graph's map after the parameters (1 had f32 graphs only; such
-/// a file is a [`PersistError::Mismatch`]: rebuilt once).
-const FORMAT: u32 = 2;
+/// 2: the scalar type and an i8 graph's map after the parameters (1 had f32 graphs only).
+/// 3: the same layout, from builds that add again the nodes concurrent inserts strand
+/// ([`HnswIndex::relink_stranded`]); a graph of format 2 may hold such nodes. An older file is
+/// a [`PersistError::Mismatch`]: rebuilt once.
+const FORMAT: u32 = 3;
 
 /// Why a saved graph was not saved or cannot be used. Every variant of a load means "build
 /// the graph again"; none is a panic.
