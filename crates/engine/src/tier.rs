@@ -422,7 +422,15 @@ pub(crate) fn obtain_graph(
             }
         }
     }
+    let start = Instant::now();
     let graph = HnswIndex::build(snapshot.dim(), opts.params, snapshot.iter(), opts.build_threads)?;
+    tracing::info!(
+        vectors = graph.len(),
+        threads = opts.build_threads,
+        relinked = graph.relinked(),
+        secs = start.elapsed().as_secs_f64(),
+        "approximate index built (relinked: nodes concurrent inserts had stranded, added again)"
+    );
     let saved = file.is_some_and(|f| f.save(&graph));
     let unsaved = if saved { 0 } else { graph.len() };
     Ok(Obtained { graph, source: GraphSource::Built, unsaved })

@@ -213,6 +213,8 @@ pub struct HnswIndex<K> {
     pub(crate) slot_of: HashMap<K, u64>,
     pub(crate) key_of: HashMap<u64, K>,
     pub(crate) next_slot: u64,
+    /// Nodes [`HnswIndex::relink_stranded`] added again since this graph was built or loaded.
+    pub(crate) relinked: usize,
     /// `Some` for an i8 graph.
     pub(crate) quantizer: Option<Quantizer>,
 }
@@ -266,6 +268,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             slot_of: HashMap::new(),
             key_of: HashMap::new(),
             next_slot: 0,
+            relinked: 0,
             quantizer: (params.scalar == GraphScalar::I8).then_some(q),
         })
     }
@@ -492,6 +495,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
                 break;
             }
             relinked += stranded.len();
+            self.relinked += stranded.len();
             let fresh = self.add_again(&stranded)?;
             stranded = self.stranded_among(fresh, threads)?;
         }
@@ -534,6 +538,13 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             fresh.push(slot);
         }
         Ok(fresh)
+    }
+
+    /// Nodes [`HnswIndex::relink_stranded`] added again since this graph was built or loaded
+    /// (a node added again twice counts twice).
+    #[must_use]
+    pub fn relinked(&self) -> usize {
+        self.relinked
     }
 
     /// The vector the graph holds for `key`, for an f32 graph (equal to the one inserted);

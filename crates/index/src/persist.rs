@@ -403,6 +403,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             slot_of,
             key_of,
             next_slot,
+            relinked: 0,
             quantizer,
         })
     }
