@@ -385,9 +385,9 @@ fn a_damaged_or_mismatched_saved_graph_is_rebuilt() {
         wait_for_graph(&engine);
         let r = recall(&engine, &queries);
         eprintln!("damage {i}: rebuilt, recall@10 {r:.4}");
-        // A graph built on two threads while other tests load the CPU varies (0.975 seen once
-        // here, 0.999-1.0 alone); a damaged file served would answer far worse, or crash.
-        assert!(r >= 0.95, "damage {i}: recall@10 {r}");
+        // A damaged file served would answer far worse, or crash. (The bound was 0.95 while
+        // two-thread builds stranded nodes: 0.975 was seen once under load.)
+        assert!(r >= 0.99, "damage {i}: recall@10 {r}");
         let now = graph_files(dir.path());
         assert_ne!(now, files, "damage {i}: the damaged graph was not replaced");
         assert_eq!(now.len(), 2, "{now:?}");
