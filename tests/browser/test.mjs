@@ -765,8 +765,12 @@ test('with API keys configured, writes need the key typed into the page', async 
     await page.click('#submit-button');
     await waitText(page, '#status', 'is ready', READY_TIMEOUT);
     assert.ok(await page.locator('#error').isHidden());
+    // The status says ready before the page has fetched the shape it then shows (the viewer's
+    // id is set with the query's name): wait for that, or the id read below can be null.
+    await waitText(page, '#query-name', 'sphere');
     // An edit sends the key the same way.
     const id = await page.locator('#viewer').getAttribute('data-shape-id');
+    assert.match(id, /^[0-9a-f]{32}$/);
     await rowOf(page, id).locator('button.edit').click();
     await page.fill('#edit-label', 'keyed');
     const sent = page.waitForRequest((r) => r.method() === 'PATCH');
