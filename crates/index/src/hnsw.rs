@@ -158,11 +158,15 @@ pub(crate) const CONTEXTS: usize = 64;
 
 /// `ef` of the search by which [`HnswIndex::stranded_slots`] looks for every node (those it
 /// misses are looked for again at the graph's own `ef`).
-const STRANDED_FIRST_EF: usize = 16;
+/// 8 cost the least here (100,000 TD-like nodes, 2 threads: `ef` 4 2.5-3.4 s with 8-11%
+/// missed at first, 8 2.6-2.7 s with 4-7%, 16 4.1-4.3 s with 2-5%).
+const STRANDED_FIRST_EF: usize = 8;
 
 /// Rounds of [`HnswIndex::relink_stranded`] (the nodes added again and still not found go
 /// round again).
-const RELINK_ROUNDS: usize = 3;
+/// (Measured: of 164 nodes added again, 69 were not found, 45 after a second round, 44
+/// after a third: the rest stay unfindable however often they are added.)
+const RELINK_ROUNDS: usize = 2;
 
 /// Hits of those searches (a few, so exact duplicates listed first do not hide a node).
 const STRANDED_HITS: usize = 4;
@@ -392,8 +396,8 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     /// graph holds, [`STRANDED_HITS`] hits) does not return, at `ef` [`STRANDED_FIRST_EF`]
     /// and then at the graph's `ef` ([`HnswParams::expansion_search`]): the nodes its searches
     /// do not find, searched on `threads` threads. The second look is only for the nodes the
-    /// narrow first one missed (3-5% of TD-like ones). 100,000 TD-like nodes in 2.0-2.7 s on 2
-    /// threads here, about a third of the time usearch takes to build their graph.
+    /// narrow first one missed (4-7% of TD-like ones). 100,000 TD-like nodes in 2.6-2.7 s on
+    /// 2 threads here, about a third of the time usearch takes to build their graph.
     ///
     /// # Errors
     /// A usearch failure.
@@ -475,9 +479,9 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     /// this after inserting on several threads. Measured (`examples/stranded.rs`, docs/INDEX.md
     /// "Session 19"): usearch's 2-thread builds of 20,000 clustered 16-d vectors left 4-79
     /// nodes their own vector does not find, whole neighbourhoods at times (recall@10 of
-    /// `tests/contract.rs` fell to 0.990 in 1 run of 12); after this none in 8 builds, as
-    /// a 1-thread build. A node added again can be unfindable too (a 1-thread graph has a
-    /// few): those go round again, [`RELINK_ROUNDS`] times at most.
+    /// `tests/contract.rs` fell to 0.990 in 1 run of 12); after this 0-1 in 8 builds. A
+    /// node added again can be unfindable too (a 1-thread graph has a few): those go round
+    /// again, [`RELINK_ROUNDS`] times at most.
     ///
     /// # Errors
     /// A usearch failure (the node may then be absent: the caller must not serve the graph).

@@ -182,7 +182,7 @@ fn hnsw_recall_on_clustered_vectors() {
 /// usearch's concurrent inserts strand nodes (unum-cloud/USearch#735): on these clustered
 /// vectors a 2-thread build left 4-79 of 20,000 that a search for their own vector does not
 /// find (`examples/stranded.rs`), in every build. `HnswIndex::insert_many` adds them again:
-/// over three 2-thread builds (f32 and i8) 0-4 are left in 20 runs with a busy loop on the
+/// over three 2-thread builds (f32 and i8) 0-1 are left in 12 runs with a busy loop on the
 /// cores, 16-18 with the relink call removed.
 #[test]
 fn concurrent_builds_leave_no_node_its_own_vector_cannot_find() {
