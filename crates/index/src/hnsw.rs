@@ -361,23 +361,9 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         }
         self.next_slot += items.len() as u64;
         let (index, quantizer) = (&self.index, self.quantizer.as_ref());
-        let chunk = items.len().div_ceil(threads).max(1);
-        std::thread::scope(|s| -> Result<(), IndexError> {
-            let handles: Vec<_> = items
-                .chunks(chunk)
-                .enumerate()
-                .map(|(c, part)| {
-                    s.spawn(move || -> Result<(), IndexError> {
-                        for (i, (_, v)) in part.iter().enumerate() {
-                            add(index, quantizer, first + (c * chunk + i) as u64, v)?;
-                        }
-                        Ok(())
-                    })
-                })
-                .collect();
-            for h in handles {
-                h.join()
-                    .map_err(|_| IndexError::Engine("an insertion thread panicked".into()))??;
+        on_threads(items, threads, |offset, part| {
+            for (i, (_, v)) in part.iter().enumerate() {
+                add(index, quantizer, first + (offset + i) as u64, v)?;
             }
             Ok(())
         })?;
@@ -386,7 +372,7 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
                 tracing_free_warn(&e.to_string());
             }
         }
-        if items.len() > chunk {
+        if threads > 1 && items.len() > 1 {
             self.relink_stranded(threads)?;
         }
         Ok(())
@@ -430,41 +416,26 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     /// Those of `slots` a search for the vector the graph holds for them does not return, on
     /// `threads` threads at the graph's current `ef`.
     fn not_found(&self, slots: &[u64], threads: usize) -> Result<Vec<u64>, IndexError> {
-        let chunk = slots.len().div_ceil(threads.clamp(1, CONTEXTS)).max(1);
         let (index, dim, i8_graph) = (&self.index, self.dim, self.quantizer.is_some());
-        std::thread::scope(|s| {
-            let handles: Vec<_> = slots
-                .chunks(chunk)
-                .map(|part| {
-                    s.spawn(move || -> Result<Vec<u64>, IndexError> {
-                        let (mut codes, mut floats) = (vec![0i8; dim], vec![0.0f32; dim]);
-                        let mut missed = Vec::new();
-                        for &slot in part {
-                            let hits = if i8_graph {
-                                index.get(slot, &mut codes).map_err(usearch_error)?;
-                                index.search(&codes, STRANDED_HITS)
-                            } else {
-                                index.get(slot, &mut floats).map_err(usearch_error)?;
-                                index.search(&floats, STRANDED_HITS)
-                            }
-                            .map_err(usearch_error)?;
-                            if !hits.keys.contains(&slot) {
-                                missed.push(slot);
-                            }
-                        }
-                        Ok(missed)
-                    })
-                })
-                .collect();
-            let mut out = Vec::new();
-            for h in handles {
-                out.extend(
-                    h.join()
-                        .map_err(|_| IndexError::Engine("a search thread panicked".into()))??,
-                );
+        let missed = on_threads(slots, threads, |_, part| {
+            let (mut codes, mut floats) = (vec![0i8; dim], vec![0.0f32; dim]);
+            let mut missed = Vec::new();
+            for &slot in part {
+                let hits = if i8_graph {
+                    index.get(slot, &mut codes).map_err(usearch_error)?;
+                    index.search(&codes, STRANDED_HITS)
+                } else {
+                    index.get(slot, &mut floats).map_err(usearch_error)?;
+                    index.search(&floats, STRANDED_HITS)
+                }
+                .map_err(usearch_error)?;
+                if !hits.keys.contains(&slot) {
+                    missed.push(slot);
+                }
             }
-            Ok(out)
-        })
+            Ok(missed)
+        })?;
+        Ok(missed.into_iter().flatten().collect())
     }
 
     /// Adds again, on this thread, the nodes a search cannot find
@@ -741,6 +712,29 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
 }
 
 /// Adds `v` under `slot`, as f32 or as the codes of `quantizer`.
+/// `f(offset, part)` for `items` cut into `threads` runs (`offset`: where `part` starts), each
+/// on a scoped thread of its own; the results in order. A thread that panics is an
+/// [`IndexError::Engine`].
+fn on_threads<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    f: impl Fn(usize, &[T]) -> Result<R, IndexError> + Sync,
+) -> Result<Vec<R>, IndexError> {
+    let chunk = items.len().div_ceil(threads.clamp(1, CONTEXTS)).max(1);
+    std::thread::scope(|s| {
+        let f = &f;
+        let handles: Vec<_> = items
+            .chunks(chunk)
+            .enumerate()
+            .map(|(c, part)| s.spawn(move || f(c * chunk, part)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().map_err(|_| IndexError::Engine("an index thread panicked".into()))?)
+            .collect()
+    })
+}
+
 fn add(
     index: &Index,
     quantizer: Option<&Quantizer>,
