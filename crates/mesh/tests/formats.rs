@@ -147,6 +147,30 @@ fn obj_corner_forms_negative_indices_and_several_objects() {
 }
 
 #[test]
+fn obj_statements_continue_after_a_backslash() {
+    // A face split over three lines (CRLF endings, spaces after the backslash), a vertex over
+    // two, and a comment whose last character is a backslash, which continues nothing.
+    let text = "v 0 0 0\r\nv 1 0 \\\r\n0\r\nv 1 1 0\r\nv 0 1 0\r\n# a comment \\\r\n\
+                f 1 \\  \r\n 2 3\\\r\n 4\r\n";
+    assert_eq!(mesh(text.as_bytes(), None), quad());
+    // An error in a continued statement names the line the statement starts on.
+    let text = "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 \\\n2 9\n";
+    let e = read_mesh(text.as_bytes(), None, &Limits::default()).unwrap_err();
+    assert_eq!(e.kind(), MeshErrorKind::IndexOutOfRange);
+    assert!(e.to_string().contains("line 4"), "{e}");
+    // A backslash on the last line continues into nothing: the statement ends there.
+    let text = "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3 \\";
+    assert_eq!(mesh(text.as_bytes(), None).n_faces(), 1);
+    // One statement continued over 200,000 lines is one statement (the reader appends each
+    // line in place; copying the statement at every line would move about 6 x 10^10 bytes).
+    let mut text = String::from("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3");
+    text.push_str(&" \\\n".repeat(200_000));
+    text.push_str(" 1 2 3\n");
+    let m = mesh(text.as_bytes(), None);
+    assert_eq!(m.n_faces(), 1, "the repeated corners make degenerate triangles, dropped");
+}
+
+#[test]
 fn binary_stl_whose_header_starts_with_solid() {
     let s = primitives::geodesic_sphere(3);
     let mut stl = tdsearch_mesh::write_stl(&s);

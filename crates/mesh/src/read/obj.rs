@@ -1,6 +1,10 @@
 //! OBJ reader: `v x y z [w | r g b]` and `f` with `v`, `v/vt`, `v//vn` or `v/vt/vn` corners,
 //! negative (relative) indices, polygons; every other statement (`vt`, `vn`, `o`, `g`, `s`,
 //! `usemtl`, `l`, ...) is ignored, so several objects or groups in one file become one mesh.
+//! A statement continues on the next line when its line ends in `\` (the format's line
+//! continuation, which long `f` statements of some exporters use); errors name its first line.
+
+use std::borrow::Cow;
 
 use super::text::{
     check_finite, incomplete_kind, last_line, lines, parse_f64, parse_i64, show, strip_comment,
@@ -18,8 +22,8 @@ pub(crate) fn read(bytes: &[u8], limits: &Limits) -> Result<RawMesh, MeshError> 
     let mut corners: Vec<u32> = Vec::new();
     let mut n_faces = 0usize;
     let last = last_line(bytes);
-    for (n, line) in lines(bytes) {
-        let mut t = tokens(strip_comment(line));
+    for (n, line) in statements(bytes) {
+        let mut t = tokens(&line);
         match t.next() {
             Some(b"v") => {
                 if raw.positions.len() >= limits.vertex_cap() {
@@ -120,4 +124,29 @@ pub(crate) fn read(bytes: &[u8], limits: &Limits) -> Result<RawMesh, MeshError> 
         }
     }
     Ok(raw)
+}
+
+/// The statements of an OBJ file with the number of the line each starts on, comments
+/// removed: a line whose content (before any `#`) ends in `\` is joined, with a space, to
+/// the next one. Borrowed from `bytes` unless a continuation joined lines.
+fn statements(bytes: &[u8]) -> impl Iterator<Item = (usize, Cow<'_, [u8]>)> {
+    let mut physical = lines(bytes);
+    std::iter::from_fn(move || {
+        let (n, first) = physical.next()?;
+        let mut statement = Cow::Borrowed(strip_comment(first));
+        loop {
+            let end = statement.trim_ascii_end().len();
+            if !statement[..end].ends_with(b"\\") {
+                break;
+            }
+            // Appended in place (copied once, when the first continuation is found), so a
+            // statement continued over many lines costs linear time.
+            let joined = statement.to_mut();
+            joined.truncate(end - 1);
+            let Some((_, next)) = physical.next() else { break };
+            joined.push(b' ');
+            joined.extend_from_slice(strip_comment(next));
+        }
+        Some((n, statement))
+    })
 }
