@@ -16,8 +16,8 @@ use tdsearch_queue::{
     Retried, SledQueue, Submitted,
 };
 use tdsearch_store::{
-    now_ms, CollectionRecord, ShapeEdit, ShapeId, ShapeRecord, ShapeStatus, Store, StoreError,
-    StoredDescriptor, DEFAULT_COLLECTION,
+    now_ms, CollectionRecord, DbSeal, ShapeEdit, ShapeId, ShapeRecord, ShapeStatus, Store,
+    StoreError, StoredDescriptor, DEFAULT_COLLECTION,
 };
 
 use crate::coalesce::{Coalescer, Query};
@@ -28,6 +28,7 @@ use crate::prepare::{read_canonical, PreparedMesh};
 use crate::replica::FeedRole;
 use crate::tier::{obtain_graph, AnnOptions, GraphFile, GraphSource, SearchPath, Tier};
 use crate::wake::Wake;
+use crate::warm;
 
 /// What [`Engine::open`] needs: where the data lives, which descriptor is computed, and the
 /// mesh limits.
@@ -274,7 +275,7 @@ struct Indexes {
     /// The number of shapes of each collection with any.
     counts: HashMap<Arc<str>, usize>,
     /// Name and label of every stored shape (loaded at open, kept by ingest and delete).
-    meta: HashMap<ShapeId, HitMeta>,
+    meta: HashMap<ShapeId, HitMeta, foldhash::fast::RandomState>,
     /// The tag of each label ever seen ([`HitMeta::tag`]; from 1, never reused).
     label_tags: HashMap<String, u32>,
     /// One shared string per descriptor id of the shapes' records ([`HitMeta::descriptor`]).
@@ -396,6 +397,13 @@ struct EngineInner {
     /// Serialises [`Engine::edit`]s, so the in-memory names and labels follow the store's
     /// order of edits.
     edits: Mutex<()>,
+    /// Held (shared) by every write a caller asks for ([`Engine::ingest`], [`Engine::edit`],
+    /// [`Engine::delete`], ...: their store write and the in-memory change after it), and
+    /// exclusively by [`Engine::save_warm_start`], so the copy of the in-memory state it
+    /// writes is the store's (no write half done).
+    mutations: RwLock<()>,
+    /// Whether this open read the warm-start file instead of the store's records.
+    warm_started: bool,
     running: Mutex<HashSet<ShapeId>>,
     wake: Wake,
     completions: tokio::sync::Notify,
@@ -489,6 +497,52 @@ fn preload(store: &Store, wanted: &BTreeSet<String>) -> Result<Preloaded, Engine
     })
 }
 
+/// What [`preload`] would read, from the warm-start file of the last clean shutdown when
+/// `seal` (the database's files before this open) is the one it was written with
+/// ([`crate::warm`]); `None` (the reason logged) otherwise. The file is removed either way.
+fn warm_preload(
+    data_dir: &Path,
+    seal: Option<&DbSeal>,
+    wanted: &BTreeSet<String>,
+) -> Option<Preloaded> {
+    let start = Instant::now();
+    let w = match warm::take(data_dir, seal, wanted) {
+        Ok(Some(w)) => w,
+        Ok(None) => return None,
+        Err(why) => {
+            tracing::info!(%why, "warm-start file not used: reading the store");
+            return None;
+        }
+    };
+    let strings: Vec<Arc<str>> = w.strings.iter().map(|s| Arc::from(s.as_str())).collect();
+    let mut ix = Indexes::default();
+    ix.meta.reserve(w.shapes.len());
+    for s in w.shapes {
+        let (Some(collection), Some(descriptor)) =
+            (strings.get(s.collection as usize), strings.get(s.descriptor as usize))
+        else {
+            tracing::warn!("warm-start file not used: a string index out of range");
+            return None;
+        };
+        let meta = HitMeta {
+            collection: Arc::clone(collection),
+            name: s.name,
+            label: s.label,
+            metadata: s.metadata.filter(|m| !m.is_empty()).map(Box::new),
+            tag: 0,
+            descriptor: Arc::clone(descriptor),
+        };
+        ix.set_meta(s.id, meta);
+    }
+    tracing::info!(
+        shapes = ix.meta.len(),
+        vectors = w.vectors.values().map(FlatIndex::len).sum::<usize>(),
+        secs = start.elapsed().as_secs_f64(),
+        "warm start: shapes and vectors read from the last shutdown's file"
+    );
+    Some(Preloaded { indexes: ix, vectors: w.vectors, stored: w.known })
+}
+
 /// What [`preload`] read.
 struct Preloaded {
     /// Every shape's [`HitMeta`], set.
@@ -518,6 +572,9 @@ impl Engine {
     /// the configured descriptor.
     pub fn open(opts: &EngineOptions) -> Result<Self, EngineError> {
         let opening = Instant::now();
+        // The database's files before it opens (opening may write): a warm-start file sealed
+        // with the same is a copy of this store ([`crate::warm`]).
+        let seal = DbSeal::current(&opts.data_dir).ok();
         let store = open_store(&opts.data_dir)?;
         tracing::info!(secs = opening.elapsed().as_secs_f64(), "store opened");
         let queue: Box<dyn JobQueue> = match &opts.queue {
@@ -586,8 +643,17 @@ impl Engine {
             .chain([spec_id.clone()])
             .collect();
         let start = Instant::now();
-        let Preloaded { mut indexes, vectors: mut rows, stored: mut known } =
-            preload(&store, &wanted)?;
+        // A warm start is a copy of the store as the last clean shutdown left it: not when
+        // this open has deleted shapes since (the orphans above).
+        let warm = if orphans.is_empty() { seal.as_ref() } else { None };
+        let (preloaded, warm_started) = match warm_preload(&opts.data_dir, warm, &wanted) {
+            Some(p) => {
+                store.assume_shape_count(p.indexes.meta.len());
+                (p, true)
+            }
+            None => (preload(&store, &wanted)?, false),
+        };
+        let Preloaded { mut indexes, vectors: mut rows, stored: mut known } = preloaded;
         known.extend(wanted.iter().cloned());
         indexes.known = known;
         indexes.collections = collections;
@@ -608,6 +674,8 @@ impl Engine {
                     n => n,
                 }),
                 edits: Mutex::new(()),
+                mutations: RwLock::new(()),
+                warm_started,
                 running: Mutex::new(HashSet::new()),
                 wake: Wake::default(),
                 completions: tokio::sync::Notify::new(),
@@ -633,6 +701,12 @@ impl Engine {
             "index loaded"
         );
         Ok(engine)
+    }
+
+    /// Whether this engine's open read the names, labels and vectors from the warm-start file
+    /// of the last clean shutdown ([`Engine::save_warm_start`]) instead of the store's records.
+    pub fn warm_started(&self) -> bool {
+        self.inner.warm_started
     }
 
     /// The store.
@@ -896,6 +970,59 @@ impl Engine {
         saved
     }
 
+    /// Writes the warm start ([`crate::warm`]): the in-memory names, labels, metadata and
+    /// vectors, sealed with the store's files after a flush, so the next start reads them
+    /// from one file instead of from every record, if nothing writes to the store before it.
+    /// Call it last at shutdown, from a blocking thread, once the workers have stopped: it
+    /// waits for the writes in progress and holds new ones until it is done. Returns the
+    /// bytes written, or 0 (logged) when the in-memory state and the store disagree on the
+    /// number of shapes, which would mean a write was half done.
+    ///
+    /// # Errors
+    /// The store's flush, or the file (a failure leaves no file: the next start reads the
+    /// store).
+    pub fn save_warm_start(&self) -> Result<u64, EngineError> {
+        let _exclusive = self.inner.mutations.write().unwrap_or_else(|p| p.into_inner());
+        let g = self.read_indexes();
+        let store = self.store();
+        let count = store.shape_count().map_err(|e| EngineError::store("counting shapes", e))?;
+        if count != g.meta.len() {
+            tracing::warn!(
+                store = count,
+                memory = g.meta.len(),
+                "the store and the in-memory shapes differ: no warm start written"
+            );
+            return Ok(0);
+        }
+        let seal = store.seal().map_err(|e| EngineError::store("sealing the store", e))?;
+        let file_err = |e: std::io::Error| {
+            EngineError::Config(format!("cannot write the warm-start file: {e}"))
+        };
+        let write = || -> std::io::Result<u64> {
+            let mut w = warm::Writer::create(store.dir(), &seal, &g.known, g.meta.len())?;
+            for (id, m) in &g.meta {
+                w.shape(&warm::ShapeOut {
+                    id: *id,
+                    collection: &m.collection,
+                    descriptor: &m.descriptor,
+                    name: m.name.as_deref(),
+                    label: m.label.as_deref(),
+                    metadata: m.metadata.as_deref(),
+                })?;
+            }
+            for (did, tiers) in &g.loaded {
+                let rows = tiers.values().map(|t| t.exact.len()).sum();
+                let dim = tiers.values().next().map_or(tdsearch_descriptor::DIM, |t| t.exact.dim());
+                w.vectors(did, dim, rows, tiers.values().flat_map(|t| t.exact.iter()))?;
+            }
+            w.finish()
+        };
+        write().map_err(|e| {
+            let _ = std::fs::remove_file(store.dir().join(format!("{}.tmp", warm::FILE)));
+            file_err(e)
+        })
+    }
+
     /// Whether the default collection's index of `descriptor_id` has an approximate index
     /// answering queries now.
     pub fn has_approximate_index(&self, descriptor_id: &str) -> bool {
@@ -917,7 +1044,7 @@ impl Engine {
         prepared: &PreparedMesh,
         meta: UploadMeta,
     ) -> Result<Ingested, EngineError> {
-        self.writable()?;
+        let _writing = self.writable()?;
         let store = &self.inner.store;
         let collection = meta.collection.clone().unwrap_or_else(|| DEFAULT_COLLECTION.to_owned());
         let descriptor_id = self.collection_descriptor(&collection)?;
@@ -1384,7 +1511,7 @@ impl Engine {
     /// [`EngineError::NotFound`] for an unknown shape; a store error (an over-long name or
     /// label is [`tdsearch_store::StoreError::Invalid`]).
     pub fn edit(&self, id: ShapeId, edit: &ShapeEdit) -> Result<ShapeRecord, EngineError> {
-        self.writable()?;
+        let _writing = self.writable()?;
         let _serial = self.inner.edits.lock().unwrap_or_else(|e| e.into_inner());
         let rec = self
             .inner
@@ -1408,7 +1535,7 @@ impl Engine {
     /// [`EngineError::NotFound`] for an unknown job, [`EngineError::Conflict`] for one a worker
     /// is computing or that has finished.
     pub fn cancel_job(&self, job: JobId) -> Result<JobRecord, EngineError> {
-        self.writable()?;
+        let _writing = self.writable()?;
         let outcome = match self.inner.queue.cancel(job, "cancelled by a client") {
             Err(tdsearch_queue::QueueError::UnknownJob(_)) => {
                 return Err(EngineError::NotFound(format!("no job `{job}`")))
@@ -1448,7 +1575,7 @@ impl Engine {
     /// [`EngineError::NotFound`] for an unknown shape, [`EngineError::Conflict`] for one that
     /// has not failed.
     pub fn retry(&self, id: ShapeId) -> Result<JobId, EngineError> {
-        self.writable()?;
+        let _writing = self.writable()?;
         match self.inner.queue.retry(id).map_err(|e| EngineError::queue("retrying the shape", e))? {
             None => Err(EngineError::NotFound(format!("no shape `{id}`"))),
             Some(Retried::Queued(job)) => {
@@ -1472,7 +1599,7 @@ impl Engine {
     /// `/similar` answers not-ready); searches see each shape as its job completes. The
     /// caller flushes.
     pub fn reindex(&self) -> Result<usize, EngineError> {
-        self.writable()?;
+        let _writing = self.writable()?;
         let queued = self
             .inner
             .queue
@@ -1489,7 +1616,7 @@ impl Engine {
 
     /// Deletes a shape from the store and every index; false when it did not exist.
     pub fn delete(&self, id: ShapeId) -> Result<bool, EngineError> {
-        self.writable()?;
+        let _writing = self.writable()?;
         self.delete_here(id)
     }
 
@@ -1541,7 +1668,7 @@ impl Engine {
         name: &str,
         descriptor: &str,
     ) -> Result<CollectionInfo, EngineError> {
-        self.writable()?;
+        let _writing = self.writable()?;
         if let Some(why) = tdsearch_store::invalid_collection_name(name) {
             return Err(EngineError::InvalidParameter(why));
         }
@@ -1611,7 +1738,7 @@ impl Engine {
     /// [`EngineError::NotFound`] for an unknown collection, [`EngineError::Conflict`] for the
     /// default one (which always exists).
     pub fn delete_collection(&self, name: &str) -> Result<usize, EngineError> {
-        self.writable()?;
+        let _writing = self.writable()?;
         self.delete_collection_here(name)
     }
 
@@ -1646,14 +1773,16 @@ impl Engine {
     }
 
     /// [`EngineError::ReadOnly`] on a read replica: its shapes are the primary's.
-    fn writable(&self) -> Result<(), EngineError> {
+    /// Refuses a write on a read replica; otherwise the write's share of
+    /// [`EngineInner::mutations`], held until the write (store and memory) is done.
+    fn writable(&self) -> Result<std::sync::RwLockReadGuard<'_, ()>, EngineError> {
         if self.is_replica() {
             return Err(EngineError::ReadOnly(
                 "this is a read replica: its shapes come from the primary, which takes every write"
                     .to_owned(),
             ));
         }
-        Ok(())
+        Ok(self.inner.mutations.read().unwrap_or_else(|p| p.into_inner()))
     }
 
     /// Whether this engine publishes a feed or follows one.

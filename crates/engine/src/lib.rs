@@ -40,6 +40,7 @@ mod prepare;
 mod replica;
 pub mod tier;
 mod wake;
+mod warm;
 mod worker;
 
 pub use crate::{

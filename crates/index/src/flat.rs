@@ -152,7 +152,7 @@ pub struct FlatIndex<K> {
     data: Vec<f32>,
     keys: Vec<K>,
     tags: Vec<u32>,
-    rows: HashMap<K, usize>,
+    rows: HashMap<K, usize, foldhash::fast::RandomState>,
     tag_rows: TagRows,
 }
 
@@ -297,7 +297,7 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
             data: Vec::new(),
             keys: Vec::new(),
             tags: Vec::new(),
-            rows: HashMap::new(),
+            rows: HashMap::default(),
             tag_rows: TagRows::default(),
         }
     }
@@ -310,7 +310,7 @@ impl<K: Copy + Eq + Hash + Ord> FlatIndex<K> {
             data: Vec::with_capacity(n.saturating_mul(dim)),
             keys: Vec::with_capacity(n),
             tags: Vec::with_capacity(n),
-            rows: HashMap::with_capacity(n),
+            rows: HashMap::with_capacity_and_hasher(n, Default::default()),
             tag_rows: TagRows { lists: HashMap::new(), pos: Vec::with_capacity(n) },
         }
     }

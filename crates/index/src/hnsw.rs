@@ -31,6 +31,9 @@ use usearch::{Index, IndexOptions, MetricKind, ScalarKind};
 
 use crate::flat::{check, FlatIndex, IndexError, Neighbor};
 
+/// The hasher of the key maps (keys are shape ids and slots: keyed and fast, not SipHash).
+type Fast = foldhash::fast::RandomState;
+
 /// How the graph stores its vectors.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum GraphScalar {
@@ -214,8 +217,8 @@ pub struct HnswIndex<K> {
     pub(crate) params: HnswParams,
     pub(crate) index: Index,
     pub(crate) contexts: Contexts,
-    pub(crate) slot_of: HashMap<K, u64>,
-    pub(crate) key_of: HashMap<u64, K>,
+    pub(crate) slot_of: HashMap<K, u64, Fast>,
+    pub(crate) key_of: HashMap<u64, K, Fast>,
     pub(crate) next_slot: u64,
     /// Nodes [`HnswIndex::relink_stranded`] added again since this graph was built or loaded.
     pub(crate) relinked: usize,
@@ -269,8 +272,8 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
             params,
             index,
             contexts: Contexts::new(CONTEXTS),
-            slot_of: HashMap::new(),
-            key_of: HashMap::new(),
+            slot_of: HashMap::default(),
+            key_of: HashMap::default(),
             next_slot: 0,
             relinked: 0,
             quantizer: (params.scalar == GraphScalar::I8).then_some(q),

@@ -328,8 +328,8 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
         if r.b.len() != count.saturating_mul(24) {
             return Err(PersistError::Corrupt("manifest length disagrees with its count".into()));
         }
-        let mut slot_of = HashMap::with_capacity(count);
-        let mut key_of = HashMap::with_capacity(count);
+        let mut slot_of = HashMap::with_capacity_and_hasher(count, Default::default());
+        let mut key_of = HashMap::with_capacity_and_hasher(count, Default::default());
         for _ in 0..count {
             let slot = r.u64()?;
             let key = decode(r.u128()?);

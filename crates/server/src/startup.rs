@@ -108,6 +108,23 @@ impl Application {
             tracing::info!(graphs = saved, "approximate indexes saved");
         }
         engine.store().flush_async().await.map_err(|e| anyhow::anyhow!("final flush: {e}"))?;
+        // Last: the in-memory names, labels and vectors, for the next start to read instead of
+        // every record. Not when a job outlived the grace period: its worker may still write.
+        if finished {
+            let warming = engine.clone();
+            let start = std::time::Instant::now();
+            match tokio::task::spawn_blocking(move || warming.save_warm_start()).await? {
+                Ok(0) => {}
+                Ok(bytes) => tracing::info!(
+                    mb = bytes as f64 / 1e6,
+                    secs = start.elapsed().as_secs_f64(),
+                    "warm-start file written"
+                ),
+                Err(e) => {
+                    tracing::warn!(error = %e, "no warm-start file: the next start reads the store")
+                }
+            }
+        }
         tracing::info!("store flushed; bye");
         served.map_err(Into::into)
     }

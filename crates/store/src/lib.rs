@@ -62,6 +62,7 @@ mod ids;
 mod jobs;
 mod records;
 mod replication;
+mod seal;
 mod snapshot;
 mod store;
 mod upgrade;
@@ -77,6 +78,7 @@ pub use crate::{
         ShapeSummary, StoredDescriptor, Submitted, DEFAULT_COLLECTION, MAX_COLLECTION_NAME_BYTES,
     },
     replication::{decode_collection_state, encode_collection_state, Changed, ShapeState},
+    seal::DbSeal,
     snapshot::SnapshotInfo,
     store::{now_ms, Store, LOCK_PATIENCE},
     upgrade::SCHEMA_VERSION,

@@ -696,3 +696,28 @@ fn start_up_reads_count_summarise_and_scan_in_one_pass() {
         new.into_iter().map(|(id, v)| ("td-new".to_owned(), id, v)).collect::<Vec<_>>()
     );
 }
+
+#[test]
+fn a_seal_holds_until_the_next_write_from_any_store() {
+    use tdsearch_store::{DbSeal, ShapeEdit};
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let (id, _) = enqueue(&store, 1, Some("a"));
+    let sealed = store.seal().unwrap();
+    // Nothing written: sled's background flushes, and a while later, change nothing.
+    std::thread::sleep(std::time::Duration::from_millis(1200));
+    assert_eq!(DbSeal::current(dir.path()).unwrap(), sealed);
+    drop(store);
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert_eq!(DbSeal::current(dir.path()).unwrap(), sealed, "closing writes nothing");
+    let bytes = sealed.to_bytes();
+    assert_eq!(DbSeal::from_bytes(&bytes), Some((sealed.clone(), bytes.len())));
+    assert!(DbSeal::from_bytes(&[9, 9, 9, 9, 0]).is_none(), "a count beyond the bytes");
+    // Reopened (the caller checks the seal before opening) and written: the seal breaks.
+    let store = Store::open(dir.path()).unwrap();
+    assert!(store.shape(id).unwrap().is_some());
+    let edit = ShapeEdit { label: Some(Some("b".into())), ..ShapeEdit::default() };
+    store.edit_shape(id, &edit).unwrap();
+    store.flush().unwrap();
+    assert_ne!(DbSeal::current(dir.path()).unwrap(), sealed, "a write after the seal shows");
+}
