@@ -1194,3 +1194,77 @@ fn approximate_index_over_http() {
         assert!(!hit_ids(&search(q)).contains(&nearest));
     }
 }
+
+/// What a client sees of a store: every shape's record, neighbours and label-filtered
+/// neighbours.
+fn visible(c: &reqwest::blocking::Client, base: &str, ids: &[String]) -> Vec<Value> {
+    ids.iter()
+        .flat_map(|id| {
+            [
+                format!("/v1/shapes/{id}"),
+                format!("/v1/shapes/{id}/similar?k=10"),
+                format!("/v1/shapes/{id}/similar?k=10&label=even"),
+            ]
+        })
+        .map(|path| get_json(c, &format!("{base}{path}")))
+        .map(|(s, mut v)| {
+            // How long the computation took differs when it ran again after a crash.
+            if let Some(d) = v.get_mut("descriptor").and_then(Value::as_object_mut) {
+                d.remove("compute_ms");
+            }
+            json!({ "status": s, "body": v })
+        })
+        .collect()
+}
+
+fn warm_start_gauge(c: &reqwest::blocking::Client, base: &str) -> String {
+    let text = c.get(format!("{base}/metrics")).send().unwrap().text().unwrap();
+    text.lines().find(|l| l.starts_with("tdsearch_warm_start ")).unwrap_or("").to_owned()
+}
+
+/// A graceful stop writes the warm-start file; the next start reads it instead of the
+/// records (`tdsearch_warm_start 1`), removes it and answers exactly as before. A SIGKILL
+/// leaves none: the start after it reads the store and keeps what was uploaded meanwhile.
+#[test]
+fn a_graceful_restart_reads_the_warm_start_file_and_answers_the_same() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = client();
+    let warm_file = dir.path().join("warm-start");
+    let server = ChildServer::spawn(dir.path(), &[]);
+    let mut ids = Vec::new();
+    for (i, (name, mesh)) in mesh_family(6).into_iter().enumerate() {
+        let label = if i % 2 == 0 { "even" } else { "odd" };
+        let q = format!("?name={name}&label={label}");
+        let (s, v) = upload(&c, &server.base, &q, "application/octet-stream", to_off(&mesh));
+        assert_eq!(s, 202, "{v}");
+        ids.push(id_of(&v));
+    }
+    for id in &ids {
+        assert_eq!(wait_done(&c, &server.base, id, WAIT)["status"], "ready");
+    }
+    assert_eq!(warm_start_gauge(&c, &server.base), "tdsearch_warm_start 0");
+    let before = visible(&c, &server.base, &ids);
+    assert!(server.terminate(Duration::from_secs(30)).is_some_and(|s| s.success()));
+    assert!(warm_file.exists(), "a graceful stop writes the warm-start file");
+
+    let server = ChildServer::spawn(dir.path(), &[]);
+    assert!(!warm_file.exists(), "the start took it");
+    assert_eq!(warm_start_gauge(&c, &server.base), "tdsearch_warm_start 1");
+    assert_eq!(visible(&c, &server.base, &ids), before);
+    // A write, then a crash: no file, and the next start reads the store.
+    let (_, mesh) = mesh_family(7).pop().unwrap();
+    let (s, v) = upload(&c, &server.base, "?label=even", "application/octet-stream", to_off(&mesh));
+    assert_eq!(s, 202, "{v}");
+    let new = id_of(&v);
+    assert_eq!(wait_done(&c, &server.base, &new, WAIT)["status"], "ready");
+    ids.push(new.clone());
+    let after = visible(&c, &server.base, &ids);
+    server.kill9();
+    assert!(!warm_file.exists());
+    let server = ChildServer::spawn(dir.path(), &[]);
+    assert_eq!(warm_start_gauge(&c, &server.base), "tdsearch_warm_start 0");
+    // (A completion the kill caught before its flush runs again: wait for it.)
+    assert_eq!(wait_done(&c, &server.base, &new, WAIT)["status"], "ready");
+    assert_eq!(visible(&c, &server.base, &ids), after);
+    assert!(server.terminate(Duration::from_secs(30)).is_some_and(|s| s.success()));
+}

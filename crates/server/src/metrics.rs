@@ -39,6 +39,10 @@ pub(crate) fn handle() -> PrometheusHandle {
 fn describe() {
     metrics::describe_gauge!("tdsearch_queue_depth", "Pending descriptor jobs");
     metrics::describe_gauge!("tdsearch_index_vectors", "Vectors in the configured index");
+    metrics::describe_gauge!(
+        "tdsearch_warm_start",
+        "1 if this process read its shapes and vectors from the last clean shutdown's warm-start file, 0 if from the store"
+    );
     metrics::describe_histogram!(
         "tdsearch_exact_batch_queries",
         "Searches that shared one exact scan (batches of 2 or more)"

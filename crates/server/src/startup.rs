@@ -51,6 +51,8 @@ impl Application {
         let addr = listener.local_addr()?;
         let shutdown = CancellationToken::new();
         let state = AppState::new(config, engine, shutdown.clone())?;
+        let warm = state.engine().warm_started();
+        metrics::gauge!("tdsearch_warm_start").set(if warm { 1.0 } else { 0.0 });
         Ok(Self { listener, addr, state, pool, shutdown })
     }
 
