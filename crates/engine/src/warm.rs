@@ -115,6 +115,8 @@ pub(crate) struct Writer {
     dir: PathBuf,
     table: HashMap<String, u32>,
     bytes: u64,
+    /// Shapes announced by [`Writer::create`] and not written yet.
+    shapes_left: usize,
 }
 
 impl Writer {
@@ -135,6 +137,7 @@ impl Writer {
             dir: data_dir.to_path_buf(),
             table: HashMap::new(),
             bytes: 0,
+            shapes_left: shapes,
         };
         w.put(MAGIC)?;
         let seal = seal.to_bytes();
@@ -179,6 +182,10 @@ impl Writer {
 
     /// One shape (exactly as many as [`Writer::create`] was told).
     pub(crate) fn shape(&mut self, s: &ShapeOut<'_>) -> io::Result<()> {
+        self.shapes_left = self
+            .shapes_left
+            .checked_sub(1)
+            .ok_or_else(|| io::Error::other("more shapes than announced"))?;
         self.put(&s.id.as_u128().to_le_bytes())?;
         self.put_interned(s.collection)?;
         self.put_interned(s.descriptor)?;
@@ -196,6 +203,9 @@ impl Writer {
         rows: usize,
         vectors: impl Iterator<Item = (ShapeId, &'a [f32])>,
     ) -> io::Result<()> {
+        if self.shapes_left != 0 {
+            return Err(io::Error::other("fewer shapes than announced"));
+        }
         self.put(&[1])?;
         self.put_str(Some(descriptor_id))?;
         self.put(&(dim as u32).to_le_bytes())?;
@@ -223,6 +233,9 @@ impl Writer {
     /// Ends the file with its hash, fsyncs it, renames it into place and fsyncs the
     /// directory. Returns its size.
     pub(crate) fn finish(mut self) -> io::Result<u64> {
+        if self.shapes_left != 0 {
+            return Err(io::Error::other("fewer shapes than announced"));
+        }
         self.put(&[0])?;
         let Hashing { mut file, hasher, .. } =
             self.w.into_inner().map_err(io::IntoInnerError::into_error)?;
@@ -246,6 +259,8 @@ pub(crate) fn take(
     current: Option<&DbSeal>,
     wanted: &BTreeSet<String>,
 ) -> Result<Option<Warm>, Refused> {
+    // What a save interrupted by a crash left.
+    let _ = std::fs::remove_file(data_dir.join(format!("{FILE}.tmp")));
     let p = path(data_dir);
     let file = match File::open(&p) {
         Ok(f) => f,
