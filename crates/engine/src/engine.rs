@@ -995,9 +995,6 @@ impl Engine {
             return Ok(0);
         }
         let seal = store.seal().map_err(|e| EngineError::store("sealing the store", e))?;
-        let file_err = |e: std::io::Error| {
-            EngineError::Config(format!("cannot write the warm-start file: {e}"))
-        };
         let write = || -> std::io::Result<u64> {
             let mut w = warm::Writer::create(store.dir(), &seal, &g.known, g.meta.len())?;
             for (id, m) in &g.meta {
@@ -1018,8 +1015,8 @@ impl Engine {
             w.finish()
         };
         write().map_err(|e| {
-            let _ = std::fs::remove_file(store.dir().join(format!("{}.tmp", warm::FILE)));
-            file_err(e)
+            warm::remove_partial(store.dir());
+            EngineError::Config(format!("cannot write the warm-start file: {e}"))
         })
     }
 

@@ -31,7 +31,7 @@ use tdsearch_index::FlatIndex;
 use tdsearch_store::{DbSeal, Metadata, ShapeId};
 
 /// The file's name in the data directory.
-pub(crate) const FILE: &str = "warm-start";
+const FILE: &str = "warm-start";
 const MAGIC: &[u8; 8] = b"TDSWARM1";
 /// The longest string (name, label, id, metadata JSON) an entry may hold: a larger length
 /// means the file is damaged (the store's own limits are far below).
@@ -74,6 +74,16 @@ pub(crate) struct Warm {
 /// The path of the file in `data_dir`.
 pub(crate) fn path(data_dir: &Path) -> PathBuf {
     data_dir.join(FILE)
+}
+
+/// Where [`Writer`] writes before the file is complete.
+fn tmp_path(data_dir: &Path) -> PathBuf {
+    data_dir.join(format!("{FILE}.tmp"))
+}
+
+/// Removes what a save that failed or was interrupted left.
+pub(crate) fn remove_partial(data_dir: &Path) {
+    let _ = std::fs::remove_file(tmp_path(data_dir));
 }
 
 /// A file that hashes what goes through it: everything written, or what is read before
@@ -128,7 +138,7 @@ impl Writer {
         known: &BTreeSet<String>,
         shapes: usize,
     ) -> io::Result<Writer> {
-        let tmp = data_dir.join(format!("{FILE}.tmp"));
+        let tmp = tmp_path(data_dir);
         let file = File::create(&tmp)?;
         let hashing = Hashing { file, hasher: blake3::Hasher::new(), at: 0, limit: 0 };
         let mut w = Writer {
@@ -260,7 +270,7 @@ pub(crate) fn take(
     wanted: &BTreeSet<String>,
 ) -> Result<Option<Warm>, Refused> {
     // What a save interrupted by a crash left.
-    let _ = std::fs::remove_file(data_dir.join(format!("{FILE}.tmp")));
+    remove_partial(data_dir);
     let p = path(data_dir);
     let file = match File::open(&p) {
         Ok(f) => f,

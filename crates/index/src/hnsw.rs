@@ -465,9 +465,6 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     {
         let mut stranded = self.stranded_slots(threads)?;
         let mut relinked = 0;
-        // A node added again on one thread is found at once but for a few (a 1-thread graph of
-        // 100,000 TD-like vectors has 270 nodes its searches do not find): those go round
-        // again.
         for _ in 0..RELINK_ROUNDS {
             if stranded.is_empty() {
                 break;
@@ -714,7 +711,6 @@ impl<K: Copy + Eq + Hash + Ord> HnswIndex<K> {
     }
 }
 
-/// Adds `v` under `slot`, as f32 or as the codes of `quantizer`.
 /// `f(offset, part)` for `items` cut into `threads` runs (`offset`: where `part` starts), each
 /// on a scoped thread of its own; the results in order. A thread that panics is an
 /// [`IndexError::Engine`].
@@ -738,6 +734,7 @@ fn on_threads<T: Sync, R: Send>(
     })
 }
 
+/// Adds `v` under `slot`, as f32 or as the codes of `quantizer`.
 fn add(
     index: &Index,
     quantizer: Option<&Quantizer>,
