@@ -1746,9 +1746,9 @@ impl Engine {
                 "the default collection always exists: delete its shapes instead".to_owned(),
             ));
         }
-        if self.write_indexes().collections.remove(name).is_none() {
+        let Some(record) = self.write_indexes().collections.remove(name) else {
             return Err(no_collection(name));
-        }
+        };
         let deleted = self
             .inner
             .store
@@ -1765,6 +1765,16 @@ impl Engine {
             g.meta.iter().filter(|(_, m)| &*m.collection == name).map(|(id, _)| *id).collect();
         for id in &gone {
             g.remove_meta(id);
+        }
+        // The collection's descriptor id is forgotten when nothing else names it and no shape
+        // has one: what a start that reads the store knows (its stored descriptor ids and
+        // those configured), so a search naming it is refused before and after a restart alike.
+        let did = record.descriptor_id;
+        let named =
+            did == self.inner.spec_id || g.collections.values().any(|c| c.descriptor_id == did);
+        if !named && g.loaded.get(&did).is_none_or(|t| t.values().all(|t| t.len() == 0)) {
+            g.loaded.remove(&did);
+            g.known.remove(&did);
         }
         Ok(deleted)
     }

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use tdsearch_engine::{prepare_mesh, Engine, EngineOptions, HitFilter, UploadMeta};
+use tdsearch_engine::{prepare_mesh, Engine, EngineError, EngineOptions, HitFilter, UploadMeta};
 use tdsearch_mesh::primitives::torus;
 use tdsearch_store::{ShapeEdit, ShapeId, Store};
 
@@ -189,4 +189,43 @@ fn a_copied_directory_reads_its_store() {
     let copy = open(other.path());
     assert!(!copy.warm_started());
     assert_eq!(answers(&copy, &ids), expected);
+}
+
+/// A collection's own descriptor id goes with the collection: refused by the running engine,
+/// after a warm start and after a start that reads the store alike (the warm file once kept
+/// every id the process had seen, so it stayed searchable, with empty answers, after a warm
+/// start only).
+#[test]
+fn a_deleted_collections_descriptor_is_refused_after_any_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let engine = open(dir.path());
+    let parts = engine.create_collection("parts", "d2/pairs=10000").unwrap().descriptor_id;
+    let twin = engine.create_collection("twin", "d2/pairs=10000").unwrap().descriptor_id;
+    assert_eq!(parts, twin);
+    let kept = upload(&engine, 1, None);
+    upload(&engine, 2, Some("parts"));
+    engine.store().flush().unwrap();
+    assert_eq!(engine.drain(|_| {}).unwrap(), (2, 0));
+    assert_eq!(engine.delete_collection("parts").unwrap(), 1);
+    assert!(engine.knows_descriptor(&parts), "`twin` still names it");
+    assert_eq!(engine.delete_collection("twin").unwrap(), 0);
+    engine.store().flush().unwrap();
+    let refused = |e: &Engine| {
+        let q = vec![0.0f32; tdsearch_descriptor::DIM];
+        assert!(!e.knows_descriptor(&parts));
+        let err = e.search(&parts, &q, 5, None).unwrap_err();
+        assert!(matches!(err, EngineError::InvalidParameter(_)), "{err}");
+        assert!(e.knows_descriptor(e.spec_id()));
+        assert_eq!(e.similar(kept, 5).unwrap().1.len(), 0, "alone in its collection");
+    };
+    refused(&engine);
+    assert!(engine.save_warm_start().unwrap() > 0);
+    drop(engine);
+    let warm = open(dir.path());
+    assert!(warm.warm_started());
+    refused(&warm);
+    drop(warm);
+    let cold = open(dir.path());
+    assert!(!cold.warm_started());
+    refused(&cold);
 }
