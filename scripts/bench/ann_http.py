@@ -119,7 +119,21 @@ def simd():
     have = [f for f in ("avx512f", "avx2", "fma") if f in flags]
     exact = "AVX2+FMA (pulp x86-64-v3)" if {"avx2", "fma"} <= flags else "SSE (baseline)"
     return (f"CPU {model}, {os.cpu_count()} cores, flags {'+'.join(have) or 'none'}: exact scan "
-            f"{exact}; graph distances usearch's baseline x86-64 build (no numkong)")
+            f"{exact}; graph distances usearch's baseline x86-64 build (no numkong); "
+            f"transparent huge pages {thp()}")
+
+
+def thp():
+    """The kernel's transparent huge page mode (`always`, `madvise`, `never`). It matters
+    here: the searches are random reads over tens to hundreds of MB, and with `madvise` (the
+    common default) none of usearch's memory gets huge pages, so most reads also miss the
+    TLB (docs/INDEX.md, "Huge pages")."""
+    try:
+        mode = open("/sys/kernel/mm/transparent_hugepage/enabled").read()
+    except OSError:
+        return "unknown"
+    m = re.search(r"\[(\w+)\]", mode)
+    return m.group(1) if m else mode.strip()
 
 
 def similar(port, sid, extra=""):

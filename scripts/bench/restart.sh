@@ -26,6 +26,7 @@ if [ "${HOG:-0}" = 1 ]; then
 fi
 trap 'for h in "${hogs[@]:-}"; do [ -n "$h" ] && kill "$h" 2>/dev/null; done' EXIT
 id=$(sed -n 777p "$data/ids.txt")
+echo "transparent huge pages: $(grep -o '\[[a-z+]*\]' /sys/kernel/mm/transparent_hugepage/enabled 2>/dev/null || echo unknown)"
 for bin in "$@"; do
   log=$(mktemp)
   start=$(date +%s.%N)
