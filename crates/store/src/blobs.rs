@@ -2,6 +2,7 @@
 //! named by its first two digits). Written to a temporary file in `DIR/meshes/tmp`, fsynced,
 //! renamed into place, and the directory fsynced, so a blob is either absent or complete.
 
+use std::collections::BTreeSet;
 use std::fs::{self, File, OpenOptions};
 use std::io::{ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
@@ -114,13 +115,35 @@ impl Blobs {
         Ok(bytes)
     }
 
-    /// Removes a blob (after its shape was deleted). Missing is fine.
-    pub(crate) fn remove(&self, hash: &ContentHash) -> Result<(), StoreError> {
+    /// Removes a blob (after its shape was deleted), its directory synced unless `unsynced`
+    /// collects it (then the caller syncs those directories with [`Blobs::sync_dirs`], once
+    /// each however many blobs went from it). Missing is fine.
+    pub(crate) fn remove(
+        &self,
+        hash: &ContentHash,
+        unsynced: Option<&mut BTreeSet<PathBuf>>,
+    ) -> Result<(), StoreError> {
         let p = self.path(hash);
         match fs::remove_file(&p) {
-            Ok(()) => fsync_dir(p.parent().expect("blob path has a parent")),
+            Ok(()) => {
+                let dir = p.parent().expect("blob path has a parent");
+                match unsynced {
+                    Some(dirs) => {
+                        if !dirs.contains(dir) {
+                            dirs.insert(dir.to_owned());
+                        }
+                        Ok(())
+                    }
+                    None => fsync_dir(dir),
+                }
+            }
             Err(e) if e.kind() == ErrorKind::NotFound => Ok(()),
             Err(e) => Err(StoreError::io("remove", p, e)),
         }
+    }
+
+    /// Syncs the directories [`Blobs::remove`] collected.
+    pub(crate) fn sync_dirs(dirs: &BTreeSet<PathBuf>) -> Result<(), StoreError> {
+        dirs.iter().try_for_each(|d| fsync_dir(d))
     }
 }

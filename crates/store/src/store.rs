@@ -288,12 +288,17 @@ impl Store {
             let _noted = self.noting(crate::replication::Changed::Collection(name.to_owned()))?;
             self.inner.collections.remove(name.as_bytes())?.is_some()
         };
+        // The blobs' directories are synced once each at the end, not once per blob (that
+        // sync was most of the time: 48 s for 100K shapes). A crash before it may leave blobs
+        // of deleted shapes on disk, unreferenced, as a crash before the sync did before.
+        let mut dirs = std::collections::BTreeSet::new();
         let mut deleted = 0;
         for id in self.collection_members(name)? {
-            if self.delete_shape(id)? {
+            if self.delete_shape_unsynced(id, Some(&mut dirs))? {
                 deleted += 1;
             }
         }
+        Blobs::sync_dirs(&dirs)?;
         Ok((existed || deleted > 0).then_some(deleted))
     }
 
@@ -469,6 +474,16 @@ impl Store {
     /// its mesh blob unless a shape of another collection has the same geometry. Returns
     /// whether it existed. Not flushed: flush before acknowledging.
     pub fn delete_shape(&self, id: ShapeId) -> Result<bool, StoreError> {
+        self.delete_shape_unsynced(id, None)
+    }
+
+    /// [`Store::delete_shape`]; the blob's directory is left for the caller to sync when
+    /// `dirs` collects it ([`Blobs::remove`]).
+    fn delete_shape_unsynced(
+        &self,
+        id: ShapeId,
+        dirs: Option<&mut std::collections::BTreeSet<std::path::PathBuf>>,
+    ) -> Result<bool, StoreError> {
         let i = &*self.inner;
         let _writing = self.writing();
         let _guard = i.blob_lock.write().unwrap_or_else(|p| p.into_inner());
@@ -553,7 +568,7 @@ impl Store {
         // The same geometry can be a shape in several collections, each with its own
         // `by_hash` key (the hash, then the collection): the file goes with the last of them.
         if i.by_hash.scan_prefix(hash.as_bytes()).next().is_none() {
-            i.blobs.remove(&hash)?;
+            i.blobs.remove(&hash, dirs)?;
         }
         Ok(true)
     }

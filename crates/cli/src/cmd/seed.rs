@@ -20,7 +20,8 @@ use std::time::Instant;
 use anyhow::Context as _;
 use tdsearch_descriptor::{DescriptorSpec, DIM};
 use tdsearch_store::{
-    now_ms, ContentHash, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor, Submitted,
+    now_ms, CollectionRecord, ContentHash, ShapeId, ShapeRecord, ShapeStatus, Store,
+    StoredDescriptor, Submitted, DEFAULT_COLLECTION,
 };
 
 /// Arguments of `tdsearch seed`.
@@ -48,6 +49,10 @@ pub(crate) struct Args {
     /// Also write the ids of the new shapes, one per line, to this file (for wrk scripts).
     #[arg(long)]
     ids_out: Option<PathBuf>,
+    /// Add the shapes to this collection (created with the descriptor id if missing; an
+    /// existing one must have that descriptor id) instead of the default one.
+    #[arg(long)]
+    collection: Option<String>,
 }
 
 /// SplitMix64: small, fast, deterministic; enough for synthetic data.
@@ -148,6 +153,7 @@ fn add_one(
     rng: &mut Rng,
     protos: &[Vec<f64>],
     descriptor_id: &str,
+    collection: &str,
     seed: u64,
     index: usize,
 ) -> anyhow::Result<Added> {
@@ -165,7 +171,7 @@ fn add_one(
         label: Some(format!("class-{class}")),
         metadata,
         external_id: None,
-        collection: tdsearch_store::DEFAULT_COLLECTION.to_owned(),
+        collection: collection.to_owned(),
         mesh_hash: hash,
         format: "off".into(),
         n_vertices: 4,
@@ -193,6 +199,23 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     };
     let store = Store::open(&args.data)
         .with_context(|| format!("opening the store in {}", args.data.display()))?;
+    let collection = args.collection.unwrap_or_else(|| DEFAULT_COLLECTION.to_owned());
+    if collection != DEFAULT_COLLECTION {
+        match store.collection(&collection)? {
+            Some(c) => anyhow::ensure!(
+                c.descriptor_id == descriptor_id,
+                "collection `{collection}` has descriptor id {}, not {descriptor_id}",
+                c.descriptor_id
+            ),
+            None => store
+                .create_collection(&CollectionRecord {
+                    name: collection.clone(),
+                    descriptor_id: descriptor_id.clone(),
+                    created_at_ms: now_ms(),
+                })
+                .with_context(|| format!("creating collection `{collection}`"))?,
+        }
+    }
     let mut proto_rng = Rng::new(args.seed);
     let protos: Vec<Vec<f64>> = (0..args.classes).map(|_| prototype(&mut proto_rng)).collect();
 
@@ -204,7 +227,8 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let first_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
     std::thread::scope(|scope| {
         for _ in 0..args.threads {
-            let (store, protos, descriptor_id) = (&store, &protos, &descriptor_id);
+            let (store, protos, descriptor_id, collection) =
+                (&store, &protos, &descriptor_id, &collection);
             let (next, done, dups, ids, first_error) = (&next, &done, &dups, &ids, &first_error);
             let keep_ids = args.ids_out.is_some();
             let (seed, count) = (args.seed, args.count);
@@ -216,7 +240,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
                     }
                     // One generator per shape: the data depend on (seed, index), not on threads.
                     let mut rng = Rng::new(seed ^ (i as u64).wrapping_mul(0xd134_2543_de82_ef95));
-                    match add_one(store, &mut rng, protos, descriptor_id, seed, i) {
+                    match add_one(store, &mut rng, protos, descriptor_id, collection, seed, i) {
                         Ok(Added::New(id)) => {
                             if keep_ids {
                                 if let Ok(mut v) = ids.lock() {
