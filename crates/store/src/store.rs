@@ -70,6 +70,9 @@ pub(crate) struct Inner {
 
 pub(crate) type TxResult<T> = Result<T, ConflictableTransactionError<StoreError>>;
 
+/// Shapes a collection delete removes per transaction ([`Store::delete_shapes`]).
+const DELETE_CHUNK: usize = 256;
+
 pub(crate) fn abort<T>(e: StoreError) -> TxResult<T> {
     Err(ConflictableTransactionError::Abort(e))
 }
@@ -293,10 +296,8 @@ impl Store {
         // of deleted shapes on disk, unreferenced, as a crash before the sync did before.
         let mut dirs = std::collections::BTreeSet::new();
         let mut deleted = 0;
-        for id in self.collection_members(name)? {
-            if self.delete_shape_unsynced(id, Some(&mut dirs))? {
-                deleted += 1;
-            }
+        for ids in self.collection_members(name)?.chunks(DELETE_CHUNK) {
+            deleted += self.delete_shapes(ids, Some(&mut dirs))?;
         }
         Blobs::sync_dirs(&dirs)?;
         Ok((existed || deleted > 0).then_some(deleted))
@@ -474,23 +475,27 @@ impl Store {
     /// its mesh blob unless a shape of another collection has the same geometry. Returns
     /// whether it existed. Not flushed: flush before acknowledging.
     pub fn delete_shape(&self, id: ShapeId) -> Result<bool, StoreError> {
-        self.delete_shape_unsynced(id, None)
+        Ok(self.delete_shapes(&[id], None)? == 1)
     }
 
-    /// [`Store::delete_shape`]; the blob's directory is left for the caller to sync when
-    /// `dirs` collects it ([`Blobs::remove`]).
-    fn delete_shape_unsynced(
+    /// [`Store::delete_shape`] for each of `ids`, in one transaction (a collection's shapes go
+    /// [`DELETE_CHUNK`] at a time: a sled transaction per shape was most of a collection
+    /// delete's time); the blobs' directories are left for the caller to sync when `dirs`
+    /// collects them ([`Blobs::remove`]). Returns how many existed.
+    fn delete_shapes(
         &self,
-        id: ShapeId,
-        dirs: Option<&mut std::collections::BTreeSet<std::path::PathBuf>>,
-    ) -> Result<bool, StoreError> {
+        ids: &[ShapeId],
+        mut dirs: Option<&mut std::collections::BTreeSet<std::path::PathBuf>>,
+    ) -> Result<usize, StoreError> {
         let i = &*self.inner;
         let _writing = self.writing();
         let _guard = i.blob_lock.write().unwrap_or_else(|p| p.into_inner());
-        let key = id.to_key();
-        let _noted = self.noting_shape(id)?;
-        let desc_keys: Vec<sled::IVec> =
-            i.descriptors.scan_prefix(key).keys().collect::<Result<_, _>>()?;
+        let _noted = ids.iter().map(|&id| self.noting_shape(id)).collect::<Result<Vec<_>, _>>()?;
+        let keys: Vec<_> = ids.iter().map(|id| id.to_key()).collect();
+        let desc_keys: Vec<Vec<sled::IVec>> = keys
+            .iter()
+            .map(|key| i.descriptors.scan_prefix(key).keys().collect::<Result<_, _>>())
+            .collect::<Result<_, _>>()?;
         let now = now_ms();
         let res = (
             &i.shapes,
@@ -517,60 +522,65 @@ impl Store {
                     by_ext,
                     members,
                 )| {
-                    let Some(v) = shapes.remove(&key)? else { return Ok(None) };
-                    let rec = match codec::decode_shape(id, &v) {
-                        Ok(r) => r,
-                        Err(e) => return abort(e),
-                    };
-                    let hk = codec::hash_key(&rec.collection, &rec.mesh_hash);
-                    if by_hash.get(hk.as_slice())?.as_deref() == Some(&key[..]) {
-                        by_hash.remove(hk)?;
-                    }
-                    if let Some(l) = &rec.label {
-                        by_label.remove(codec::label_key(l, id))?;
-                    }
-                    if let Some(x) = &rec.external_id {
-                        let xk = codec::external_key(&rec.collection, x);
-                        if by_ext.get(xk.as_slice())?.as_deref() == Some(&key[..]) {
-                            by_ext.remove(xk)?;
+                    let mut gone = Vec::with_capacity(ids.len());
+                    for ((&id, key), desc_keys) in ids.iter().zip(&keys).zip(&desc_keys) {
+                        let Some(v) = shapes.remove(key)? else { continue };
+                        let rec = match codec::decode_shape(id, &v) {
+                            Ok(r) => r,
+                            Err(e) => return abort(e),
+                        };
+                        let hk = codec::hash_key(&rec.collection, &rec.mesh_hash);
+                        if by_hash.get(hk.as_slice())?.as_deref() == Some(&key[..]) {
+                            by_hash.remove(hk)?;
                         }
-                    }
-                    if rec.collection != DEFAULT_COLLECTION {
-                        members.remove(codec::member_key(&rec.collection, id))?;
-                    }
-                    for k in &desc_keys {
-                        descs.remove(k)?;
-                        fields.remove(k)?;
-                    }
-                    let mut pending_delta = 0i64;
-                    if let Some(job) = rec.job_id {
-                        let jk = job.to_key();
-                        if pending.remove(&jk)?.is_some() {
-                            pending_delta -= 1;
+                        if let Some(l) = &rec.label {
+                            by_label.remove(codec::label_key(l, id))?;
                         }
-                        inflight.remove(&jk)?;
-                        crate::jobs::fail_if_pending(jobs, job, "shape deleted", now)?;
+                        if let Some(x) = &rec.external_id {
+                            let xk = codec::external_key(&rec.collection, x);
+                            if by_ext.get(xk.as_slice())?.as_deref() == Some(&key[..]) {
+                                by_ext.remove(xk)?;
+                            }
+                        }
+                        if rec.collection != DEFAULT_COLLECTION {
+                            members.remove(codec::member_key(&rec.collection, id))?;
+                        }
+                        for k in desc_keys {
+                            descs.remove(k)?;
+                            fields.remove(k)?;
+                        }
+                        let mut pending_delta = 0i64;
+                        if let Some(job) = rec.job_id {
+                            let jk = job.to_key();
+                            if pending.remove(&jk)?.is_some() {
+                                pending_delta -= 1;
+                            }
+                            inflight.remove(&jk)?;
+                            crate::jobs::fail_if_pending(jobs, job, "shape deleted", now)?;
+                        }
+                        gone.push((*key, rec.mesh_hash, pending_delta));
                     }
-                    Ok(Some((rec.mesh_hash, pending_delta)))
+                    Ok(gone)
                 },
             )
             .map_err(tx_err)?;
-        let Some((hash, pending_delta)) = res else { return Ok(false) };
-        i.shape_count.fetch_sub(1, Ordering::Relaxed);
-        i.pending_count.fetch_add(pending_delta, Ordering::Relaxed);
-        // A completion that committed between the scan and the transaction may have added a
-        // descriptor; none can be added now that the record is gone (completion reads it).
-        for k in i.descriptors.scan_prefix(key).keys() {
-            let k = k?;
-            i.descriptors.remove(&k)?;
-            i.fields.remove(&k)?;
+        for (key, hash, pending_delta) in &res {
+            i.shape_count.fetch_sub(1, Ordering::Relaxed);
+            i.pending_count.fetch_add(*pending_delta, Ordering::Relaxed);
+            // A completion that committed between the scan and the transaction may have added
+            // a descriptor; none can be added now that the record is gone (completion reads it).
+            for k in i.descriptors.scan_prefix(key).keys() {
+                let k = k?;
+                i.descriptors.remove(&k)?;
+                i.fields.remove(&k)?;
+            }
+            // The same geometry can be a shape in several collections, each with its own
+            // `by_hash` key (the hash, then the collection): the file goes with the last of them.
+            if i.by_hash.scan_prefix(hash.as_bytes()).next().is_none() {
+                i.blobs.remove(hash, dirs.as_deref_mut())?;
+            }
         }
-        // The same geometry can be a shape in several collections, each with its own
-        // `by_hash` key (the hash, then the collection): the file goes with the last of them.
-        if i.by_hash.scan_prefix(hash.as_bytes()).next().is_none() {
-            i.blobs.remove(&hash, dirs)?;
-        }
-        Ok(true)
+        Ok(res.len())
     }
 
     /// The descriptor of `id` under `descriptor_id`, with its per-vertex field if one was stored.

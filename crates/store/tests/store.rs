@@ -721,3 +721,55 @@ fn a_seal_holds_until_the_next_write_from_any_store() {
     store.flush().unwrap();
     assert_ne!(DbSeal::current(dir.path()).unwrap(), sealed, "a write after the seal shows");
 }
+
+/// A collection larger than one delete transaction (256 shapes) goes whole: ready and queued
+/// shapes, labels, external ids and descriptors, the blobs only it had, the one the default
+/// collection shares kept; the default collection's shapes and queue untouched.
+#[test]
+fn a_collection_of_many_chunks_is_deleted_whole() {
+    use tdsearch_store::{CollectionRecord, DEFAULT_COLLECTION};
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let parts = CollectionRecord {
+        name: "parts".into(),
+        descriptor_id: "d2-test".into(),
+        created_at_ms: 1,
+    };
+    store.create_collection(&parts).unwrap();
+    let submit = |n: u64, coll: &str| {
+        let mut r = shape(&store, n, Some(if n % 2 == 0 { "even" } else { "odd" }));
+        r.collection = coll.into();
+        r.external_id = Some(format!("sku-{n}"));
+        if coll == "parts" {
+            r.descriptor_id = "d2-test".into();
+        }
+        match store.submit(r).unwrap() {
+            Submitted::Enqueued { shape_id, job_id } => (shape_id, job_id),
+            d => panic!("expected a new shape, got {d:?}"),
+        }
+    };
+    let kept: Vec<_> = (0..5).map(|n| submit(n, DEFAULT_COLLECTION)).collect();
+    let members: Vec<_> = (3..603).map(|n| submit(n, "parts")).collect();
+    for (k, &(shape, job)) in members.iter().enumerate() {
+        if k % 3 != 0 {
+            store.complete_job(job, shape, &common::descriptor(k as u64)).unwrap();
+        }
+    }
+    assert_eq!(store.shape_count().unwrap(), 605);
+    assert_consistent(&store);
+
+    assert_eq!(store.delete_collection("parts").unwrap(), Some(600));
+    assert_eq!(store.shape_count().unwrap(), 5);
+    assert!(members.iter().all(|&(id, _)| store.shape(id).unwrap().is_none()));
+    assert!(kept.iter().all(|&(id, _)| store.shape(id).unwrap().is_some()));
+    assert_eq!(store.pending_count(), 5, "the default collection's jobs stay queued");
+    for n in [3u64, 4] {
+        assert!(store.has_mesh_blob(&ContentHash::of(&common::mesh_bytes(n))).unwrap(), "shared");
+    }
+    for n in [5u64, 300, 602] {
+        assert!(!store.has_mesh_blob(&ContentHash::of(&common::mesh_bytes(n))).unwrap());
+    }
+    assert!(store.stored_descriptor_ids().unwrap().is_empty());
+    assert!(store.orphaned_shapes().unwrap().is_empty());
+    assert_consistent(&store);
+}
