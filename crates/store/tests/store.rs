@@ -143,12 +143,7 @@ fn collections_scope_geometry_external_ids_listing_reindex_and_delete() {
     use tdsearch_store::{CollectionRecord, DEFAULT_COLLECTION};
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(dir.path()).unwrap();
-    let parts = CollectionRecord {
-        name: "parts".into(),
-        descriptor_id: "d2-test".into(),
-        created_at_ms: 1,
-    };
-    store.create_collection(&parts).unwrap();
+    let parts = common::parts(&store, "d2-test");
     assert!(matches!(store.create_collection(&parts), Err(StoreError::CollectionExists(_))));
     let named = |name: &str| CollectionRecord { name: name.into(), ..parts.clone() };
     assert!(matches!(
@@ -254,12 +249,7 @@ fn a_collection_deleted_half_way_leaves_orphans_that_are_found() {
     use tdsearch_store::CollectionRecord;
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(dir.path()).unwrap();
-    let parts = CollectionRecord {
-        name: "parts".into(),
-        descriptor_id: "td-test".into(),
-        created_at_ms: 1,
-    };
-    store.create_collection(&parts).unwrap();
+    let parts = common::parts(&store, "td-test");
     let mut r = shape(&store, 1, None);
     r.collection = "parts".into();
     let Submitted::Enqueued { shape_id, .. } = store.submit(r).unwrap() else { panic!("new") };
@@ -727,15 +717,10 @@ fn a_seal_holds_until_the_next_write_from_any_store() {
 /// collection shares kept; the default collection's shapes and queue untouched.
 #[test]
 fn a_collection_of_many_chunks_is_deleted_whole() {
-    use tdsearch_store::{CollectionRecord, DEFAULT_COLLECTION};
+    use tdsearch_store::DEFAULT_COLLECTION;
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(dir.path()).unwrap();
-    let parts = CollectionRecord {
-        name: "parts".into(),
-        descriptor_id: "d2-test".into(),
-        created_at_ms: 1,
-    };
-    store.create_collection(&parts).unwrap();
+    common::parts(&store, "d2-test");
     let submit = |n: u64, coll: &str| {
         let mut r = shape(&store, n, Some(if n % 2 == 0 { "even" } else { "odd" }));
         r.collection = coll.into();

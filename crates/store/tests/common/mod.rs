@@ -1,7 +1,9 @@
 //! Helpers shared by the store's integration tests.
 #![allow(dead_code, unreachable_pub)]
 
-use tdsearch_store::{ContentHash, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor};
+use tdsearch_store::{
+    CollectionRecord, ContentHash, ShapeId, ShapeRecord, ShapeStatus, Store, StoredDescriptor,
+};
 
 /// Distinct small OFF files (a triangle with coordinates depending on `n`).
 pub fn mesh_bytes(n: u64) -> Vec<u8> {
@@ -29,6 +31,17 @@ pub fn shape(store: &Store, n: u64, label: Option<&str>) -> ShapeRecord {
         job_id: None,
         descriptor_id: "td-test".into(),
     }
+}
+
+/// Creates the collection `parts` with `descriptor_id` and returns its record.
+pub fn parts(store: &Store, descriptor_id: &str) -> CollectionRecord {
+    let parts = CollectionRecord {
+        name: "parts".into(),
+        descriptor_id: descriptor_id.into(),
+        created_at_ms: 1,
+    };
+    store.create_collection(&parts).unwrap();
+    parts
 }
 
 /// A descriptor derived from `n`.
