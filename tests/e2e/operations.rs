@@ -819,5 +819,19 @@ fn collections_hold_their_own_shapes_descriptor_and_neighbours() {
     assert_eq!(similar(&id(&d0)).1, vec![id(&d1)]);
     let (_, list) = get_json(&c, &server.url("/v1/collections"));
     assert_eq!(list["items"].as_array().unwrap().len(), 1, "{list}");
+    // The name is taken again once the old shapes have left the store (409 until then; two
+    // shapes take milliseconds), and the new collection has none of them.
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    let made = loop {
+        let (s, v, _) =
+            post_json("/v1/collections", serde_json::json!({"name": "parts", "descriptor": "d2"}));
+        if s != 409 || std::time::Instant::now() > deadline {
+            break (s, v);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(made.0, 201, "{}", made.1);
+    assert_eq!(made.1["shapes"], 0, "{}", made.1);
+    assert_eq!(get_json(&c, &server.url(&format!("/v1/shapes/{}", id(&p2)))).0, 404);
     server.stop();
 }

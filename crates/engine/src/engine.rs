@@ -283,6 +283,8 @@ struct Indexes {
     /// Every descriptor id with stored descriptors or configured: the only ids a search may
     /// name (anything else is refused before any scan).
     known: BTreeSet<String>,
+    /// Collections whose shapes a [`CollectionDeletion`] is deleting from the store.
+    deleting: BTreeSet<String>,
 }
 
 impl Indexes {
@@ -623,9 +625,11 @@ impl Engine {
         let orphans = store
             .orphaned_shapes()
             .map_err(|e| EngineError::store("finding orphaned shapes", e))?;
-        for id in &orphans {
-            store.delete_shape(*id).map_err(|e| EngineError::store("deleting an orphan", e))?;
-        }
+        let mut dirs = tdsearch_store::UnsyncedDirs::default();
+        store
+            .delete_shapes(&orphans, &mut dirs)
+            .and_then(|_| dirs.sync())
+            .map_err(|e| EngineError::store("deleting orphans", e))?;
         if !orphans.is_empty() {
             store.flush().map_err(|e| EngineError::store("flush", e))?;
             tracing::info!(shapes = orphans.len(), "shapes of a deleted collection removed");
@@ -1426,6 +1430,20 @@ impl Engine {
             .collect()
     }
 
+    /// A shape's record, `None` if there is none or its collection was deleted (its shapes
+    /// leave the store after the collection: [`Engine::start_collection_delete`]).
+    ///
+    /// # Errors
+    /// A store error.
+    pub fn shape(&self, id: ShapeId) -> Result<Option<ShapeRecord>, EngineError> {
+        let rec =
+            self.inner.store.shape(id).map_err(|e| EngineError::store("reading the shape", e))?;
+        Ok(rec.filter(|r| {
+            r.collection == DEFAULT_COLLECTION
+                || self.read_indexes().collections.contains_key(&r.collection)
+        }))
+    }
+
     /// The descriptor id and stored descriptor of a ready shape: what [`Engine::similar`]
     /// searches with.
     ///
@@ -1679,6 +1697,11 @@ impl Engine {
             created_at_ms: now_ms(),
         };
         let mut g = self.write_indexes();
+        if g.deleting.contains(name) {
+            return Err(EngineError::Conflict(format!(
+                "collection `{name}` is being deleted: make it again once its shapes are gone"
+            )));
+        }
         match self.inner.store.create_collection(&record) {
             Ok(()) => {}
             Err(StoreError::CollectionExists(_)) => {
@@ -1733,28 +1756,56 @@ impl Engine {
     ///
     /// # Errors
     /// [`EngineError::NotFound`] for an unknown collection, [`EngineError::Conflict`] for the
-    /// default one (which always exists).
+    /// default one (which always exists) or one being deleted.
     pub fn delete_collection(&self, name: &str) -> Result<usize, EngineError> {
+        self.start_collection_delete(name)?.finish()
+    }
+
+    /// The part of [`Engine::delete_collection`] that makes the collection gone: its record
+    /// (one store write: from then on it is `NotFound` and uploads into it are refused) and
+    /// its shapes in memory (no search returns them). What is left, its shapes in the store,
+    /// is [`CollectionDeletion::finish`], for the caller to run where it can take long (about
+    /// 4,400 shapes a second here). Until that ends (or this process does) a collection of the
+    /// same name cannot be made: a start after a crash would take the old shapes for its own.
+    /// The caller flushes (the record's removal is durable then).
+    ///
+    /// # Errors
+    /// As [`Engine::delete_collection`].
+    pub fn start_collection_delete(&self, name: &str) -> Result<CollectionDeletion, EngineError> {
         let _writing = self.writable()?;
-        self.delete_collection_here(name)
+        self.start_collection_delete_here(name)
     }
 
     /// [`Engine::delete_collection`] without the replica check.
     pub(crate) fn delete_collection_here(&self, name: &str) -> Result<usize, EngineError> {
+        self.start_collection_delete_here(name)?.finish()
+    }
+
+    fn start_collection_delete_here(&self, name: &str) -> Result<CollectionDeletion, EngineError> {
         if name == DEFAULT_COLLECTION {
             return Err(EngineError::Conflict(
                 "the default collection always exists: delete its shapes instead".to_owned(),
             ));
         }
-        let Some(record) = self.write_indexes().collections.remove(name) else {
-            return Err(no_collection(name));
+        let record = {
+            let mut g = self.write_indexes();
+            let Some(record) = g.collections.remove(name) else {
+                return Err(no_collection(name));
+            };
+            g.deleting.insert(name.to_owned());
+            record
         };
-        let deleted = self
-            .inner
-            .store
-            .delete_collection(name)
-            .map_err(|e| EngineError::store("deleting the collection", e))?
-            .unwrap_or(0);
+        // The store's part (the record, a scan of the members) outside the lock searches take.
+        let ids = match self.inner.store.remove_collection(name) {
+            Ok(ids) => ids.unwrap_or_default(),
+            Err(e) => {
+                let mut g = self.write_indexes();
+                g.deleting.remove(name);
+                g.collections.insert(name.to_owned(), record);
+                return Err(EngineError::store("deleting the collection", e));
+            }
+        };
+        let deletion = CollectionDeletion { engine: self.clone(), name: name.to_owned(), ids };
         let mut g = self.write_indexes();
         for (did, tiers) in g.loaded.iter_mut() {
             if tiers.remove(name).is_some() {
@@ -1776,7 +1827,7 @@ impl Engine {
             g.loaded.remove(&did);
             g.known.remove(&did);
         }
-        Ok(deleted)
+        Ok(deletion)
     }
 
     /// [`EngineError::ReadOnly`] on a read replica: its shapes are the primary's.
@@ -2014,6 +2065,60 @@ fn empty_tier() -> Tier {
 fn no_collection(name: &str) -> EngineError {
     let shown: String = name.chars().take(80).collect();
     EngineError::NotFound(format!("no collection `{shown}`"))
+}
+
+/// The shapes of a deleted collection still in the store ([`Engine::start_collection_delete`]).
+#[must_use = "the collection's shapes stay in the store until `finish` (or the next start)"]
+pub struct CollectionDeletion {
+    engine: Engine,
+    name: String,
+    ids: Vec<ShapeId>,
+}
+
+/// Shapes [`CollectionDeletion::finish`] deletes between two looks at whether the engine
+/// stops (and with the lock a warm-start save waits for): about a second here.
+const DELETE_BATCH: usize = 4_096;
+
+impl CollectionDeletion {
+    /// The collection's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// How many shapes the collection had.
+    pub fn shapes(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Deletes the collection's shapes from the store ([`tdsearch_store::Store::delete_shapes`]);
+    /// returns how many went. Stops early when the engine stops: the next start deletes the
+    /// rest (they are shapes of a collection that does not exist). Not flushed.
+    ///
+    /// # Errors
+    /// A store error; the shapes not deleted are left to the next start.
+    pub fn finish(self) -> Result<usize, EngineError> {
+        let store = &self.engine.inner.store;
+        let failed = |e| EngineError::store("deleting a collection's shapes", e);
+        let mut dirs = tdsearch_store::UnsyncedDirs::default();
+        let mut deleted = 0;
+        for batch in self.ids.chunks(DELETE_BATCH) {
+            if self.engine.stopping() {
+                break;
+            }
+            // A warm-start save waits for the batch (and then finds the store's count unequal
+            // to the shapes in memory, so it does not save).
+            let _writing = self.engine.inner.mutations.read().unwrap_or_else(|p| p.into_inner());
+            deleted += store.delete_shapes(batch, &mut dirs).map_err(failed)?;
+        }
+        dirs.sync().map_err(failed)?;
+        Ok(deleted)
+    }
+}
+
+impl Drop for CollectionDeletion {
+    fn drop(&mut self) {
+        self.engine.write_indexes().deleting.remove(&self.name);
+    }
 }
 
 fn unknown_descriptor(descriptor_id: &str) -> EngineError {

@@ -45,8 +45,8 @@ mod worker;
 
 pub use crate::{
     engine::{
-        compute_job, Answer, CollectionInfo, Engine, EngineOptions, Hit, HitFilter, Ingested,
-        Processed, QueueBackend, UploadMeta,
+        compute_job, Answer, CollectionDeletion, CollectionInfo, Engine, EngineOptions, Hit,
+        HitFilter, Ingested, Processed, QueueBackend, UploadMeta,
     },
     error::EngineError,
     gate::{Interest, InterestGuard},

@@ -142,3 +142,74 @@ fn collections_keep_their_descriptor_and_their_own_neighbours() {
     let names: Vec<String> = engine.collections().into_iter().map(|c| c.name).collect();
     assert_eq!(names, ["default", "parts"]);
 }
+
+/// A collection is gone when `start_collection_delete` returns (not found, uploads refused,
+/// its shapes out of every search); its shapes leave the store at `finish`, and until then
+/// its name cannot be taken again.
+#[test]
+fn a_deleted_collection_is_gone_at_once_and_its_shapes_follow() {
+    let dir = tempfile::tempdir().unwrap();
+    let engine = open(dir.path());
+    engine.create_collection("parts", engine.spec_id()).unwrap();
+    let a = ingest(&engine, 24, 12, "a").shape_id();
+    let pa = ingest_into(&engine, "parts", 32, 16, "pa").shape_id();
+    let pb = ingest_into(&engine, "parts", 40, 8, "pb").shape_id();
+    engine.store().flush().unwrap();
+    assert_eq!(engine.drain(|_| {}).unwrap(), (3, 0));
+
+    let q = engine.query_of(a).unwrap().1;
+    let all = tdsearch_engine::HitFilter::default();
+    let in_parts = || engine.search_where("parts", engine.spec_id(), &q, 10, None, &all);
+    assert_eq!(in_parts().unwrap().hits.len(), 2);
+    let deletion = engine.start_collection_delete("parts").unwrap();
+    assert_eq!((deletion.name(), deletion.shapes()), ("parts", 2));
+    assert!(in_parts().unwrap().hits.is_empty(), "out of every search at once");
+    assert!(matches!(engine.similar(pa, 5), Err(EngineError::NotFound(_))));
+    assert!(matches!(engine.collection("parts"), Err(EngineError::NotFound(_))));
+    assert!(matches!(engine.delete_collection("parts"), Err(EngineError::NotFound(_))));
+    let off = tdsearch_mesh::write_off(&torus(20, 10));
+    let prepared = prepare_mesh(&off, None, engine.limits()).unwrap();
+    let meta = UploadMeta { collection: Some("parts".into()), ..UploadMeta::default() };
+    assert!(matches!(engine.ingest(&prepared, meta), Err(EngineError::NotFound(_))));
+    let hits = engine.search(engine.spec_id(), &q, 10, None).unwrap();
+    assert_eq!(hits.iter().map(|h| h.id).collect::<Vec<_>>(), [a], "the default's shape");
+    assert!(matches!(engine.create_collection("parts", "d2"), Err(EngineError::Conflict(_))));
+    assert!(engine.store().shape(pa).unwrap().is_some(), "still stored until finish");
+
+    assert_eq!(deletion.finish().unwrap(), 2);
+    assert!(
+        engine.store().shape(pa).unwrap().is_none() && engine.store().shape(pb).unwrap().is_none()
+    );
+    let again = engine.create_collection("parts", "d2").unwrap();
+    assert_eq!(again.shapes, 0, "a new collection, none of the old shapes");
+    assert_eq!(engine.store().shape_count().unwrap(), 1);
+}
+
+/// A deletion that never finishes (the process stopped) is finished by the next start: the
+/// shapes of a collection that does not exist are deleted before anything else.
+#[test]
+fn a_deletion_cut_short_is_finished_by_the_next_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let engine = open(dir.path());
+    engine.create_collection("parts", engine.spec_id()).unwrap();
+    let a = ingest(&engine, 24, 12, "a").shape_id();
+    let pa = ingest_into(&engine, "parts", 32, 16, "pa").shape_id();
+    engine.store().flush().unwrap();
+    assert_eq!(engine.drain(|_| {}).unwrap(), (2, 0));
+    let deletion = engine.start_collection_delete("parts").unwrap();
+    engine.store().flush().unwrap();
+    engine.request_stop();
+    assert_eq!(
+        deletion.finish().unwrap(),
+        0,
+        "a stopping engine leaves the rest to the next start"
+    );
+    assert!(engine.store().shape(pa).unwrap().is_some());
+    drop(engine);
+    let engine = open(dir.path());
+    assert!(engine.store().shape(pa).unwrap().is_none());
+    assert!(engine.store().shape(a).unwrap().is_some());
+    assert_eq!(engine.collections().len(), 1);
+    engine.create_collection("parts", engine.spec_id()).unwrap();
+    assert_eq!(engine.collection("parts").unwrap().shapes, 0);
+}

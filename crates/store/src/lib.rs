@@ -80,6 +80,6 @@ pub use crate::{
     replication::{decode_collection_state, encode_collection_state, Changed, ShapeState},
     seal::DbSeal,
     snapshot::SnapshotInfo,
-    store::{now_ms, Store, LOCK_PATIENCE},
+    store::{now_ms, Store, UnsyncedDirs, LOCK_PATIENCE},
     upgrade::SCHEMA_VERSION,
 };

@@ -70,7 +70,22 @@ pub(crate) struct Inner {
 
 pub(crate) type TxResult<T> = Result<T, ConflictableTransactionError<StoreError>>;
 
-/// Shapes a collection delete removes per transaction ([`Store::delete_shapes`]).
+/// Mesh directories [`Store::delete_shapes`] removed files from, not synced yet.
+#[derive(Debug, Default)]
+#[must_use = "the removals are durable once the directories are synced"]
+pub struct UnsyncedDirs(std::collections::BTreeSet<std::path::PathBuf>);
+
+impl UnsyncedDirs {
+    /// Syncs each directory once.
+    ///
+    /// # Errors
+    /// An I/O error syncing one.
+    pub fn sync(self) -> Result<(), StoreError> {
+        Blobs::sync_dirs(&self.0)
+    }
+}
+
+/// Shapes [`Store::delete_shapes`] removes per transaction.
 const DELETE_CHUNK: usize = 256;
 
 pub(crate) fn abort<T>(e: StoreError) -> TxResult<T> {
@@ -277,12 +292,24 @@ impl Store {
         }
     }
 
-    /// Deletes a collection and every shape in it (as [`Store::delete_shape`] each). The
-    /// record goes first, in one write, so no upload can enter it meanwhile; a crash before
-    /// its shapes are all gone leaves shapes of a collection that does not exist, which
-    /// [`Store::orphaned_shapes`] finds (the engine deletes them at open). Returns the number
-    /// of shapes deleted, `None` for an unknown collection. Not flushed.
+    /// Deletes a collection and every shape in it: [`Store::remove_collection`], then
+    /// [`Store::delete_shapes`] of its shapes. Returns the number of shapes deleted, `None`
+    /// for an unknown collection. Not flushed.
     pub fn delete_collection(&self, name: &str) -> Result<Option<usize>, StoreError> {
+        let Some(ids) = self.remove_collection(name)? else { return Ok(None) };
+        let mut dirs = UnsyncedDirs::default();
+        let deleted = self.delete_shapes(&ids, &mut dirs)?;
+        dirs.sync()?;
+        Ok(Some(deleted))
+    }
+
+    /// The first step of deleting a collection: its record goes, in one write, so no upload
+    /// can enter it from now on; returns the ids of its shapes, which the caller deletes
+    /// ([`Store::delete_shapes`]), `None` for an unknown collection (neither a record nor
+    /// shapes). A crash before its shapes are all gone leaves shapes of a collection that does
+    /// not exist, which [`Store::orphaned_shapes`] finds (the engine deletes them at open).
+    /// Not flushed.
+    pub fn remove_collection(&self, name: &str) -> Result<Option<Vec<ShapeId>>, StoreError> {
         if name == DEFAULT_COLLECTION {
             return Err(StoreError::Invalid("the default collection cannot be deleted".to_owned()));
         }
@@ -291,16 +318,26 @@ impl Store {
             let _noted = self.noting(crate::replication::Changed::Collection(name.to_owned()))?;
             self.inner.collections.remove(name.as_bytes())?.is_some()
         };
-        // The blobs' directories are synced once each at the end, not once per blob (that
-        // sync was most of the time: 48 s for 100K shapes). A crash before it may leave blobs
-        // of deleted shapes on disk, unreferenced, as a crash before the sync did before.
-        let mut dirs = std::collections::BTreeSet::new();
+        let ids = self.collection_members(name)?;
+        Ok((existed || !ids.is_empty()).then_some(ids))
+    }
+
+    /// [`Store::delete_shape`] for each of `ids`, [`DELETE_CHUNK`] to a transaction (a
+    /// transaction per shape was most of a large collection's delete), the mesh files'
+    /// directories left for the caller to sync once each with [`UnsyncedDirs::sync`] instead
+    /// of once per file (that sync was most of the rest: 100K shapes took 44 s, now 23 s; a
+    /// crash before it may leave files of deleted shapes on disk, unreferenced, as a crash
+    /// before the sync did before). Returns how many existed. Not flushed.
+    pub fn delete_shapes(
+        &self,
+        ids: &[ShapeId],
+        dirs: &mut UnsyncedDirs,
+    ) -> Result<usize, StoreError> {
         let mut deleted = 0;
-        for ids in self.collection_members(name)?.chunks(DELETE_CHUNK) {
-            deleted += self.delete_shapes(ids, Some(&mut dirs))?;
+        for chunk in ids.chunks(DELETE_CHUNK) {
+            deleted += self.delete_chunk(chunk, Some(&mut dirs.0))?;
         }
-        Blobs::sync_dirs(&dirs)?;
-        Ok((existed || deleted > 0).then_some(deleted))
+        Ok(deleted)
     }
 
     /// The ids of the shapes of a collection other than the default (one prefix scan).
@@ -475,14 +512,13 @@ impl Store {
     /// its mesh blob unless a shape of another collection has the same geometry. Returns
     /// whether it existed. Not flushed: flush before acknowledging.
     pub fn delete_shape(&self, id: ShapeId) -> Result<bool, StoreError> {
-        Ok(self.delete_shapes(&[id], None)? == 1)
+        Ok(self.delete_chunk(&[id], None)? == 1)
     }
 
-    /// [`Store::delete_shape`] for each of `ids`, in one transaction (a collection's shapes go
-    /// [`DELETE_CHUNK`] at a time: a sled transaction per shape was most of a collection
-    /// delete's time); the blobs' directories are left for the caller to sync when `dirs`
-    /// collects them ([`Blobs::remove`]). Returns how many existed.
-    fn delete_shapes(
+    /// [`Store::delete_shape`] for each of `ids`, in one transaction; the blobs' directories
+    /// are left for the caller to sync when `dirs` collects them ([`Blobs::remove`]). Returns
+    /// how many existed.
+    fn delete_chunk(
         &self,
         ids: &[ShapeId],
         mut dirs: Option<&mut std::collections::BTreeSet<std::path::PathBuf>>,

@@ -111,6 +111,10 @@ pub(crate) async fn get_collection(
 }
 
 /// Delete a collection and every shape in it (admin). `default` cannot be deleted (409).
+/// Answered once the collection is gone (404 from then on, uploads into it refused, no search
+/// returns its shapes); its shapes' records and mesh files are removed after the answer, on a
+/// thread of their own (a collection of a million shapes takes minutes), and a collection of
+/// the same name cannot be made until they are (409).
 #[utoipa::path(
     delete, path = "/v1/collections/{collection}", tag = "collections",
     params(("collection" = String, Path, description = "Collection name")),
@@ -122,9 +126,26 @@ pub(crate) async fn delete_collection(
 ) -> Result<StatusCode, ApiError> {
     let engine = state.engine().clone();
     blocking(move || {
-        let n = engine.delete_collection(&name)?;
+        let deletion = engine.start_collection_delete(&name)?;
         engine.store().flush().map_err(ApiError::from)?;
-        tracing::info!(collection = %name, shapes = n, "collection deleted");
+        tracing::info!(collection = %name, shapes = deletion.shapes(), "collection deleted");
+        let engine = engine.clone();
+        std::thread::Builder::new()
+            .name("tdsearch-delete".into())
+            .spawn(move || {
+                let (name, started) = (deletion.name().to_owned(), std::time::Instant::now());
+                let deleted = deletion.finish();
+                let flushed = engine.store().flush();
+                match (deleted, flushed) {
+                    (Ok(n), Ok(())) => tracing::info!(collection = %name, shapes = n,
+                        secs = started.elapsed().as_secs_f64(), "deleted collection's shapes removed"),
+                    (Err(e), _) => tracing::error!(collection = %name, error = %e,
+                        "removing a deleted collection's shapes (the next start finishes it)"),
+                    (Ok(_), Err(e)) => tracing::error!(collection = %name, error = %e,
+                        "flushing after removing a deleted collection's shapes"),
+                }
+            })
+            .map_err(|e| ApiError::Internal(e.into()))?;
         Ok(StatusCode::NO_CONTENT)
     })
     .await

@@ -35,11 +35,7 @@ pub(crate) fn router() -> OpenApiRouter<AppState> {
 }
 
 fn load_shape(engine: &Engine, id: ShapeId) -> Result<ShapeRecord, ApiError> {
-    engine
-        .store()
-        .shape(id)
-        .map_err(ApiError::from)?
-        .ok_or_else(|| ApiError::NotFound(format!("no shape `{id}`")))
+    engine.shape(id)?.ok_or_else(|| ApiError::NotFound(format!("no shape `{id}`")))
 }
 
 /// Store a mesh and queue its descriptor job.
@@ -330,7 +326,7 @@ async fn wait_until_done(
         let notified = engine.completions().notified();
         tokio::pin!(notified);
         notified.as_mut().enable();
-        let Some(rec) = engine.store().shape(id).map_err(ApiError::from)? else {
+        let Some(rec) = engine.shape(id)? else {
             return Ok(None);
         };
         if !matches!(rec.status, ShapeStatus::Queued) {
@@ -388,7 +384,7 @@ pub(crate) async fn list_shapes(
             // One shape or none; `label` and `after` still apply to it.
             let found = engine.store().shape_by_external_id(&collection, x);
             let rec = match found.map_err(ApiError::from)? {
-                Some(id) => engine.store().shape(id).map_err(ApiError::from)?,
+                Some(id) => engine.shape(id)?,
                 None => None,
             };
             let rec = rec.filter(|r| {
