@@ -2113,6 +2113,29 @@ impl CollectionDeletion {
         dirs.sync().map_err(failed)?;
         Ok(deleted)
     }
+
+    /// [`CollectionDeletion::finish`] and a flush on a thread of its own, the outcome logged:
+    /// what a caller that has answered already (the HTTP `DELETE`) runs.
+    ///
+    /// # Errors
+    /// The thread could not be started (the deletion is then left to the next start).
+    pub fn finish_in_background(self) -> std::io::Result<()> {
+        std::thread::Builder::new().name("tdsearch-delete".into()).spawn(move || {
+            let (engine, name) = (self.engine.clone(), self.name.clone());
+            let started = Instant::now();
+            let deleted = self.finish();
+            let flushed = engine.store().flush();
+            match (deleted, flushed) {
+                (Ok(n), Ok(())) => tracing::info!(collection = %name, shapes = n,
+                    secs = started.elapsed().as_secs_f64(), "deleted collection's shapes removed"),
+                (Err(e), _) => tracing::error!(collection = %name, error = %e,
+                    "removing a deleted collection's shapes (the next start finishes it)"),
+                (Ok(_), Err(e)) => tracing::error!(collection = %name, error = %e,
+                    "flushing after removing a deleted collection's shapes"),
+            }
+        })?;
+        Ok(())
+    }
 }
 
 impl Drop for CollectionDeletion {

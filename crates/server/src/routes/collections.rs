@@ -129,23 +129,7 @@ pub(crate) async fn delete_collection(
         let deletion = engine.start_collection_delete(&name)?;
         engine.store().flush().map_err(ApiError::from)?;
         tracing::info!(collection = %name, shapes = deletion.shapes(), "collection deleted");
-        let engine = engine.clone();
-        std::thread::Builder::new()
-            .name("tdsearch-delete".into())
-            .spawn(move || {
-                let (name, started) = (deletion.name().to_owned(), std::time::Instant::now());
-                let deleted = deletion.finish();
-                let flushed = engine.store().flush();
-                match (deleted, flushed) {
-                    (Ok(n), Ok(())) => tracing::info!(collection = %name, shapes = n,
-                        secs = started.elapsed().as_secs_f64(), "deleted collection's shapes removed"),
-                    (Err(e), _) => tracing::error!(collection = %name, error = %e,
-                        "removing a deleted collection's shapes (the next start finishes it)"),
-                    (Ok(_), Err(e)) => tracing::error!(collection = %name, error = %e,
-                        "flushing after removing a deleted collection's shapes"),
-                }
-            })
-            .map_err(|e| ApiError::Internal(e.into()))?;
+        deletion.finish_in_background().map_err(|e| ApiError::Internal(e.into()))?;
         Ok(StatusCode::NO_CONTENT)
     })
     .await
